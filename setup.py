@@ -1,0 +1,45 @@
+"""ament_python package: the core (numpy + numba) and the ROS 2 nodes of particle_sim."""
+from glob import glob
+import os
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'particle_sim'
+
+
+def config_files():
+    """Every file under config/, installed under share/particle_sim/ with its folder kept."""
+    pairs = {}
+    for path in glob('config/**/*', recursive=True):
+        if os.path.isfile(path):
+            pairs.setdefault(os.path.join('share', PACKAGE, os.path.dirname(path)), []).append(path)
+    return sorted(pairs.items())
+
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        *config_files(),
+    ],
+    # Only non-ROS dependencies: rclpy and the messages come from the ROS install
+    # (or from requirements-ros.txt on a machine without ROS).
+    install_requires=['numpy', 'numba', 'pyyaml', 'rosbags>=0.10.11', 'matplotlib'],
+    zip_safe=True,
+    maintainer='particle_sim maintainers',
+    maintainer_email='maintainers@particle-sim.dev',
+    description='Exact event-driven 3D particle simulator for ROS 2',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'simulator = particle_sim.ros.simulator:main',
+            'controller = particle_sim.ros.controller:main',
+            'recorder = particle_sim.ros.recorder:main',
+            'render = particle_sim.render:main',
+        ],
+    },
+)
