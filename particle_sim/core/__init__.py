@@ -1,0 +1,5 @@
+"""The simulation core: numpy + numba only, never ROS."""
+from .scene import Scene, SceneError
+from .world import World
+
+__all__ = ['Scene', 'SceneError', 'World']

@@ -1,0 +1,102 @@
+"""Times of impact and elastic responses shared by every collision engine.
+
+Conventions: r is the position of the second body relative to the first, v its relative velocity,
+sigma the contact distance. A time of 0 means "collide now"; inf means "never".
+"""
+import math
+
+import numpy as np
+
+from .jit import kernel
+
+NEVER = np.inf
+
+# Bounds modes as kernels see them.
+BOUNDS_NONE, BOUNDS_REFLECT, BOUNDS_WRAP, BOUNDS_REMOVE = 0, 1, 2, 3
+BOUNDS_CODES = {'reflect': BOUNDS_REFLECT, 'wrap': BOUNDS_WRAP, 'remove': BOUNDS_REMOVE}
+
+# Indices of the counters array every engine fills.
+PP, PO, WALL, EVENTS, BUDGET_HITS, REMOVED = range(6)
+COUNTER_NAMES = ('pp_collisions', 'po_collisions', 'wall_collisions', 'events', 'budget_hits', 'removed')
+
+
+@kernel
+def time_of_impact(rx, ry, rz, vx, vy, vz, sigma):
+    """Earliest s >= 0 with |r + s v| = sigma, by the cancellation-free root c / (-b + sqrt(disc)).
+
+    Approaching and overlapping: 0. Receding, at rest, or grazing (disc <= 0): never.
+    """
+    b = rx * vx + ry * vy + rz * vz
+    if b >= 0.0:
+        return NEVER
+    c = rx * rx + ry * ry + rz * rz - sigma * sigma
+    vv = vx * vx + vy * vy + vz * vz
+    disc = b * b - vv * c
+    if disc <= 0.0:
+        return NEVER
+    t = c / (-b + math.sqrt(disc))
+    return t if t > 0.0 else 0.0
+
+
+@kernel
+def wall_time(x, v, radius, low, high):
+    """Time until a particle's surface meets a reflecting wall on one axis (never if v = 0)."""
+    if v > 0.0:
+        t = (high - radius - x) / v
+    elif v < 0.0:
+        t = (low + radius - x) / v
+    else:
+        return NEVER
+    return t if t > 0.0 else 0.0
+
+
+@kernel
+def face_time(x, v, low, high):
+    """Time until a particle's centre crosses a face of the box on one axis (wrap or remove)."""
+    if v > 0.0:
+        t = (high - x) / v
+    elif v < 0.0:
+        t = (low - x) / v
+    else:
+        return NEVER
+    return t if t > 0.0 else 0.0
+
+
+@kernel
+def pair_response(vel, mass, i, j, rx, ry, rz, restitution, elastic_below):
+    """Exchange normal momentum between i and j along r (position of j relative to i, any length).
+
+    The approach speed comes from the same b = r.v as ``time_of_impact``, so an event predicted as
+    approaching is always resolved. Returns False, changing nothing, when the pair does not approach.
+    """
+    norm = math.sqrt(rx * rx + ry * ry + rz * rz)
+    b = rx * (vel[j, 0] - vel[i, 0]) + ry * (vel[j, 1] - vel[i, 1]) + rz * (vel[j, 2] - vel[i, 2])
+    if b >= 0.0 or norm == 0.0:
+        return False
+    approach = -b / norm
+    e = restitution if approach > elastic_below else 1.0
+    mi, mj = mass[i], mass[j]
+    impulse = (1.0 + e) * mi * mj / (mi + mj) * approach / norm
+    vel[i, 0] -= impulse / mi * rx
+    vel[i, 1] -= impulse / mi * ry
+    vel[i, 2] -= impulse / mi * rz
+    vel[j, 0] += impulse / mj * rx
+    vel[j, 1] += impulse / mj * ry
+    vel[j, 2] += impulse / mj * rz
+    return True
+
+
+@kernel
+def obstacle_response(vel, i, rx, ry, rz, restitution, elastic_below):
+    """Reflect i off the infinitely heavy obstacle; r points from the obstacle's centre to i."""
+    norm = math.sqrt(rx * rx + ry * ry + rz * rz)
+    b = rx * vel[i, 0] + ry * vel[i, 1] + rz * vel[i, 2]
+    if b >= 0.0 or norm == 0.0:
+        return False
+    vn = b / norm
+    e = restitution if -vn > elastic_below else 1.0
+    scale = (1.0 + e) * vn / norm
+    vel[i, 0] -= scale * rx
+    vel[i, 1] -= scale * ry
+    vel[i, 2] -= scale * rz
+    return True

@@ -1,0 +1,141 @@
+"""The velocity field curve: particles within L of the curve are pulled toward speed * tangent.
+
+For a particle at distance d from the closest point q of the curve (exact, over the segments of the
+polyline), with unit tangent t at q: w(d) = cos^2(pi d / 2L) for d < L, else 0, and per frame
+v <- v + f (speed t - v) with f = blend w(d). A part of 1/substeps of a frame uses
+1 - (1 - f)^(1/substeps), so a frame's total pull does not depend on the number of substeps.
+
+The seed's cos^2(pi d / L) is 1 at d = 0, 0 at L/2 and 1 again at L: it is not a decay, so w uses
+pi d / 2L, which falls monotonically from 1 at the curve to 0 at L and stays continuous there.
+"""
+import math
+
+import numpy as np
+
+from ..jit import kernel
+
+
+def influence_weight(d, influence):
+    """w(d) = cos^2(pi d / 2L) for d < L, else 0 (numpy; the kernel inlines the same formula)."""
+    d = np.asarray(d, float)
+    return np.where(d < influence, np.cos(np.pi * d / (2.0 * influence)) ** 2, 0.0)
+
+
+def curve_vertices(points, closed: bool, smooth: int) -> np.ndarray:
+    """The polyline the field follows: the control points, or a Catmull-Rom spline sampled ``smooth``
+    times per span (uniform parametrisation; its tangent is continuous across control points)."""
+    points = np.asarray(points, float)
+    if closed:
+        points = np.vstack([points, points[:1]])
+    if smooth <= 0 or len(points) < 3:
+        return points
+    if closed:
+        padded = np.vstack([points[-2:-1], points, points[1:2]])
+    else:
+        padded = np.vstack([2 * points[:1] - points[1:2], points, 2 * points[-1:] - points[-2:-1]])
+    s = np.arange(smooth)[:, None] / smooth
+    pieces = []
+    for k in range(len(points) - 1):
+        p0, p1, p2, p3 = padded[k:k + 4]
+        pieces.append(0.5 * (2 * p1 + (-p0 + p2) * s + (2 * p0 - 5 * p1 + 4 * p2 - p3) * s ** 2
+                             + (-p0 + 3 * p1 - 3 * p2 + p3) * s ** 3))
+    pieces.append(points[-1:])
+    return np.vstack(pieces)
+
+
+class SegmentGrid:
+    """Segments of the curve, registered in the cells of a grid that their box grown by L touches."""
+
+    MAX_CELLS_PER_AXIS = 64
+
+    def __init__(self, vertices: np.ndarray, influence: float):
+        starts, ends = vertices[:-1], vertices[1:]
+        keep = np.linalg.norm(ends - starts, axis=1) > 0.0  # zero-length segments have no tangent
+        self.start, self.direction = starts[keep], (ends - starts)[keep]
+        self.inv_len2 = 1.0 / (self.direction ** 2).sum(axis=1)
+        low = np.minimum(self.start, self.start + self.direction).min(axis=0) - influence
+        high = np.maximum(self.start, self.start + self.direction).max(axis=0) + influence
+        width = np.maximum(influence, (high - low) / self.MAX_CELLS_PER_AXIS)
+        self.dims = np.maximum(np.ceil((high - low) / width), 1).astype(np.int64)
+        self.low, self.width = low, width
+        members = [[] for _ in range(int(np.prod(self.dims)))]
+        for index, (a, d) in enumerate(zip(self.start, self.direction)):
+            lo_cell = np.floor((np.minimum(a, a + d) - influence - low) / width).astype(int)
+            hi_cell = np.floor((np.maximum(a, a + d) + influence - low) / width).astype(int)
+            lo_cell = np.clip(lo_cell, 0, self.dims - 1)
+            hi_cell = np.clip(hi_cell, 0, self.dims - 1)
+            for x in range(lo_cell[0], hi_cell[0] + 1):
+                for y in range(lo_cell[1], hi_cell[1] + 1):
+                    for z in range(lo_cell[2], hi_cell[2] + 1):
+                        members[(x * self.dims[1] + y) * self.dims[2] + z].append(index)
+        self.offsets = np.zeros(len(members) + 1, np.int64)
+        self.offsets[1:] = np.cumsum([len(m) for m in members])
+        self.items = np.array([i for m in members for i in m], np.int64)
+
+
+@kernel
+def field_kick(pos, vel, seg_start, seg_dir, seg_inv_len2, glo, gw, gdim, offsets, items, speed, influence,
+               blend, substeps):
+    """Blend each particle's velocity toward speed * tangent of its closest curve point, weighted by w(d)."""
+    for i in range(pos.shape[0]):
+        c = 0
+        outside = False
+        for axis in range(3):
+            k = int(math.floor((pos[i, axis] - glo[axis]) / gw[axis]))
+            if k < 0 or k >= gdim[axis]:
+                outside = True
+                break
+            c = c * gdim[axis] + k
+        if outside:
+            continue
+        best_d2 = influence * influence
+        best = -1
+        for m in range(offsets[c], offsets[c + 1]):
+            s = items[m]
+            px = pos[i, 0] - seg_start[s, 0]
+            py = pos[i, 1] - seg_start[s, 1]
+            pz = pos[i, 2] - seg_start[s, 2]
+            u = (px * seg_dir[s, 0] + py * seg_dir[s, 1] + pz * seg_dir[s, 2]) * seg_inv_len2[s]
+            u = min(max(u, 0.0), 1.0)
+            qx = px - u * seg_dir[s, 0]
+            qy = py - u * seg_dir[s, 1]
+            qz = pz - u * seg_dir[s, 2]
+            d2 = qx * qx + qy * qy + qz * qz
+            if d2 < best_d2:  # items ascend, so ties keep the first segment
+                best_d2 = d2
+                best = s
+        if best < 0:
+            continue
+        weight = math.cos(math.pi * math.sqrt(best_d2) / (2.0 * influence)) ** 2
+        f = blend * weight
+        if substeps > 1:
+            f = 1.0 - (1.0 - f) ** (1.0 / substeps)
+        scale = speed * math.sqrt(seg_inv_len2[best])
+        for axis in range(3):
+            vel[i, axis] += f * (scale * seg_dir[best, axis] - vel[i, axis])
+
+
+class Field:
+    name = 'field'
+
+    def __init__(self, scene, particles):
+        self.configure(scene)
+
+    def configure(self, scene):
+        self.speed = scene.get('effects.field.speed')
+        self.blend = scene.get('effects.field.blend')
+        self.influence = scene.get('effects.field.influence')
+        self.substeps = scene.get('substeps')
+        self.vertices = curve_vertices(scene.get('effects.field.curve'), scene.get('effects.field.closed'),
+                                       scene.get('effects.field.smooth'))
+        self.grid = SegmentGrid(self.vertices, self.influence)
+
+    def apply(self, world, h: float) -> bool:
+        particles = world.particles
+        if self.blend == 0.0 or particles.n == 0:
+            return False
+        g = self.grid
+        field_kick(particles.pos[:particles.n], particles.vel[:particles.n], g.start, g.direction, g.inv_len2,
+                   g.low, g.width, g.dims, g.offsets, g.items, self.speed, self.influence, self.blend,
+                   self.substeps)
+        return True

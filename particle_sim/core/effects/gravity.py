@@ -1,0 +1,50 @@
+"""Point gravity toward the obstacle's centre: a = k (c - p) / (|c - p|^2 + eps^2)^(3/2)."""
+import numpy as np
+
+from ..jit import kernel
+
+
+@kernel
+def gravity_kick(pos, vel, center, k, softening, h):
+    """v += a h for every particle; the softening keeps a finite at p = c."""
+    eps2 = softening * softening
+    for i in range(pos.shape[0]):
+        dx = center[0] - pos[i, 0]
+        dy = center[1] - pos[i, 1]
+        dz = center[2] - pos[i, 2]
+        r2 = dx * dx + dy * dy + dz * dz + eps2
+        if r2 == 0.0:
+            continue
+        scale = k * h / (r2 * np.sqrt(r2))
+        vel[i, 0] += scale * dx
+        vel[i, 1] += scale * dy
+        vel[i, 2] += scale * dz
+
+
+def acceleration(pos, center, k, softening):
+    """The field a(p) in numpy, for tests and reports: (n, 3) [m/s^2]."""
+    d = np.asarray(center) - np.asarray(pos, float)
+    r2 = (d * d).sum(axis=-1, keepdims=True) + softening ** 2
+    with np.errstate(invalid='ignore', divide='ignore'):
+        return np.where(r2 > 0, k * d / r2 ** 1.5, 0.0)
+
+
+class Gravity:
+    name = 'gravity'
+
+    def __init__(self, scene, particles):
+        self.configure(scene)
+
+    def configure(self, scene):
+        obstacle = scene.obstacle()
+        self.center = obstacle[0] if obstacle is not None else np.array(scene.get('effects.gravity.center'))
+        self.k = scene.get('effects.gravity.k')
+        self.softening = scene.get('effects.gravity.softening')
+
+    def apply(self, world, h: float) -> bool:
+        particles = world.particles
+        if self.k == 0.0 or particles.n == 0:
+            return False
+        gravity_kick(particles.pos[:particles.n], particles.vel[:particles.n], self.center, self.k,
+                     self.softening, h)
+        return True

@@ -1,0 +1,79 @@
+"""What most engines do, kept for the accuracy study: per substep move everyone, then resolve the pairs
+that overlap and approach. Cheap, and wrong in known ways: it misses collisions, tunnels, and leaves
+overlaps.
+"""
+import math
+
+import numpy as np
+
+from .contact import (BOUNDS_REFLECT, BOUNDS_REMOVE, BOUNDS_WRAP, EVENTS, PO, PP, REMOVED, WALL,
+                      obstacle_response, pair_response)
+from .jit import kernel
+from .neighbours import separation, sort_into_cells
+
+
+@kernel
+def discrete_flight(pos, vel, radius, mass, alive, duration, steps, collide_pairs, collide_obstacle,
+                    obstacle_c, obstacle_r, bounds_mode, low, high, restitution, elastic_below, glo, gw, gdim,
+                    counters):
+    """``steps`` rounds of move, then bounce what overlaps and approaches; returns the time flown."""
+    n = pos.shape[0]
+    h = duration / steps
+    length = high - low
+    periodic = bounds_mode == BOUNDS_WRAP
+    r = np.empty(3)
+    for _ in range(steps):
+        for i in range(n):
+            if not alive[i]:
+                continue
+            for axis in range(3):
+                pos[i, axis] += vel[i, axis] * h
+                if bounds_mode == BOUNDS_REFLECT:
+                    if (pos[i, axis] + radius[i] > high[axis] and vel[i, axis] > 0.0) or (
+                            pos[i, axis] - radius[i] < low[axis] and vel[i, axis] < 0.0):
+                        vel[i, axis] = -vel[i, axis]
+                        counters[WALL] += 1
+                elif periodic:
+                    pos[i, axis] = low[axis] + (pos[i, axis] - low[axis]) % length[axis]
+                elif bounds_mode == BOUNDS_REMOVE and (pos[i, axis] < low[axis] or pos[i, axis] > high[axis]):
+                    alive[i] = False
+                    counters[REMOVED] += 1
+                    break
+            if alive[i] and collide_obstacle:
+                rx = pos[i, 0] - obstacle_c[0]
+                ry = pos[i, 1] - obstacle_c[1]
+                rz = pos[i, 2] - obstacle_c[2]
+                reach = obstacle_r + radius[i]
+                if rx * rx + ry * ry + rz * rz < reach * reach:
+                    if obstacle_response(vel, i, rx, ry, rz, restitution, elastic_below):
+                        counters[PO] += 1
+        counters[EVENTS] += 1
+        if not collide_pairs:
+            continue
+        cell_of, start, order = sort_into_cells(pos, alive, glo, gw, gdim)
+        for i in range(n):
+            c = cell_of[i]
+            if c < 0:
+                continue
+            cz = c % gdim[2]
+            cy = (c // gdim[2]) % gdim[1]
+            cx = c // (gdim[1] * gdim[2])
+            for dx in range(-1, 2):
+                for dy in range(-1, 2):
+                    for dz in range(-1, 2):
+                        ox, oy, oz = cx + dx, cy + dy, cz + dz
+                        if periodic:
+                            ox, oy, oz = ox % gdim[0], oy % gdim[1], oz % gdim[2]
+                        elif ox < 0 or oy < 0 or oz < 0 or ox >= gdim[0] or oy >= gdim[1] or oz >= gdim[2]:
+                            continue
+                        other = (ox * gdim[1] + oy) * gdim[2] + oz
+                        for k in range(start[other], start[other + 1]):
+                            j = order[k]
+                            if j <= i:
+                                continue
+                            separation(pos, i, j, periodic, length, r)
+                            sigma = radius[i] + radius[j]
+                            if r[0] * r[0] + r[1] * r[1] + r[2] * r[2] < sigma * sigma:
+                                if pair_response(vel, mass, i, j, r[0], r[1], r[2], restitution, elastic_below):
+                                    counters[PP] += 1
+    return duration

@@ -1,0 +1,330 @@
+"""Event-driven molecular dynamics: the exact engine that scales.
+
+A cell grid (cells at least one contact distance wide) limits each particle's partners to the 27
+cells around it. Every particle holds one predicted event (pair, obstacle, wall, face, cell crossing)
+in an indexed min-heap; an event naming a partner records the partner's collision counter, so an event
+made stale by the partner's later collision is recognised when it is popped and re-predicted.
+Positions are lazy: particle i is at ``pos[i] + vel[i] * (t - tloc[i])``.
+
+Times are local to one call of ``fast_flight``: the call starts at 0 and, at its end, every particle is
+brought to the time flown and every pending event is shifted back by it, so predictions carry over to
+the next call when nothing else changed the velocities.
+"""
+import math
+
+import numpy as np
+
+from .contact import (BOUNDS_NONE, BOUNDS_REFLECT, BOUNDS_REMOVE, BOUNDS_WRAP, BUDGET_HITS, EVENTS, NEVER,
+                      PO, PP, REMOVED, WALL, face_time, obstacle_response, pair_response, time_of_impact,
+                      wall_time)
+from .jit import kernel
+
+_NONE, _PAIR, _OBSTACLE, _CROSS, _WALL, _REMOVE = 0, 1, 2, 3, 4, 5
+
+
+class FastArrays:
+    """Everything the fast engine keeps between calls, for particles 0..n-1 (structure of arrays)."""
+
+    def __init__(self, n: int):
+        self.tloc = np.zeros(n)
+        self.count = np.zeros(n, np.int64)
+        self.cell = np.zeros((n, 3), np.int64)
+        self.next = np.full(n, -1, np.int64)
+        self.prev = np.full(n, -1, np.int64)
+        self.ev_t = np.full(n, NEVER)
+        self.ev_kind = np.zeros(n, np.int64)
+        self.ev_other = np.full(n, -1, np.int64)
+        self.ev_count = np.zeros(n, np.int64)
+        self.ev_shift = np.zeros((n, 3))
+        self.heap = np.arange(n, dtype=np.int64)
+        self.hpos = np.arange(n, dtype=np.int64)
+        self.head = np.full(1, -1, np.int64)
+        self.gdim = np.ones(3, np.int64)
+        self.glo = np.zeros(3)
+        self.gw = np.ones(3)
+
+
+def plan_grid(pos, alive, radius, bounds_mode, low, high):
+    """Cell grid (low corner, cell widths, cells per axis) with cells at least one contact distance wide.
+
+    A box grid spans the box; without bounds the grid spans the particles and its outer cells reach to
+    infinity (indices are clamped), which stays exact: particles two cells apart are one cell width apart.
+    """
+    live = pos[alive]
+    n = max(len(live), 1)
+    sigma = 2.0 * float(radius[alive].max()) if len(live) else 1.0
+    if bounds_mode == BOUNDS_NONE:
+        if len(live):
+            low, high = live.min(axis=0) - sigma, live.max(axis=0) + sigma
+        else:
+            low, high = np.zeros(3), np.ones(3)
+    extent = np.maximum(high - low, sigma)
+    # Cells no narrower than sigma, and not many more cells than about two per particle.
+    width = max(sigma, float(np.prod(extent) / (2.0 * n)) ** (1.0 / 3.0))
+    dims = np.maximum(np.floor(extent / width), 1).astype(np.int64)
+    return np.array(low, float), extent / dims, dims
+
+
+@kernel
+def _sift_up(heap, hpos, key, k):
+    item = heap[k]
+    while k > 0:
+        parent = (k - 1) >> 1
+        if key[heap[parent]] <= key[item]:
+            break
+        heap[k] = heap[parent]
+        hpos[heap[k]] = k
+        k = parent
+    heap[k] = item
+    hpos[item] = k
+
+
+@kernel
+def _sift_down(heap, hpos, key, k, size):
+    item = heap[k]
+    while True:
+        child = 2 * k + 1
+        if child >= size:
+            break
+        if child + 1 < size and key[heap[child + 1]] < key[heap[child]]:
+            child += 1
+        if key[heap[child]] >= key[item]:
+            break
+        heap[k] = heap[child]
+        hpos[heap[k]] = k
+        k = child
+    heap[k] = item
+    hpos[item] = k
+
+
+@kernel
+def _heap_update(heap, hpos, key, i, size):
+    k = hpos[i]
+    _sift_up(heap, hpos, key, k)
+    _sift_down(heap, hpos, key, hpos[i], size)
+
+
+@kernel
+def _flat(cell, gdim, i):
+    return (cell[i, 0] * gdim[1] + cell[i, 1]) * gdim[2] + cell[i, 2]
+
+
+@kernel
+def _link(head, nxt, prv, c, i):
+    nxt[i] = head[c]
+    prv[i] = -1
+    if head[c] >= 0:
+        prv[head[c]] = i
+    head[c] = i
+
+
+@kernel
+def _unlink(head, nxt, prv, c, i):
+    if prv[i] >= 0:
+        nxt[prv[i]] = nxt[i]
+    else:
+        head[c] = nxt[i]
+    if nxt[i] >= 0:
+        prv[nxt[i]] = prv[i]
+    nxt[i] = -1
+    prv[i] = -1
+
+
+@kernel
+def _advance(pos, vel, tloc, i, t):
+    dt = t - tloc[i]
+    if dt != 0.0:
+        pos[i, 0] += vel[i, 0] * dt
+        pos[i, 1] += vel[i, 1] * dt
+        pos[i, 2] += vel[i, 2] * dt
+    tloc[i] = t
+
+
+@kernel
+def _predict(i, t, pos, vel, radius, alive, collide_pairs, collide_obstacle, obstacle_c, obstacle_r,
+             bounds_mode, low, high, tloc, count, cell, nxt, head, gdim, glo, gw, ev_t, ev_kind, ev_other,
+             ev_count, ev_shift):
+    """Find i's earliest event after t (i is already at time t) and store it in i's event slot."""
+    best = NEVER
+    kind = _NONE
+    other = -1
+    partner_count = 0
+    periodic = bounds_mode == BOUNDS_WRAP
+    for axis in range(3):
+        v = vel[i, axis]
+        c = cell[i, axis]
+        if v > 0.0 and (periodic or c < gdim[axis] - 1):
+            edge = high[axis] if c == gdim[axis] - 1 else glo[axis] + (c + 1) * gw[axis]
+            dt = (edge - pos[i, axis]) / v
+        elif v < 0.0 and (periodic or c > 0):
+            edge = low[axis] if c == 0 else glo[axis] + c * gw[axis]
+            dt = (edge - pos[i, axis]) / v
+        else:
+            continue
+        dt = dt if dt > 0.0 else 0.0
+        if t + dt < best:
+            best, kind, other = t + dt, _CROSS, 2 * axis + (1 if v > 0.0 else 0)
+    if bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE:
+        for axis in range(3):
+            if bounds_mode == BOUNDS_REFLECT:
+                dt = wall_time(pos[i, axis], vel[i, axis], radius[i], low[axis], high[axis])
+            else:
+                dt = face_time(pos[i, axis], vel[i, axis], low[axis], high[axis])
+            if t + dt < best:
+                best, kind, other = t + dt, (_WALL if bounds_mode == BOUNDS_REFLECT else _REMOVE), axis
+    if collide_obstacle:
+        dt = time_of_impact(pos[i, 0] - obstacle_c[0], pos[i, 1] - obstacle_c[1], pos[i, 2] - obstacle_c[2],
+                            vel[i, 0], vel[i, 1], vel[i, 2], obstacle_r + radius[i])
+        if t + dt < best:
+            best, kind = t + dt, _OBSTACLE
+    sx = 0.0
+    sy = 0.0
+    sz = 0.0
+    if collide_pairs:
+        for dx in range(-1, 2):
+            cx = cell[i, 0] + dx
+            shift_x = 0.0
+            if cx < 0 or cx >= gdim[0]:
+                if not periodic:
+                    continue
+                shift_x = -(high[0] - low[0]) if cx < 0 else high[0] - low[0]
+                cx = cx % gdim[0]
+            for dy in range(-1, 2):
+                cy = cell[i, 1] + dy
+                shift_y = 0.0
+                if cy < 0 or cy >= gdim[1]:
+                    if not periodic:
+                        continue
+                    shift_y = -(high[1] - low[1]) if cy < 0 else high[1] - low[1]
+                    cy = cy % gdim[1]
+                for dz in range(-1, 2):
+                    cz = cell[i, 2] + dz
+                    shift_z = 0.0
+                    if cz < 0 or cz >= gdim[2]:
+                        if not periodic:
+                            continue
+                        shift_z = -(high[2] - low[2]) if cz < 0 else high[2] - low[2]
+                        cz = cz % gdim[2]
+                    j = head[(cx * gdim[1] + cy) * gdim[2] + cz]
+                    while j >= 0:
+                        if j != i:
+                            _advance(pos, vel, tloc, j, t)
+                            dt = time_of_impact(pos[j, 0] + shift_x - pos[i, 0], pos[j, 1] + shift_y - pos[i, 1],
+                                                pos[j, 2] + shift_z - pos[i, 2], vel[j, 0] - vel[i, 0],
+                                                vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2],
+                                                radius[i] + radius[j])
+                            if t + dt < best:
+                                best, kind, other, partner_count = t + dt, _PAIR, j, count[j]
+                                sx, sy, sz = shift_x, shift_y, shift_z
+                        j = nxt[j]
+    ev_t[i] = best
+    ev_kind[i] = kind
+    ev_other[i] = other
+    ev_count[i] = partner_count
+    ev_shift[i, 0] = sx
+    ev_shift[i, 1] = sy
+    ev_shift[i, 2] = sz
+
+
+@kernel
+def fast_rebuild(pos, vel, radius, alive, collide_pairs, collide_obstacle, obstacle_c, obstacle_r, bounds_mode,
+                 low, high, tloc, count, cell, nxt, prv, ev_t, ev_kind, ev_other, ev_count, ev_shift, heap,
+                 hpos, head, gdim, glo, gw):
+    """Assign cells, predict every particle's event from scratch, and order the heap (O(N))."""
+    n = pos.shape[0]
+    head[:] = -1
+    for i in range(n):
+        tloc[i] = 0.0
+        for axis in range(3):
+            c = int(math.floor((pos[i, axis] - glo[axis]) / gw[axis]))
+            cell[i, axis] = min(max(c, 0), gdim[axis] - 1)
+        if alive[i]:
+            _link(head, nxt, prv, _flat(cell, gdim, i), i)
+    for i in range(n):
+        if alive[i]:
+            _predict(i, 0.0, pos, vel, radius, alive, collide_pairs, collide_obstacle, obstacle_c, obstacle_r,
+                     bounds_mode, low, high, tloc, count, cell, nxt, head, gdim, glo, gw, ev_t, ev_kind,
+                     ev_other, ev_count, ev_shift)
+        else:
+            ev_t[i] = NEVER
+            ev_kind[i] = _NONE
+        heap[i] = i
+        hpos[i] = i
+    for k in range(n // 2 - 1, -1, -1):
+        _sift_down(heap, hpos, ev_t, k, n)
+
+
+@kernel
+def fast_flight(pos, vel, radius, mass, alive, duration, collide_pairs, collide_obstacle, obstacle_c,
+                obstacle_r, bounds_mode, low, high, restitution, elastic_below, budget, counters, tloc, count,
+                cell, nxt, prv, ev_t, ev_kind, ev_other, ev_count, ev_shift, heap, hpos, head, gdim, glo, gw):
+    """Process events in time order until ``duration`` or the budget; returns the time flown."""
+    n = pos.shape[0]
+    events = 0
+    flown = duration
+    while n > 0:
+        i = heap[0]
+        t = ev_t[i]
+        if t >= duration:
+            break
+        if events >= budget:
+            counters[BUDGET_HITS] += 1
+            flown = t
+            break
+        events += 1
+        kind = ev_kind[i]
+        _advance(pos, vel, tloc, i, t)
+        if kind == _PAIR:
+            j = ev_other[i]
+            if alive[j] and count[j] == ev_count[i]:
+                _advance(pos, vel, tloc, j, t)
+                if pair_response(vel, mass, i, j, pos[j, 0] + ev_shift[i, 0] - pos[i, 0],
+                                 pos[j, 1] + ev_shift[i, 1] - pos[i, 1], pos[j, 2] + ev_shift[i, 2] - pos[i, 2],
+                                 restitution, elastic_below):
+                    counters[PP] += 1
+                count[i] += 1
+                count[j] += 1
+                _predict(j, t, pos, vel, radius, alive, collide_pairs, collide_obstacle, obstacle_c, obstacle_r,
+                         bounds_mode, low, high, tloc, count, cell, nxt, head, gdim, glo, gw, ev_t, ev_kind,
+                         ev_other, ev_count, ev_shift)
+                _heap_update(heap, hpos, ev_t, j, n)
+        elif kind == _OBSTACLE:
+            if obstacle_response(vel, i, pos[i, 0] - obstacle_c[0], pos[i, 1] - obstacle_c[1],
+                                 pos[i, 2] - obstacle_c[2], restitution, elastic_below):
+                counters[PO] += 1
+            count[i] += 1
+        elif kind == _WALL:
+            vel[i, ev_other[i]] = -vel[i, ev_other[i]]
+            counters[WALL] += 1
+            count[i] += 1
+        elif kind == _REMOVE:
+            alive[i] = False
+            _unlink(head, nxt, prv, _flat(cell, gdim, i), i)
+            count[i] += 1
+            counters[REMOVED] += 1
+            ev_t[i] = NEVER
+            _heap_update(heap, hpos, ev_t, i, n)
+            continue
+        elif kind == _CROSS:
+            axis = ev_other[i] >> 1
+            step = 1 if ev_other[i] & 1 else -1
+            _unlink(head, nxt, prv, _flat(cell, gdim, i), i)
+            c = cell[i, axis] + step
+            if c < 0 or c >= gdim[axis]:
+                # A periodic face: re-enter through the opposite one. Partners' recorded images change.
+                pos[i, axis] = low[axis] if step > 0 else high[axis]
+                c = c % gdim[axis]
+                count[i] += 1
+            cell[i, axis] = c
+            _link(head, nxt, prv, _flat(cell, gdim, i), i)
+        _predict(i, t, pos, vel, radius, alive, collide_pairs, collide_obstacle, obstacle_c, obstacle_r,
+                 bounds_mode, low, high, tloc, count, cell, nxt, head, gdim, glo, gw, ev_t, ev_kind, ev_other,
+                 ev_count, ev_shift)
+        _heap_update(heap, hpos, ev_t, i, n)
+    for i in range(n):
+        if alive[i]:
+            _advance(pos, vel, tloc, i, flown)
+        tloc[i] = 0.0
+        ev_t[i] -= flown
+    counters[EVENTS] += events
+    return flown

@@ -1,0 +1,99 @@
+"""The seed's algorithm, kept obviously right: at every event scan all pairs, the obstacle and the walls
+for the earliest time of impact, advance everyone, resolve that one event, repeat. O(N^2) per event.
+
+It is the oracle of the tests and the baseline of the benchmarks.
+"""
+import numpy as np
+
+from .contact import (BOUNDS_NONE, BOUNDS_REFLECT, BOUNDS_REMOVE, BOUNDS_WRAP, BUDGET_HITS, EVENTS, NEVER,
+                      PO, PP, REMOVED, WALL, face_time, obstacle_response, pair_response,
+                      time_of_impact, wall_time)
+from .jit import kernel
+
+_NONE, _PAIR, _OBSTACLE, _WALL, _FACE = 0, 1, 2, 3, 4
+
+
+@kernel
+def reference_flight(pos, vel, radius, mass, alive, duration, collide_pairs, collide_obstacle, obstacle_c,
+                     obstacle_r, bounds_mode, low, high, restitution, elastic_below, budget, counters):
+    """Fly and collide all alive particles for ``duration`` seconds; returns the time actually flown."""
+    n = pos.shape[0]
+    length = high - low
+    images = 1 if bounds_mode == BOUNDS_WRAP else 0
+    flown = 0.0
+    events = 0
+    while True:
+        remaining = duration - flown
+        best = remaining
+        kind = _NONE
+        a = -1
+        b = -1
+        image = np.zeros(3)
+        for i in range(n):
+            if not alive[i]:
+                continue
+            if collide_obstacle:
+                t = time_of_impact(pos[i, 0] - obstacle_c[0], pos[i, 1] - obstacle_c[1],
+                                   pos[i, 2] - obstacle_c[2], vel[i, 0], vel[i, 1], vel[i, 2],
+                                   obstacle_r + radius[i])
+                if t < best:
+                    best, kind, a = t, _OBSTACLE, i
+            if bounds_mode != BOUNDS_NONE:
+                for axis in range(3):
+                    if bounds_mode == BOUNDS_REFLECT:
+                        t = wall_time(pos[i, axis], vel[i, axis], radius[i], low[axis], high[axis])
+                        if t < best:
+                            best, kind, a, b = t, _WALL, i, axis
+                    else:
+                        t = face_time(pos[i, axis], vel[i, axis], low[axis], high[axis])
+                        if t < best:
+                            best, kind, a, b = t, _FACE, i, axis
+            if not collide_pairs:
+                continue
+            for j in range(i + 1, n):
+                if not alive[j]:
+                    continue
+                sigma = radius[i] + radius[j]
+                for sx in range(-images, images + 1):
+                    for sy in range(-images, images + 1):
+                        for sz in range(-images, images + 1):
+                            t = time_of_impact(
+                                pos[j, 0] + sx * length[0] - pos[i, 0], pos[j, 1] + sy * length[1] - pos[i, 1],
+                                pos[j, 2] + sz * length[2] - pos[i, 2], vel[j, 0] - vel[i, 0],
+                                vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2], sigma)
+                            if t < best:
+                                best, kind, a, b = t, _PAIR, i, j
+                                image[0], image[1], image[2] = sx * length[0], sy * length[1], sz * length[2]
+        if kind == _NONE:
+            best = remaining
+        elif events >= budget:
+            counters[BUDGET_HITS] += 1
+            break
+        for i in range(n):
+            if alive[i]:
+                for axis in range(3):
+                    pos[i, axis] += vel[i, axis] * best
+        flown += best
+        if kind == _NONE:
+            break
+        events += 1
+        if kind == _PAIR:
+            if pair_response(vel, mass, a, b, pos[b, 0] + image[0] - pos[a, 0], pos[b, 1] + image[1] - pos[a, 1],
+                             pos[b, 2] + image[2] - pos[a, 2], restitution, elastic_below):
+                counters[PP] += 1
+        elif kind == _OBSTACLE:
+            if obstacle_response(vel, a, pos[a, 0] - obstacle_c[0], pos[a, 1] - obstacle_c[1],
+                                 pos[a, 2] - obstacle_c[2], restitution, elastic_below):
+                counters[PO] += 1
+        elif kind == _WALL:
+            vel[a, b] = -vel[a, b]
+            counters[WALL] += 1
+        elif bounds_mode == BOUNDS_REMOVE:
+            alive[a] = False
+            counters[REMOVED] += 1
+        else:
+            # Wrap: the centre reached a face; re-enter through the opposite one.
+            pos[a, b] = low[b] if vel[a, b] > 0.0 else high[b]
+    counters[EVENTS] += events
+    return flown
+

@@ -1,0 +1,102 @@
+"""Flight for the rest of a part: straight lines, and the collisions and walls the scene names."""
+from __future__ import annotations
+
+import numpy as np
+
+from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, COUNTER_NAMES
+from .engine_discrete import discrete_flight
+from .engine_fast import FastArrays, fast_flight, fast_rebuild, plan_grid
+from .engine_reference import reference_flight
+
+
+class Flight:
+    """Moves particles for a duration with the scene's engine; holds the fast engine's carried state."""
+
+    def __init__(self, scene):
+        self.has_collisions = scene.has('effects.collisions')
+        self.has_bounds = scene.has('effects.bounds')
+        obstacle = scene.obstacle()
+        if self.has_collisions:
+            self.engine = scene.get('effects.collisions.engine')
+            self.collide_pairs = scene.get('effects.collisions.particles')
+            self.collide_obstacle = obstacle is not None and scene.get('effects.collisions.obstacle')
+        else:
+            self.engine = 'fast'
+            self.collide_pairs = self.collide_obstacle = False
+        self.obstacle_c, self.obstacle_r = obstacle if obstacle is not None else (np.zeros(3), 0.0)
+        if self.has_bounds:
+            self.mode = BOUNDS_CODES[scene.get('effects.bounds.mode')]
+            self.low = np.array(scene.get('effects.bounds.min'))
+            self.high = np.array(scene.get('effects.bounds.max'))
+        else:
+            self.mode, self.low, self.high = BOUNDS_NONE, np.zeros(3), np.zeros(3)
+        self.timing_key = ('time.collisions' if self.has_collisions else
+                           'time.bounds' if self.has_bounds else None)
+        self.counters = np.zeros(len(COUNTER_NAMES), np.int64)
+        self.fast = None
+        self.configure(scene)
+
+    def configure(self, scene):
+        """Take the runtime values (restitution, budget, ...) from the scene."""
+        if self.has_collisions:
+            self.restitution = scene.get('effects.collisions.restitution')
+            self.elastic_below = scene.get('effects.collisions.elastic_below')
+            self.budget = scene.get('effects.collisions.max_events_per_frame')
+            self.discrete_steps = scene.get('effects.collisions.substeps')
+        else:
+            self.restitution, self.elastic_below, self.budget, self.discrete_steps = 1.0, 0.0, 10**12, 1
+
+    @property
+    def interacts(self) -> bool:
+        """Whether anything but straight flight can happen."""
+        return self.collide_pairs or self.collide_obstacle or self.mode != BOUNDS_NONE
+
+    def invalidate(self):
+        """Velocities or the population changed outside the engine: predictions must be rebuilt."""
+        self.fast = None
+
+    def fly(self, particles, duration: float, budget: int) -> tuple[float, np.ndarray]:
+        """Fly particles 0..n-1 for ``duration`` within ``budget`` events; (time flown, alive mask)."""
+        n = particles.n
+        pos, vel = particles.pos[:n], particles.vel[:n]
+        alive = np.ones(n, dtype=np.bool_)
+        if not self.interacts or n == 0:
+            pos += vel * duration
+            return duration, alive
+        radius, mass = particles.radius[:n], particles.mass[:n]
+        common = (self.collide_pairs, self.collide_obstacle, self.obstacle_c, self.obstacle_r, self.mode,
+                  self.low, self.high)
+        if self.engine == 'reference':
+            flown = reference_flight(pos, vel, radius, mass, alive, duration, *common, self.restitution,
+                                     self.elastic_below, budget, self.counters)
+        elif self.engine == 'discrete':
+            glo, gw, gdim = plan_grid(pos, alive, radius, self.mode, self.low, self.high)
+            flown = discrete_flight(pos, vel, radius, mass, alive, duration, self.discrete_steps,
+                                    self.collide_pairs, self.collide_obstacle, self.obstacle_c, self.obstacle_r,
+                                    self.mode, self.low, self.high, self.restitution, self.elastic_below, glo,
+                                    gw, gdim, self.counters)
+        else:
+            if self.fast is None:
+                self.fast = FastArrays(n)
+                self.fast.glo, self.fast.gw, self.fast.gdim = plan_grid(pos, alive, radius, self.mode,
+                                                                        self.low, self.high)
+                self.fast.head = np.full(int(np.prod(self.fast.gdim)), -1, np.int64)
+                f = self.fast
+                fast_rebuild(pos, vel, radius, alive, *common, f.tloc, f.count, f.cell, f.next, f.prev, f.ev_t,
+                             f.ev_kind, f.ev_other, f.ev_count, f.ev_shift, f.heap, f.hpos, f.head, f.gdim,
+                             f.glo, f.gw)
+            f = self.fast
+            flown = fast_flight(pos, vel, radius, mass, alive, duration, *common, self.restitution,
+                                self.elastic_below, budget, self.counters, f.tloc, f.count, f.cell, f.next,
+                                f.prev, f.ev_t, f.ev_kind, f.ev_other, f.ev_count, f.ev_shift, f.heap, f.hpos,
+                                f.head, f.gdim, f.glo, f.gw)
+            if not alive.all():
+                self.invalidate()
+        return flown, alive
+
+    def stats(self) -> dict:
+        return {name: int(value) for name, value in zip(COUNTER_NAMES, self.counters)}
+
+    @property
+    def periodic(self) -> bool:
+        return self.mode == BOUNDS_WRAP

@@ -1,0 +1,180 @@
+"""The one table of scene parameters: it feeds the scene loader, runtime changes, ROS descriptors and docs.
+
+Each row names a key path in a scene (``effects.field.blend``), its type, range, default, unit and
+meaning. ``runtime`` rows can be changed while a world runs (``World.set``, ``ros2 param set``);
+``ros_name`` is the ROS parameter that carries them.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+# Sections a scene may contain; the optional ones build nothing when absent.
+OPTIONAL_SECTIONS = ('obstacle', 'effects.collisions', 'effects.bounds', 'effects.field',
+                     'effects.generator', 'effects.gravity')
+
+
+@dataclass(frozen=True)
+class Param:
+    """One scene parameter: where it lives, what it may hold, and what it means."""
+
+    path: str
+    kind: str  # float | int | bool | choice | vec3 | points
+    default: object
+    description: str
+    unit: str = ''
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    choices: tuple = ()
+    runtime: bool = False
+    ros_name: str | None = None
+
+    @property
+    def section(self) -> str:
+        return self.path.rpartition('.')[0]
+
+    @property
+    def key(self) -> str:
+        return self.path.rpartition('.')[2]
+
+    def range_text(self) -> str:
+        """The allowed values in words, for error messages and docs."""
+        if self.kind == 'choice':
+            return 'one of ' + ', '.join(self.choices)
+        if self.kind == 'bool':
+            return 'true or false'
+        if self.kind == 'vec3':
+            return '3 finite numbers [x, y, z]'
+        if self.kind == 'points':
+            return 'at least 2 points [[x, y, z], ...]'
+        if self.low is None and self.high is None:
+            return 'any finite number'
+        low = '-inf' if self.low is None else f'{self.low:g}'
+        high = 'inf' if self.high is None else f'{self.high:g}'
+        return f"{'(' if self.low_open else '['}{low}, {high}{')' if self.high is None else ']'}"
+
+
+P = Param
+TABLE: tuple[Param, ...] = (
+    P('rate', 'float', 30.0, 'frames per second; dt = 1/rate', 'Hz', 0.0, 10000.0, low_open=True),
+    P('substeps', 'int', 1, 'equal parts per frame; each part emits, kicks, then flies and collides',
+      '', 1, 4096),
+    P('seed', 'int', 0, 'seed of the random generator (emission directions)', '', 0, 2**63 - 1),
+    P('particles.radius', 'float', 0.05, 'radius of particles added without one', 'm', 0.0, None,
+      low_open=True),
+    P('particles.mass', 'float', 1.0, 'mass of particles added without one', 'kg', 0.0, None, low_open=True),
+    P('particles.max_count', 'int', 100000, 'capacity: emission stops at this population', '', 1, 10**8),
+    P('obstacle.center', 'vec3', (0.0, 0.0, 0.0), 'centre of the static spherical obstacle', 'm'),
+    P('obstacle.radius', 'float', 1.0, 'radius of the obstacle', 'm', 0.0, None, low_open=True),
+    P('effects.collisions.particles', 'bool', True, 'particles collide with each other'),
+    P('effects.collisions.obstacle', 'bool', True, 'particles collide with the obstacle'),
+    P('effects.collisions.engine', 'choice', 'fast',
+      'fast: exact event-driven (cell grid + event queue); reference: exact O(N^2) per event; '
+      'discrete: overlap tests per substep (inexact, for comparison)',
+      choices=('fast', 'reference', 'discrete')),
+    P('effects.collisions.restitution', 'float', 1.0, 'coefficient of restitution e (1 = elastic)', '',
+      0.0, 1.0, low_open=True, runtime=True, ros_name='restitution'),
+    P('effects.collisions.elastic_below', 'float', 1e-6,
+      'normal speeds below this collide elastically (guards against inelastic collapse when e < 1)',
+      'm/s', 0.0, None, runtime=True, ros_name='elastic_below'),
+    P('effects.collisions.max_events_per_frame', 'int', 1000000,
+      'event budget per frame; when hit, flight stops for the rest of the frame (no overlap)', '',
+      1, 10**12, runtime=True, ros_name='max_events_per_frame'),
+    P('effects.collisions.substeps', 'int', 1, 'discrete engine only: move-then-resolve steps per part',
+      '', 1, 4096, runtime=True, ros_name='discrete_substeps'),
+    P('effects.bounds.min', 'vec3', (-5.0, -5.0, -5.0), 'lower corner of the box', 'm'),
+    P('effects.bounds.max', 'vec3', (5.0, 5.0, 5.0), 'upper corner of the box', 'm'),
+    P('effects.bounds.mode', 'choice', 'reflect',
+      'reflect: elastic walls; wrap: periodic box; remove: particles leaving the box are removed',
+      choices=('reflect', 'wrap', 'remove')),
+    P('effects.field.curve', 'points', ((-2.0, 2.0, 0.0), (0.0, 2.5, 0.0), (2.0, 2.0, 0.0)),
+      'control points of the field curve (flat x, y, z triples in ROS)', 'm', runtime=True,
+      ros_name='field_curve'),
+    P('effects.field.closed', 'bool', False, 'the curve returns from its last point to its first',
+      runtime=True, ros_name='field_closed'),
+    P('effects.field.smooth', 'int', 0,
+      'Catmull-Rom samples per span (0: the polyline through the control points)', '', 0, 64,
+      runtime=True, ros_name='field_smooth'),
+    P('effects.field.speed', 'float', 1.0, 'speed of the field along the curve tangent', 'm/s', None, None,
+      runtime=True, ros_name='field_speed'),
+    P('effects.field.influence', 'float', 0.5, 'influence distance L: w(d) = cos^2(pi d / 2L) for d < L',
+      'm', 0.0, None, low_open=True, runtime=True, ros_name='field_influence'),
+    P('effects.field.blend', 'float', 0.1, 'fraction f of the gap to the field velocity closed per frame '
+      'on the curve (scaled by w(d))', '', 0.0, 1.0, runtime=True, ros_name='blend'),
+    P('effects.generator.center', 'vec3', (0.0, 3.0, 0.0), 'centre of the emitting sphere', 'm',
+      runtime=True, ros_name='generator_center'),
+    P('effects.generator.radius', 'float', 0.3, 'radius of the emitting sphere', 'm', 0.0, None,
+      low_open=True, runtime=True, ros_name='generator_radius'),
+    P('effects.generator.rate', 'float', 60.0, 'particles emitted per second (fractions accumulate)', '1/s',
+      0.0, 1e7, runtime=True, ros_name='generator_rate'),
+    P('effects.generator.speed', 'float', 1.0, 'outward speed of emitted particles', 'm/s', 0.0, None,
+      runtime=True, ros_name='generator_speed'),
+    P('effects.generator.sampling', 'choice', 'uniform',
+      "uniform: area-uniform on the sphere; seed_angles: the seed's two uniform angles (bunch at the poles)",
+      choices=('uniform', 'seed_angles'), runtime=True, ros_name='generator_sampling'),
+    P('effects.generator.lifetime', 'float', 0.0, 'age at which particles are removed (0: never)', 's',
+      0.0, None, runtime=True, ros_name='lifetime'),
+    P('effects.gravity.k', 'float', 1.0, 'strength: a = k / r^2 toward the centre', 'm^3/s^2', 0.0, None,
+      runtime=True, ros_name='k'),
+    P('effects.gravity.softening', 'float', 1e-3, 'softening length eps: a = k (c-p) / (r^2+eps^2)^1.5',
+      'm', 0.0, None, runtime=True, ros_name='gravity_softening'),
+    P('effects.gravity.center', 'vec3', (0.0, 0.0, 0.0), "attracting point when the scene has no obstacle "
+      "(else the obstacle's centre)", 'm', runtime=True, ros_name='gravity_center'),
+)
+del P
+
+BY_PATH: dict[str, Param] = {p.path: p for p in TABLE}
+BY_ROS_NAME: dict[str, Param] = {p.ros_name: p for p in TABLE if p.ros_name}
+SECTION_KEYS: dict[str, set] = {}
+for _p in TABLE:
+    SECTION_KEYS.setdefault(_p.section, set()).add(_p.key)
+
+
+def _number(value, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f'{what}: expected a number, got {type(value).__name__} {value!r}')
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f'{what}: must be finite, got {value}')
+    return value
+
+
+def coerce(param: Param, value):
+    """Return ``value`` checked and normalised for ``param``; ValueError names the key and the reason."""
+    what = param.path
+    if param.kind == 'bool':
+        if not isinstance(value, bool):
+            raise ValueError(f'{what}: expected true or false, got {value!r}')
+        return value
+    if param.kind == 'choice':
+        if value not in param.choices:
+            raise ValueError(f'{what}: {value!r} is not {param.range_text()}')
+        return value
+    if param.kind == 'vec3':
+        if not isinstance(value, (list, tuple)) or len(value) != 3:
+            raise ValueError(f'{what}: expected {param.range_text()}, got {value!r}')
+        return tuple(_number(v, what) for v in value)
+    if param.kind == 'points':
+        if not isinstance(value, (list, tuple)) or len(value) < 2:
+            raise ValueError(f'{what}: expected {param.range_text()}, got {value!r}')
+        points = []
+        for i, point in enumerate(value):
+            if not isinstance(point, (list, tuple)) or len(point) != 3:
+                raise ValueError(f'{what}[{i}]: expected [x, y, z], got {point!r}')
+            points.append(tuple(_number(v, f'{what}[{i}]') for v in point))
+        return tuple(points)
+    if param.kind == 'int':
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+            else:
+                raise ValueError(f'{what}: expected an integer, got {value!r}')
+        number = value
+    else:
+        number = _number(value, what)
+    if param.low is not None and (number < param.low or (param.low_open and number == param.low)):
+        raise ValueError(f'{what}: {number:g} is outside {param.range_text()}')
+    if param.high is not None and number > param.high:
+        raise ValueError(f'{what}: {number:g} is outside {param.range_text()}')
+    return number

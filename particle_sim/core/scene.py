@@ -1,0 +1,153 @@
+"""A validated scene: the parameter values of the sections it names, with defaults filled in.
+
+Errors name the source (file or '<dict>'), the key path and the reason, and are raised before any
+kernel sees the values.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .params import BY_PATH, OPTIONAL_SECTIONS, SECTION_KEYS, TABLE, coerce
+
+ALWAYS_SECTIONS = ('', 'particles')
+
+
+class SceneError(ValueError):
+    """A scene that cannot be simulated; the message names where and why."""
+
+
+class Scene:
+    """Parameter values by key path, for the top level, ``particles`` and the sections present."""
+
+    def __init__(self, values: dict, sections: frozenset, source: str = '<dict>'):
+        self._values = dict(values)
+        self.sections = sections
+        self.source = source
+
+    @classmethod
+    def from_yaml(cls, path) -> Scene:
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except OSError as error:
+            raise SceneError(f'{path}: cannot read scene: {error.strerror}') from None
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as error:
+            raise SceneError(f'{path}: not valid YAML: {error}') from None
+        return cls.from_dict(data if data is not None else {}, source=str(path))
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = '<dict>') -> Scene:
+        if not isinstance(data, dict):
+            raise SceneError(f'{source}: a scene is a mapping of keys, got {type(data).__name__}')
+        flat: dict[str, object] = {}
+        present = set(ALWAYS_SECTIONS)
+        _flatten(data, '', flat, present, source)
+        values = {}
+        for param in TABLE:
+            if param.section not in present:
+                continue
+            raw = flat.get(param.path, param.default)
+            try:
+                values[param.path] = coerce(param, raw)
+            except ValueError as error:
+                raise SceneError(f'{source}: {error}') from None
+        scene = cls(values, frozenset(present), source)
+        scene._check_consistency()
+        return scene
+
+    def has(self, section: str) -> bool:
+        """Whether the scene names this section (e.g. ``effects.field``, ``obstacle``)."""
+        return section in self.sections
+
+    def get(self, path: str):
+        return self._values[path]
+
+    def items(self):
+        return self._values.items()
+
+    def with_value(self, path: str, value) -> Scene:
+        """A copy with one value changed, validated like a loaded scene; ValueError if it is not allowed."""
+        param = BY_PATH.get(path)
+        if param is None:
+            raise SceneError(f'{path}: no such parameter')
+        if param.section not in self.sections:
+            raise SceneError(f'{path}: the scene has no {param.section} section')
+        values = dict(self._values)
+        values[path] = coerce(param, value)
+        scene = Scene(values, self.sections, self.source)
+        scene._check_consistency()
+        return scene
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self._values['rate']
+
+    def obstacle(self):
+        """(centre (3,), radius) of the obstacle, or None."""
+        if not self.has('obstacle'):
+            return None
+        return np.array(self.get('obstacle.center')), self.get('obstacle.radius')
+
+    def _fail(self, path: str, reason: str):
+        raise SceneError(f'{self.source}: {path}: {reason}')
+
+    def _check_consistency(self):
+        """Checks that involve more than one value."""
+        radius = self.get('particles.radius')
+        if self.has('effects.bounds'):
+            low, high = np.array(self.get('effects.bounds.min')), np.array(self.get('effects.bounds.max'))
+            if np.any(low >= high):
+                self._fail('effects.bounds', f'min {list(low)} must be below max {list(high)} on every axis')
+            if self.get('effects.bounds.mode') == 'wrap' and np.any(high - low < 4 * radius):
+                self._fail('effects.bounds', 'a wrap box needs every side at least 2 particle diameters')
+        if self.has('effects.field'):
+            curve = np.array(self.get('effects.field.curve'))
+            if not np.any(np.linalg.norm(np.diff(curve, axis=0), axis=1) > 0):
+                self._fail('effects.field.curve', 'all points coincide: the curve has no tangent')
+        if self.has('effects.generator'):
+            center = np.array(self.get('effects.generator.center'))
+            gen_radius = self.get('effects.generator.radius')
+            obstacle = self.obstacle()
+            if obstacle is not None:
+                gap = np.linalg.norm(center - obstacle[0])
+                if gap + gen_radius <= obstacle[1] + radius:
+                    self._fail('effects.generator', 'the generator sphere lies inside the obstacle: '
+                               'no particle could ever be emitted')
+            if self.has('effects.bounds'):
+                low, high = np.array(self.get('effects.bounds.min')), np.array(self.get('effects.bounds.max'))
+                if np.any(center - gen_radius - radius < low) or np.any(center + gen_radius + radius > high):
+                    self._fail('effects.generator', 'the generator sphere must lie inside the bounds')
+
+
+def _flatten(data: dict, prefix: str, flat: dict, present: set, source: str):
+    """Flatten nested mappings into key paths, rejecting keys the table does not know."""
+    for key, value in data.items():
+        path = f'{prefix}.{key}' if prefix else str(key)
+        if path in BY_PATH:
+            flat[path] = value
+            continue
+        is_section = path in OPTIONAL_SECTIONS or path in ('particles', 'effects')
+        if not is_section:
+            known = sorted(SECTION_KEYS.get(prefix, ())) or sorted(
+                s.rpartition('.')[2] for s in OPTIONAL_SECTIONS if s.rpartition('.')[0] == prefix)
+            raise SceneError(f'{source}: {path}: unknown key (known here: {", ".join(known)})')
+        if value is None:
+            value = {}
+        if not isinstance(value, dict):
+            raise SceneError(f'{source}: {path}: expected a mapping, got {value!r}')
+        if path != 'effects':
+            present.add(path)
+        _flatten(value, path, flat, present, source)
+
+
+def finite_or_fail(what: str, array: np.ndarray):
+    """Raise ValueError naming the first non-finite row of ``array``."""
+    bad = ~np.isfinite(array).reshape(len(array), -1).all(axis=1)
+    if bad.any():
+        raise ValueError(f'{what}[{int(np.argmax(bad))}]: non-finite value')
+

@@ -1,0 +1,41 @@
+"""The particles as a structure of arrays, sized once to the scene's capacity."""
+from __future__ import annotations
+
+import numpy as np
+
+
+class Particles:
+    """Alive particles occupy rows 0..n-1 of every array; removal compacts, keeping order."""
+
+    def __init__(self, capacity: int):
+        self.capacity = capacity
+        self.n = 0
+        self.next_id = 0
+        self.pos = np.zeros((capacity, 3))
+        self.vel = np.zeros((capacity, 3))
+        self.radius = np.zeros(capacity)
+        self.mass = np.zeros(capacity)
+        self.birth = np.zeros(capacity)
+        self.ids = np.zeros(capacity, np.int64)
+
+    def append(self, pos, vel, radius, mass, birth: float) -> np.ndarray:
+        """Add rows (caller checked room and validity); returns the new ids."""
+        count = len(pos)
+        rows = slice(self.n, self.n + count)
+        self.pos[rows], self.vel[rows] = pos, vel
+        self.radius[rows], self.mass[rows], self.birth[rows] = radius, mass, birth
+        ids = np.arange(self.next_id, self.next_id + count, dtype=np.int64)
+        self.ids[rows] = ids
+        self.next_id += count
+        self.n += count
+        return ids
+
+    def keep(self, mask: np.ndarray) -> int:
+        """Keep the rows of ``mask`` (length n), in order; returns how many were removed."""
+        kept = int(mask.sum())
+        removed = self.n - kept
+        if removed:
+            for array in (self.pos, self.vel, self.radius, self.mass, self.birth, self.ids):
+                array[:kept] = array[:self.n][mask]
+            self.n = kept
+        return removed

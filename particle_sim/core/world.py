@@ -1,0 +1,199 @@
+"""A running simulation of one scene: particles, the effects the scene names, and exact flight."""
+from __future__ import annotations
+
+import time as clock
+
+import numpy as np
+
+from .contact import BOUNDS_NONE, BOUNDS_REFLECT, BOUNDS_WRAP, COUNTER_NAMES
+from .effects import REGISTRY
+from .engine_fast import plan_grid
+from .flight import Flight
+from .neighbours import deepest_overlap
+from .params import BY_PATH
+from .scene import Scene
+from .state import Particles
+
+OVERLAP_TOLERANCE = 1e-9  # relative to the contact distance
+
+
+class World:
+    """Steps a scene frame by frame: each of ``substeps`` parts emits, kicks, then flies and collides."""
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+        self.rng = np.random.default_rng(scene.get('seed'))
+        self.particles = Particles(scene.get('particles.max_count'))
+        self.flight = Flight(scene)
+        self.effects = [part(scene, self.particles) for section, part in REGISTRY.items()
+                        if scene.has(section)]
+        self.frame = 0
+        self.time_now = 0.0
+        self._stats = {name: 0 for name in COUNTER_NAMES}
+        self._stats.update(spawned=0, spawn_skipped=0, spawn_capped=0, expired=0, flight_cut=0.0)
+        self._timings = {}
+
+    # -- the API -------------------------------------------------------------------------------------------
+
+    @property
+    def time(self) -> float:
+        """Simulated seconds."""
+        return self.frame * self.scene.dt
+
+    @property
+    def positions(self) -> np.ndarray:
+        return self.particles.pos[:self.particles.n].copy()
+
+    @property
+    def velocities(self) -> np.ndarray:
+        return self.particles.vel[:self.particles.n].copy()
+
+    @property
+    def radii(self) -> np.ndarray:
+        return self.particles.radius[:self.particles.n].copy()
+
+    @property
+    def masses(self) -> np.ndarray:
+        return self.particles.mass[:self.particles.n].copy()
+
+    @property
+    def ids(self) -> np.ndarray:
+        return self.particles.ids[:self.particles.n].copy()
+
+    @property
+    def count_alive(self) -> int:
+        return self.particles.n
+
+    @property
+    def stats(self) -> dict:
+        """Cumulative counters, plus ``time.<effect>``: the last frame's wall time of each present effect."""
+        stats = dict(self._stats)
+        for name, value in self.flight.stats().items():
+            stats[name] = stats.get(name, 0) + value
+        stats.update(self._timings)
+        return stats
+
+    def count(self, name: str, amount: int):
+        self._stats[name] += amount
+
+    def add_particles(self, positions, velocities, radii=None, masses=None) -> np.ndarray:
+        """Add particles (n, 3) [m] moving at (n, 3) [m/s]; returns their ids.
+
+        Refuses, naming the index, non-finite values, wrong shapes, and particles that overlap each other,
+        the obstacle, or lie outside the bounds.
+        """
+        pos = _rows(positions, 'positions')
+        vel = _rows(velocities, 'velocities')
+        n = len(pos)
+        if len(vel) != n:
+            raise ValueError(f'velocities: {len(vel)} rows for {n} positions')
+        radius = _per_particle(radii, n, self.scene.get('particles.radius'), 'radii')
+        mass = _per_particle(masses, n, self.scene.get('particles.mass'), 'masses')
+        if self.particles.n + n > self.particles.capacity:
+            raise ValueError(f'add_particles: {n} more would exceed particles.max_count = '
+                             f'{self.particles.capacity} ({self.particles.n} alive)')
+        self._check_placement(pos, radius)
+        ids = self.particles.append(pos, vel, radius, mass, self.time)
+        self.flight.invalidate()
+        return ids
+
+    def step(self, frames: int = 1):
+        """Advance ``frames`` frames of dt = 1/rate each."""
+        substeps = self.scene.get('substeps')
+        h = self.scene.dt / substeps
+        for _ in range(frames):
+            timings = {f'time.{part.name}': 0.0 for part in self.effects}
+            if self.flight.timing_key:
+                timings[self.flight.timing_key] = 0.0
+            events_before = int(self.flight.counters[COUNTER_NAMES.index('events')])
+            for part_index in range(substeps):
+                self.time_now = self.time + part_index * h
+                for part in self.effects:
+                    started = clock.perf_counter()
+                    if part.apply(self, h):
+                        self.flight.invalidate()
+                    timings[f'time.{part.name}'] += clock.perf_counter() - started
+                started = clock.perf_counter()
+                used = int(self.flight.counters[COUNTER_NAMES.index('events')]) - events_before
+                flown, alive = self.flight.fly(self.particles, h, max(self.flight.budget - used, 0))
+                if flown < h:
+                    self._stats['flight_cut'] += h - flown
+                if not alive.all():
+                    self.particles.keep(alive)
+                if self.flight.timing_key:
+                    timings[self.flight.timing_key] += clock.perf_counter() - started
+            self.frame += 1
+            self._timings = timings
+        self.time_now = self.time
+
+    def set(self, path: str, value):
+        """Change a runtime parameter, validated like the loader; it applies from the next frame.
+
+        A bad value raises ValueError and changes nothing.
+        """
+        param = BY_PATH.get(path)
+        if param is None:
+            raise ValueError(f'{path}: no such parameter')
+        if not param.runtime:
+            raise ValueError(f'{path}: fixed when the scene is loaded; it cannot change while running')
+        scene = self.scene.with_value(path, value)
+        self.scene = scene
+        for part in self.effects:
+            part.configure(scene)
+        self.flight.configure(scene)
+
+    # -- checks --------------------------------------------------------------------------------------------
+
+    def _check_placement(self, pos, radius):
+        obstacle = self.scene.obstacle()
+        if obstacle is not None:
+            gap = np.linalg.norm(pos - obstacle[0], axis=1) - (obstacle[1] + radius)
+            bad = gap < -OVERLAP_TOLERANCE * (obstacle[1] + radius)
+            if bad.any():
+                raise ValueError(f'positions[{int(np.argmax(bad))}]: overlaps the obstacle')
+        flight = self.flight
+        if flight.mode != BOUNDS_NONE:
+            margin = radius[:, None] if flight.mode == BOUNDS_REFLECT else 0.0
+            bad = np.any((pos - margin < flight.low) | (pos + margin > flight.high), axis=1)
+            if bad.any():
+                raise ValueError(f'positions[{int(np.argmax(bad))}]: lies outside the bounds')
+            if flight.mode == BOUNDS_WRAP:
+                too_big = 6.0 * radius > (flight.high - flight.low).min()
+                if too_big.any():
+                    raise ValueError(f'radii[{int(np.argmax(too_big))}]: a wrap box side must be at least '
+                                     '3 diameters')
+        old = self.particles.n
+        all_pos = np.vstack([self.particles.pos[:old], pos])
+        all_radius = np.concatenate([self.particles.radius[:old], radius])
+        alive = np.ones(len(all_pos), dtype=np.bool_)
+        glo, gw, gdim = plan_grid(all_pos, alive, all_radius, flight.mode, flight.low, flight.high)
+        depth, i, j = deepest_overlap(all_pos, all_radius, alive, old, glo, gw, gdim,
+                                      flight.mode == BOUNDS_WRAP, flight.high - flight.low)
+        if depth > OVERLAP_TOLERANCE:
+            first = f'existing particle {i}' if i < old else f'positions[{i - old}]'
+            raise ValueError(f'positions[{j - old}]: overlaps {first} by {depth:.3g} of the contact distance')
+
+
+def _rows(values, what: str) -> np.ndarray:
+    array = np.asarray(values, dtype=float)
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise ValueError(f'{what}: expected shape (n, 3), got {array.shape}')
+    bad = ~np.isfinite(array).all(axis=1)
+    if bad.any():
+        raise ValueError(f'{what}[{int(np.argmax(bad))}]: non-finite value')
+    return array
+
+
+def _per_particle(values, n: int, default: float, what: str) -> np.ndarray:
+    if values is None:
+        return np.full(n, default)
+    array = np.broadcast_to(np.asarray(values, dtype=float), (n,)).copy() if np.ndim(values) == 0 else \
+        np.asarray(values, dtype=float)
+    if array.shape != (n,):
+        raise ValueError(f'{what}: expected shape ({n},), got {array.shape}')
+    bad = ~(np.isfinite(array) & (array > 0))
+    if bad.any():
+        raise ValueError(f'{what}[{int(np.argmax(bad))}]: must be a positive finite number, got '
+                         f'{array[int(np.argmax(bad))]}')
+    return array
+
