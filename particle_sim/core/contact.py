@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from .jit import kernel
+from .jit import helper
 
 NEVER = np.inf
 
@@ -20,7 +20,7 @@ PP, PO, WALL, EVENTS, BUDGET_HITS, REMOVED = range(6)
 COUNTER_NAMES = ('pp_collisions', 'po_collisions', 'wall_collisions', 'events', 'budget_hits', 'removed')
 
 
-@kernel
+@helper
 def time_of_impact(rx, ry, rz, vx, vy, vz, sigma):
     """Earliest s >= 0 with |r + s v| = sigma, by the cancellation-free root c / (-b + sqrt(disc)).
 
@@ -38,7 +38,7 @@ def time_of_impact(rx, ry, rz, vx, vy, vz, sigma):
     return t if t > 0.0 else 0.0
 
 
-@kernel
+@helper
 def wall_time(x, v, radius, low, high):
     """Time until a particle's surface meets a reflecting wall on one axis (never if v = 0)."""
     if v > 0.0:
@@ -50,7 +50,7 @@ def wall_time(x, v, radius, low, high):
     return t if t > 0.0 else 0.0
 
 
-@kernel
+@helper
 def face_time(x, v, low, high):
     """Time until a particle's centre crosses a face of the box on one axis (wrap or remove)."""
     if v > 0.0:
@@ -62,7 +62,7 @@ def face_time(x, v, low, high):
     return t if t > 0.0 else 0.0
 
 
-@kernel
+@helper
 def pair_response(vel, mass, i, j, rx, ry, rz, restitution, elastic_below):
     """Exchange normal momentum between i and j along r (position of j relative to i, any length).
 
@@ -86,7 +86,7 @@ def pair_response(vel, mass, i, j, rx, ry, rz, restitution, elastic_below):
     return True
 
 
-@kernel
+@helper
 def obstacle_response(vel, i, rx, ry, rz, restitution, elastic_below):
     """Reflect i off the infinitely heavy obstacle; r points from the obstacle's centre to i."""
     norm = math.sqrt(rx * rx + ry * ry + rz * rz)

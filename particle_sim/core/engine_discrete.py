@@ -2,12 +2,21 @@
 that overlap and approach. Cheap, and wrong in known ways: it misses collisions, tunnels, and leaves
 overlaps.
 """
-import math
 
 import numpy as np
 
-from .contact import (BOUNDS_REFLECT, BOUNDS_REMOVE, BOUNDS_WRAP, EVENTS, PO, PP, REMOVED, WALL,
-                      obstacle_response, pair_response)
+from .contact import (
+    BOUNDS_REFLECT,
+    BOUNDS_REMOVE,
+    BOUNDS_WRAP,
+    EVENTS,
+    PO,
+    PP,
+    REMOVED,
+    WALL,
+    obstacle_response,
+    pair_response,
+)
 from .jit import kernel
 from .neighbours import separation, sort_into_cells
 

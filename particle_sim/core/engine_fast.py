@@ -14,10 +14,25 @@ import math
 
 import numpy as np
 
-from .contact import (BOUNDS_NONE, BOUNDS_REFLECT, BOUNDS_REMOVE, BOUNDS_WRAP, BUDGET_HITS, EVENTS, NEVER,
-                      PO, PP, REMOVED, WALL, face_time, obstacle_response, pair_response, time_of_impact,
-                      wall_time)
-from .jit import kernel
+from .contact import (
+    BOUNDS_NONE,
+    BOUNDS_REFLECT,
+    BOUNDS_REMOVE,
+    BOUNDS_WRAP,
+    BUDGET_HITS,
+    EVENTS,
+    NEVER,
+    PO,
+    PP,
+    REMOVED,
+    WALL,
+    face_time,
+    obstacle_response,
+    pair_response,
+    time_of_impact,
+    wall_time,
+)
+from .jit import helper, kernel
 
 _NONE, _PAIR, _OBSTACLE, _CROSS, _WALL, _REMOVE = 0, 1, 2, 3, 4, 5
 
@@ -65,7 +80,7 @@ def plan_grid(pos, alive, radius, bounds_mode, low, high):
     return np.array(low, float), extent / dims, dims
 
 
-@kernel
+@helper
 def _sift_up(heap, hpos, key, k):
     item = heap[k]
     while k > 0:
@@ -79,7 +94,7 @@ def _sift_up(heap, hpos, key, k):
     hpos[item] = k
 
 
-@kernel
+@helper
 def _sift_down(heap, hpos, key, k, size):
     item = heap[k]
     while True:
@@ -97,19 +112,19 @@ def _sift_down(heap, hpos, key, k, size):
     hpos[item] = k
 
 
-@kernel
+@helper
 def _heap_update(heap, hpos, key, i, size):
     k = hpos[i]
     _sift_up(heap, hpos, key, k)
     _sift_down(heap, hpos, key, hpos[i], size)
 
 
-@kernel
+@helper
 def _flat(cell, gdim, i):
     return (cell[i, 0] * gdim[1] + cell[i, 1]) * gdim[2] + cell[i, 2]
 
 
-@kernel
+@helper
 def _link(head, nxt, prv, c, i):
     nxt[i] = head[c]
     prv[i] = -1
@@ -118,7 +133,7 @@ def _link(head, nxt, prv, c, i):
     head[c] = i
 
 
-@kernel
+@helper
 def _unlink(head, nxt, prv, c, i):
     if prv[i] >= 0:
         nxt[prv[i]] = nxt[i]
@@ -130,7 +145,7 @@ def _unlink(head, nxt, prv, c, i):
     prv[i] = -1
 
 
-@kernel
+@helper
 def _advance(pos, vel, tloc, i, t):
     dt = t - tloc[i]
     if dt != 0.0:
@@ -140,7 +155,7 @@ def _advance(pos, vel, tloc, i, t):
     tloc[i] = t
 
 
-@kernel
+@helper
 def _predict(i, t, pos, vel, radius, alive, collide_pairs, collide_obstacle, obstacle_c, obstacle_r,
              bounds_mode, low, high, tloc, count, cell, nxt, head, gdim, glo, gw, ev_t, ev_kind, ev_other,
              ev_count, ev_shift):

@@ -5,9 +5,23 @@ It is the oracle of the tests and the baseline of the benchmarks.
 """
 import numpy as np
 
-from .contact import (BOUNDS_NONE, BOUNDS_REFLECT, BOUNDS_REMOVE, BOUNDS_WRAP, BUDGET_HITS, EVENTS, NEVER,
-                      PO, PP, REMOVED, WALL, face_time, obstacle_response, pair_response,
-                      time_of_impact, wall_time)
+from .contact import (
+    BOUNDS_NONE,
+    BOUNDS_REFLECT,
+    BOUNDS_REMOVE,
+    BOUNDS_WRAP,
+    BUDGET_HITS,
+    EVENTS,
+    PO,
+    PP,
+    REMOVED,
+    WALL,
+    face_time,
+    obstacle_response,
+    pair_response,
+    time_of_impact,
+    wall_time,
+)
 from .jit import kernel
 
 _NONE, _PAIR, _OBSTACLE, _WALL, _FACE = 0, 1, 2, 3, 4

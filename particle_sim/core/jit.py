@@ -35,9 +35,14 @@ KERNELS = []
 
 def kernel(function):
     """Compile a serial kernel with the project's flags (cached, no fastmath: results stay exact)."""
-    dispatcher = njit(cache=True, fastmath=False, nogil=True)(function)
+    dispatcher = njit(cache=True, fastmath=False, nogil=True, error_model='numpy')(function)
     KERNELS.append(dispatcher)
     return dispatcher
+
+
+def helper(function):
+    """A small kernel inlined into its callers (no call overhead, no reference counting per call)."""
+    return njit(cache=True, fastmath=False, nogil=True, error_model='numpy', inline='always')(function)
 
 
 def compile_counts() -> tuple[int, int]:

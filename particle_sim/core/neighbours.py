@@ -3,7 +3,7 @@ import math
 
 import numpy as np
 
-from .jit import kernel
+from .jit import helper, kernel
 
 
 @kernel
@@ -34,7 +34,7 @@ def sort_into_cells(pos, alive, glo, gw, gdim):
     return cell_of, start, order
 
 
-@kernel
+@helper
 def separation(pos, i, j, periodic, length, out):
     """Position of j relative to i into ``out`` (minimum image in a periodic box)."""
     for axis in range(3):

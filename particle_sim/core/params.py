@@ -65,6 +65,13 @@ TABLE: tuple[Param, ...] = (
       low_open=True),
     P('particles.mass', 'float', 1.0, 'mass of particles added without one', 'kg', 0.0, None, low_open=True),
     P('particles.max_count', 'int', 100000, 'capacity: emission stops at this population', '', 1, 10**8),
+    P('particles.initial', 'int', 0, 'particles placed when the world starts', '', 0, 10**8),
+    P('particles.initial_layout', 'choice', 'lattice',
+      'lattice: a shuffled grid filling the bounds (or a 4 m cube), random directions at initial_speed; '
+      'orbits: circular orbits in the xy plane around the gravity centre, radii 1.5 to 3 m',
+      choices=('lattice', 'orbits')),
+    P('particles.initial_speed', 'float', 1.0, 'speed of the initial particles (lattice layout)', 'm/s',
+      0.0, None),
     P('obstacle.center', 'vec3', (0.0, 0.0, 0.0), 'centre of the static spherical obstacle', 'm'),
     P('obstacle.radius', 'float', 1.0, 'radius of the obstacle', 'm', 0.0, None, low_open=True),
     P('effects.collisions.particles', 'bool', True, 'particles collide with each other'),

@@ -11,7 +11,7 @@ from .engine_fast import plan_grid
 from .flight import Flight
 from .neighbours import deepest_overlap
 from .params import BY_PATH
-from .scene import Scene
+from .scene import Scene, SceneError
 from .state import Particles
 
 OVERLAP_TOLERANCE = 1e-9  # relative to the contact distance
@@ -32,6 +32,8 @@ class World:
         self._stats = {name: 0 for name in COUNTER_NAMES}
         self._stats.update(spawned=0, spawn_skipped=0, spawn_capped=0, expired=0, flight_cut=0.0)
         self._timings = {}
+        if scene.get('particles.initial'):
+            self.add_particles(*initial_particles(scene, self.rng))
 
     # -- the API -------------------------------------------------------------------------------------------
 
@@ -172,6 +174,39 @@ class World:
         if depth > OVERLAP_TOLERANCE:
             first = f'existing particle {i}' if i < old else f'positions[{i - old}]'
             raise ValueError(f'positions[{j - old}]: overlaps {first} by {depth:.3g} of the contact distance')
+
+
+def initial_particles(scene: Scene, rng) -> tuple[np.ndarray, np.ndarray]:
+    """Positions and velocities of the scene's ``particles.initial`` particles."""
+    count, radius = scene.get('particles.initial'), scene.get('particles.radius')
+    if scene.get('particles.initial_layout') == 'orbits':
+        if not scene.has('effects.gravity'):
+            raise SceneError(f'{scene.source}: particles.initial_layout: orbits needs effects.gravity')
+        obstacle = scene.obstacle()
+        center = obstacle[0] if obstacle is not None else np.array(scene.get('effects.gravity.center'))
+        rho = np.linspace(1.5, 3.0, count)
+        angle = np.linspace(0.0, 2.0 * np.pi, count, endpoint=False)
+        offset = np.stack([np.cos(angle), np.sin(angle), np.zeros(count)], axis=1)
+        tangent = np.stack([-np.sin(angle), np.cos(angle), np.zeros(count)], axis=1)
+        speed = np.sqrt(scene.get('effects.gravity.k') / rho)
+        return center + rho[:, None] * offset, speed[:, None] * tangent
+    if scene.has('effects.bounds'):
+        low = np.array(scene.get('effects.bounds.min')) + radius
+        high = np.array(scene.get('effects.bounds.max')) - radius
+    else:
+        low, high = np.full(3, -2.0), np.full(3, 2.0)
+    spacing = 2.0 * radius * 1.05
+    axes = [np.arange(lo, hi + 1e-12, spacing) for lo, hi in zip(low, high)]
+    grid = np.stack(np.meshgrid(*axes, indexing='ij'), axis=-1).reshape(-1, 3)
+    obstacle = scene.obstacle()
+    if obstacle is not None:
+        grid = grid[np.linalg.norm(grid - obstacle[0], axis=1) >= obstacle[1] + radius * 1.05]
+    if len(grid) < count:
+        raise SceneError(f'{scene.source}: particles.initial: room for only {len(grid)} particles')
+    positions = grid[rng.permutation(len(grid))[:count]]
+    directions = rng.standard_normal((count, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    return positions, scene.get('particles.initial_speed') * directions
 
 
 def _rows(values, what: str) -> np.ndarray:

@@ -1,0 +1,37 @@
+# One entry point: `make demo` and `make test` set up everything they need in .venv.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+export NUMBA_CACHE_DIR ?= $(CURDIR)/.numba_cache
+
+.PHONY: venv demo test lint report bench clean
+
+$(STAMP): requirements-ros.txt requirements-dev.txt setup.py
+	@$(PYTHON) -c 'import sys; assert (3, 10) <= sys.version_info[:2] <= (3, 13), "Python 3.10-3.13 needed"'
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --disable-pip-version-check -r requirements-ros.txt -r requirements-dev.txt
+	$(PY) -m pip install -q --disable-pip-version-check -e .
+	touch $@
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(PY) -m particle_sim.demo
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check particle_sim test
+
+test: lint
+	$(PY) -m pytest -q test
+
+report: $(STAMP)
+	$(PY) -m particle_sim.bench.report
+
+bench: $(STAMP)
+	$(PY) -m particle_sim.bench.collisions
+	$(PY) -m particle_sim.bench.kicks
+	$(PY) -m particle_sim.bench.messages
+
+clean:
+	rm -rf $(VENV) .numba_cache build install log out

@@ -1,0 +1,1 @@
+"""Benchmark and report scripts: they print numbers and write docs/."""

@@ -1,0 +1,34 @@
+"""Seeded scenes shared by benchmarks, the report and the tests."""
+import numpy as np
+
+from ..core import Scene, World
+
+
+def gas_box_side(n: int, packing: float, radius: float) -> float:
+    """Side of the cube that holds n spheres of ``radius`` at packing fraction ``packing``."""
+    return float((n * 4.0 / 3.0 * np.pi * radius ** 3 / packing) ** (1.0 / 3.0))
+
+
+def gas_world(n: int, packing: float, engine: str = 'fast', mode: str = 'wrap', radius: float = 0.05,
+              seed: int = 0, rate: float = 30.0, discrete_substeps: int = 1, budget: int = 10**9) -> World:
+    """A hard-sphere gas on a shuffled lattice in a box, Gaussian velocities with zero total momentum."""
+    side = gas_box_side(n, packing, radius)
+    per_axis = int(np.ceil(n ** (1.0 / 3.0)))
+    g = (np.arange(per_axis) + 0.5) * side / per_axis
+    lattice = np.stack(np.meshgrid(g, g, g, indexing='ij'), axis=-1).reshape(-1, 3)
+    rng = np.random.default_rng(seed)
+    positions = lattice[rng.permutation(len(lattice))[:n]]
+    velocities = rng.standard_normal((n, 3))
+    velocities -= velocities.mean(axis=0)
+    scene = Scene.from_dict({
+        'rate': rate, 'seed': seed, 'particles': {'radius': radius, 'max_count': n},
+        'effects': {'collisions': {'engine': engine, 'substeps': discrete_substeps,
+                                   'max_events_per_frame': budget},
+                    'bounds': {'min': [0.0, 0.0, 0.0], 'max': [side] * 3, 'mode': mode}}})
+    world = World(scene)
+    world.add_particles(positions, velocities)
+    return world
+
+
+def kinetic_energy(world: World) -> float:
+    return float(0.5 * (world.masses * (world.velocities ** 2).sum(axis=1)).sum())

@@ -1,0 +1,242 @@
+"""The collision engines: physics checks, the seed's four problems, and fast against the reference oracle."""
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from particle_sim import Scene, World
+from particle_sim.bench.common import gas_world, kinetic_energy
+from particle_sim.core.engine_fast import plan_grid
+from particle_sim.core.neighbours import deepest_overlap
+
+BOX = 2.0
+
+
+def world_of(engine='fast', bounds=None, obstacle=None, restitution=1.0, budget=10**9, rate=30.0, **collisions):
+    data = {'rate': rate, 'particles': {'radius': 0.05},
+            'effects': {'collisions': {'engine': engine, 'restitution': restitution,
+                                       'max_events_per_frame': budget, **collisions}}}
+    if bounds:
+        data['effects']['bounds'] = {'min': [0.0] * 3, 'max': [BOX] * 3, 'mode': bounds}
+    if obstacle:
+        data['obstacle'] = {'center': [BOX / 2] * 3, 'radius': obstacle}
+    return World(Scene.from_dict(data))
+
+
+def random_layout(seed, n, obstacle=None, radius=0.05):
+    """n non-overlapping particles in the box (and outside the obstacle), random velocities."""
+    rng = np.random.default_rng(seed)
+    positions = []
+    while len(positions) < n:
+        p = rng.uniform(radius, BOX - radius, 3)
+        if obstacle and np.linalg.norm(p - BOX / 2) < obstacle + radius:
+            continue
+        if all(np.linalg.norm(p - q) >= 2 * radius for q in positions):
+            positions.append(p)
+    return np.array(positions), rng.normal(0.0, 1.0, (n, 3))
+
+
+def worst_overlap(world):
+    flight = world.flight
+    pos, radius = world.positions, world.radii
+    alive = np.ones(len(pos), dtype=np.bool_)
+    glo, gw, gdim = plan_grid(pos, alive, radius, flight.mode, flight.low, flight.high)
+    return deepest_overlap(pos, radius, alive, 0, glo, gw, gdim, flight.periodic, flight.high - flight.low)[0]
+
+
+# -- textbook collisions -----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize('engine', ['fast', 'reference', 'discrete'])
+def test_head_on_equal_masses_exchange_velocities(engine):
+    world = world_of(engine)
+    world.add_particles([[0, 0, 0], [1, 0, 0]], [[1, 0, 0], [-0.5, 0, 0]])
+    world.step(30)
+    np.testing.assert_allclose(world.velocities, [[-0.5, 0, 0], [1, 0, 0]], atol=1e-12)
+    assert world.stats['pp_collisions'] == 1
+
+
+def test_oblique_hit_on_a_particle_at_rest_leaves_them_at_right_angles():
+    world = world_of()
+    world.add_particles([[0, 0.03, 0], [1, 0, 0]], [[1, 0, 0], [0, 0, 0]])
+    world.step(30)
+    v = world.velocities
+    assert world.stats['pp_collisions'] == 1
+    assert np.dot(v[0], v[1]) == pytest.approx(0.0, abs=1e-12)
+    assert np.linalg.norm(v[0]) > 0.1 and np.linalg.norm(v[1]) > 0.1
+
+
+def test_obstacle_bounce_angle_equals_incidence_angle():
+    world = world_of(obstacle=0.5)
+    c = BOX / 2
+    world.add_particles([[c - 0.8, c + 0.3, c]], [[1.0, 0, 0]])
+    world.step(30)
+    assert world.stats['po_collisions'] == 1
+    v = world.velocities[0]
+    # Contact normal at the hit point: n = (p - c)/|p - c| with p.y - c.y = 0.3, |p - c| = 0.55.
+    n = np.array([-np.sqrt(0.55 ** 2 - 0.3 ** 2), 0.3, 0.0]) / 0.55
+    incoming = np.array([1.0, 0, 0])
+    assert np.dot(v, n) == pytest.approx(-np.dot(incoming, n), abs=1e-12)
+    np.testing.assert_allclose(v - np.dot(v, n) * n, incoming - np.dot(incoming, n) * n, atol=1e-12)
+
+
+def test_restitution_scales_the_normal_speed():
+    world = world_of(restitution=0.5)
+    world.add_particles([[0, 0, 0], [1, 0, 0]], [[1, 0, 0], [-1, 0, 0]])
+    world.step(30)
+    np.testing.assert_allclose(world.velocities, [[-0.5, 0, 0], [0.5, 0, 0]], atol=1e-12)
+
+
+def test_unequal_masses_conserve_momentum_and_energy():
+    world = world_of()
+    world.add_particles([[0, 0, 0], [1, 0.02, 0]], [[1, 0, 0], [-1, 0, 0]], masses=[1.0, 3.0])
+    p0, e0 = (world.masses[:, None] * world.velocities).sum(0), kinetic_energy(world)
+    world.step(30)
+    np.testing.assert_allclose((world.masses[:, None] * world.velocities).sum(0), p0, atol=1e-12)
+    assert kinetic_energy(world) == pytest.approx(e0, rel=1e-12)
+
+
+# -- the seed's four problems ------------------------------------------------------------------------------
+
+@pytest.mark.parametrize('engine', ['fast', 'reference'])
+def test_newtons_cradle_passes_velocity_to_last_ball(engine):
+    world = world_of(engine)
+    row = [[0.1 * k, 0, 0] for k in range(5)]
+    world.add_particles([[-0.5, 0, 0]] + row, [[1, 0, 0]] + [[0, 0, 0]] * 5)
+    world.step(30)
+    v = world.velocities
+    np.testing.assert_allclose(v[:-1], 0.0, atol=1e-12)
+    np.testing.assert_allclose(v[-1], [1, 0, 0], atol=1e-12)
+    assert world.stats['pp_collisions'] == 5
+
+
+@pytest.mark.parametrize('engine', ['fast', 'reference'])
+def test_simultaneous_pairs_are_all_processed(engine):
+    world = world_of(engine)
+    world.add_particles([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]],
+                        [[1, 0, 0], [-1, 0, 0], [1, 0, 0], [-1, 0, 0]])
+    world.step(30)
+    np.testing.assert_allclose(world.velocities[:, 0], [-1, 1, -1, 1], atol=1e-12)
+    assert world.stats['pp_collisions'] == 2
+
+
+@pytest.mark.parametrize('engine', ['fast', 'reference'])
+def test_touching_approaching_pair_collides_at_time_zero(engine):
+    world = world_of(engine, rate=1e3)
+    world.add_particles([[0, 0, 0], [0.1, 0, 0]], [[1, 0, 0], [0, 0, 0]])
+    world.step(1)
+    np.testing.assert_allclose(world.velocities, [[0, 0, 0], [1, 0, 0]], atol=1e-12)
+
+
+@pytest.mark.parametrize('engine', ['fast', 'reference'])
+def test_storm_hits_the_budget_and_ends_with_no_overlap(engine):
+    world = gas_world(300, 0.4, engine=engine, mode='reflect', budget=200)
+    world.step(3)
+    stats = world.stats
+    assert stats['budget_hits'] == 3
+    assert stats['events'] <= 3 * 200
+    assert worst_overlap(world) < 1e-9
+
+
+def test_inelastic_collapse_is_prevented_by_the_elastic_threshold():
+    """Three balls between two walls with e = 0.1 would collide infinitely often in finite time."""
+    world = world_of(bounds='reflect', restitution=0.1, elastic_below=1e-3, budget=100000)
+    world.add_particles([[0.5, 1, 1], [0.62, 1, 1], [0.74, 1, 1]], [[1, 0, 0], [0, 0, 0], [-1, 0, 0]])
+    world.step(30)
+    assert world.stats['budget_hits'] == 0
+    assert worst_overlap(world) < 1e-9
+
+
+# -- exactness against the discrete engine ----------------------------------------------------------------
+
+def test_discrete_tunnels_where_fast_does_not():
+    """A particle 20 diameters per frame crosses a thin pair; only the event engine sees the hit."""
+    results = {}
+    for engine in ('fast', 'discrete'):
+        world = world_of(engine, rate=10.0)
+        world.add_particles([[-1.0, 0, 0], [0.0, 0, 0]], [[20.0, 0, 0], [0, 0, 0]])
+        world.step(1)
+        results[engine] = world.stats['pp_collisions']
+    assert results == {'fast': 1, 'discrete': 0}
+
+
+# -- fast against reference --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize('bounds', ['reflect', 'wrap', 'remove', None])
+@pytest.mark.parametrize('obstacle', [None, 0.4])
+@pytest.mark.parametrize('seed', [0, 1])
+def test_fast_matches_reference(bounds, obstacle, seed):
+    if bounds == 'wrap' and obstacle:
+        obstacle = None  # a periodic box has no single obstacle image
+    positions, velocities = random_layout(seed, 40, obstacle)
+    results = []
+    for engine in ('reference', 'fast'):
+        world = world_of(engine, bounds=bounds, obstacle=obstacle)
+        world.add_particles(positions, velocities)
+        world.step(15)
+        results.append(world)
+    reference, fast = results
+    for key in ('pp_collisions', 'po_collisions', 'wall_collisions', 'removed'):
+        assert fast.stats[key] == reference.stats[key], key
+    assert reference.stats['pp_collisions'] + reference.stats['po_collisions'] > 0
+    np.testing.assert_array_equal(fast.ids, reference.ids)
+    np.testing.assert_allclose(fast.positions, reference.positions, atol=1e-9)
+    np.testing.assert_allclose(fast.velocities, reference.velocities, atol=1e-9)
+
+
+# -- properties on random states ---------------------------------------------------------------------------
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10**6), n=st.integers(2, 40), mode=st.sampled_from(['reflect', 'wrap']),
+       obstacle=st.sampled_from([None, 0.3]), rate=st.sampled_from([5.0, 30.0]))
+def test_frames_keep_no_overlap_finite_values_and_energy(seed, n, mode, obstacle, rate):
+    if mode == 'wrap':
+        obstacle = None
+    positions, velocities = random_layout(seed, n, obstacle)
+    world = world_of('fast', bounds=mode, obstacle=obstacle, rate=rate)
+    world.add_particles(positions, velocities)
+    energy = kinetic_energy(world)
+    momentum = velocities.sum(axis=0)
+    for _ in range(5):
+        world.step(1)
+        assert np.isfinite(world.positions).all() and np.isfinite(world.velocities).all()
+        assert worst_overlap(world) < 1e-9
+        assert kinetic_energy(world) == pytest.approx(energy, rel=1e-10)
+    if mode == 'wrap':
+        np.testing.assert_allclose(world.velocities.sum(axis=0), momentum, atol=1e-9)
+
+
+def test_predictions_carry_over_between_frames_without_kicks():
+    carried, rebuilt = gas_world(200, 0.2), gas_world(200, 0.2)
+    carried.step(1)
+    rebuilt.step(1)
+    kept = carried.flight.fast
+    carried.step(2)
+    assert carried.flight.fast is kept
+    for _ in range(2):
+        rebuilt.flight.invalidate()
+        rebuilt.step(1)
+    assert carried.stats['pp_collisions'] == rebuilt.stats['pp_collisions']
+    np.testing.assert_allclose(carried.positions, rebuilt.positions, atol=1e-9)
+
+
+# -- input checks -----------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize('positions, velocities, radii, message', [
+    ([[0, 0, 0], [0.05, 0, 0]], [[0, 0, 0]] * 2, None, r'positions\[1\]: overlaps positions\[0\]'),
+    ([[0, 0, 0]], [[np.nan, 0, 0]], None, r'velocities\[0\]: non-finite'),
+    ([[0, 0]], [[0, 0]], None, r'positions: expected shape \(n, 3\)'),
+    ([[0, 0, 0]], [[0, 0, 0]], [-1.0], r'radii\[0\]: must be a positive'),
+])
+def test_add_particles_refuses_bad_input(positions, velocities, radii, message):
+    world = world_of()
+    with pytest.raises(ValueError, match=message):
+        world.add_particles(positions, velocities, radii=radii)
+    assert world.count_alive == 0
+
+
+def test_add_particles_refuses_the_obstacle_and_outside_the_bounds():
+    world = world_of(bounds='reflect', obstacle=0.5)
+    with pytest.raises(ValueError, match=r'positions\[0\]: overlaps the obstacle'):
+        world.add_particles([[BOX / 2, BOX / 2, BOX / 2]], [[0, 0, 0]])
+    with pytest.raises(ValueError, match=r'positions\[1\]: lies outside the bounds'):
+        world.add_particles([[0.1, 0.1, 0.1], [BOX + 1, 0.1, 0.1]], [[0, 0, 0]] * 2)
