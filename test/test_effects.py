@@ -1,0 +1,212 @@
+"""Field curve, generator and gravity against their formulas; substep behaviour; gating of absent effects."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from particle_sim import Scene, World
+from particle_sim.core.effects import field as field_module
+from particle_sim.core.effects import generator as generator_module
+from particle_sim.core.effects import gravity as gravity_module
+from particle_sim.core.effects.field import curve_vertices, influence_weight
+from particle_sim.core.effects.generator import sample_directions
+from particle_sim.core.effects.gravity import acceleration
+
+SCENES = Path(__file__).resolve().parents[1] / 'config' / 'scenes'
+
+
+def field_world(blend=1.0, substeps=1, curve=((-10, 0, 0), (10, 0, 0)), closed=False, influence=1.0, speed=2.0):
+    return World(Scene.from_dict({'rate': 10.0, 'substeps': substeps, 'effects': {'field': {
+        'curve': [list(p) for p in curve], 'closed': closed, 'influence': influence, 'speed': speed,
+        'blend': blend}}}))
+
+
+# -- field ---------------------------------------------------------------------------------------------------
+
+def test_influence_weight_is_one_at_the_curve_monotone_and_zero_from_L():
+    d = np.linspace(0.0, 2.0, 2001)
+    w = influence_weight(d, 1.0)
+    assert w[0] == 1.0
+    assert np.all(np.diff(w[d < 1.0]) < 0)
+    assert np.all(w[d >= 1.0] == 0.0)
+    assert influence_weight(1.0 - 1e-9, 1.0) < 1e-15  # continuous at L
+
+
+@pytest.mark.parametrize('distance', [0.0, 0.25, 0.5, 0.9, 1.5])
+def test_kick_on_a_straight_curve_follows_the_formula(distance):
+    world = field_world(blend=0.3)
+    v0 = np.array([0.0, 0.5, -0.2])
+    world.add_particles([[0.0, distance, 0.0]], [v0])
+    world.step(1)
+    f = 0.3 * influence_weight(distance, 1.0)
+    expected_velocity = v0 + f * (np.array([2.0, 0, 0]) - v0)
+    np.testing.assert_allclose(world.velocities[0], expected_velocity, atol=1e-14)
+
+
+def test_on_the_curve_with_blend_one_a_particle_takes_the_field_velocity():
+    world = field_world(blend=1.0)
+    world.add_particles([[0.0, 0.0, 0.0]], [[0.0, 0.0, 3.0]])
+    world.step(1)
+    np.testing.assert_allclose(world.velocities[0], [2.0, 0.0, 0.0], atol=1e-14)
+
+
+def test_tangent_on_a_closed_square_turns_around_it():
+    square = ((1, -1, 0), (1, 1, 0), (-1, 1, 0), (-1, -1, 0))
+    world = field_world(curve=square, closed=True, influence=0.5, speed=1.0)
+    world.add_particles([[1.1, 0, 0], [0, 1.1, 0], [-1.1, 0, 0], [0, -1.1, 0]], np.zeros((4, 3)))
+    world.step(1)
+    v = world.velocities
+    directions = v / np.linalg.norm(v, axis=1, keepdims=True)
+    np.testing.assert_allclose(directions, [[0, 1, 0], [-1, 0, 0], [0, -1, 0], [1, 0, 0]], atol=1e-14)
+
+
+def test_field_kick_does_not_depend_on_substeps_for_a_particle_held_on_the_curve():
+    results = []
+    for substeps in (1, 4, 16):
+        world = field_world(blend=0.4, substeps=substeps, speed=2.0)
+        world.add_particles([[0.0, 0.0, 0.0]], [[1.0, 0.0, 0.0]])  # moves along the curve: d stays 0
+        world.step(1)
+        results.append(world.velocities[0, 0])
+    np.testing.assert_allclose(results, 1.0 + 0.4 * (2.0 - 1.0), rtol=1e-12)
+
+
+def test_smoothed_curve_passes_through_its_control_points():
+    points = np.array([[0, 0, 0], [1, 1, 0], [2, 0, 0], [3, 1, 1]], float)
+    vertices = curve_vertices(points, closed=False, smooth=8)
+    for p in points:
+        assert np.min(np.linalg.norm(vertices - p, axis=1)) < 1e-12
+
+
+def test_a_long_curve_prunes_segments_by_the_grid():
+    t = np.linspace(0, 4 * np.pi, 200)
+    curve = np.stack([np.cos(t) * 5, np.sin(t) * 5, t], axis=1)
+    world = field_world(curve=curve, influence=0.3)
+    grid = world.effects[0].grid
+    per_cell = np.diff(grid.offsets)
+    assert per_cell.max() < 20  # a particle checks a handful of the 199 segments
+
+
+# -- generator -------------------------------------------------------------------------------------------
+
+def test_uniform_sampling_puts_ten_percent_near_the_poles():
+    directions = sample_directions(np.random.default_rng(1), 100_000, 'uniform')
+    np.testing.assert_allclose(np.linalg.norm(directions, axis=1), 1.0)
+    assert abs(np.mean(np.abs(directions[:, 2]) > 0.9) - 0.10) < 0.01
+
+
+def test_seed_angles_bunch_at_the_poles():
+    directions = sample_directions(np.random.default_rng(1), 100_000, 'seed_angles')
+    assert np.mean(np.abs(directions[:, 1]) > 0.9) > 0.25
+
+
+def generator_world(rate, max_count=100000, lifetime=0.0, obstacle=False):
+    data = {'rate': 10.0, 'particles': {'radius': 0.05, 'max_count': max_count},
+            'effects': {'generator': {'center': [0, 0, 0], 'radius': 0.5, 'rate': rate, 'speed': 0.2,
+                                      'lifetime': lifetime}}}
+    if obstacle:
+        data['obstacle'] = {'center': [0.5, 0, 0], 'radius': 0.3}
+    return World(Scene.from_dict(data))
+
+
+def test_generator_emits_fractional_rates_across_frames():
+    world = generator_world(rate=2.5)  # 0.25 per frame
+    world.step(8)
+    assert world.count_alive == 2  # emitted at the start of frames 4 and 8, then flown 5 and 1 frames
+    np.testing.assert_allclose(np.linalg.norm(world.positions, axis=1), 0.5 + 0.2 * np.array([0.5, 0.1]),
+                               atol=1e-9)
+
+
+def test_generator_never_spawns_overlapping_and_counts_what_it_skips():
+    world = generator_world(rate=2000.0, obstacle=True)
+    world.step(3)
+    pos = world.positions
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=2) + np.eye(len(pos)) * 10
+    assert d.min() >= 0.1 - 1e-9
+    assert np.all(np.linalg.norm(pos - [0.5, 0, 0], axis=1) >= 0.35 - 1e-9)
+    assert world.stats['spawn_skipped'] > 0
+
+
+def test_max_count_caps_and_lifetime_retires():
+    world = generator_world(rate=100.0, max_count=15, lifetime=0.25)
+    world.step(2)
+    assert world.count_alive == 15 and world.stats['spawn_capped'] == 5
+    world.step(3)
+    assert world.stats['expired'] > 0
+    assert world.count_alive <= 15
+
+
+# -- gravity ----------------------------------------------------------------------------------------------
+
+def test_gravity_points_to_the_centre_with_k_over_r_squared():
+    a = acceleration([[2.0, 0, 0], [0, -3.0, 0]], [0, 0, 0], 4.0, 0.0)
+    np.testing.assert_allclose(a, [[-1.0, 0, 0], [0, 4.0 / 9.0, 0]])
+
+
+def test_gravity_at_the_centre_is_finite():
+    world = World(Scene.from_dict({'effects': {'gravity': {'k': 1e6, 'softening': 1e-3}}}))
+    world.add_particles([[0, 0, 0]], [[0, 0, 0]])
+    world.step(10)
+    assert np.isfinite(world.positions).all() and np.isfinite(world.velocities).all()
+
+
+def orbit_radius_error(substeps):
+    world = World(Scene.from_dict({'rate': 10.0, 'substeps': substeps,
+                                   'effects': {'gravity': {'k': 1.0, 'softening': 0.0}}}))
+    world.add_particles([[1.0, 0, 0]], [[0, 1.0, 0]])
+    world.step(int(round(2 * np.pi * 10)))
+    return abs(np.linalg.norm(world.positions[0]) - 1.0)
+
+
+def test_circular_orbit_keeps_its_radius_better_as_substeps_grow():
+    errors = [orbit_radius_error(s) for s in (1, 4, 16, 64)]
+    assert all(later < earlier for earlier, later in zip(errors, errors[1:]))
+    assert errors[-1] < 1e-3
+
+
+# -- gating: an absent effect's code is never entered -------------------------------------------------------
+
+KERNELS = {'field': (field_module, 'field_kick'), 'gravity': (gravity_module, 'gravity_kick'),
+           'generator': (generator_module, 'sample_directions')}
+SCENE_EFFECTS = {'fountain': {'field', 'gravity', 'generator'}, 'curve_flow': {'field', 'generator'},
+                 'gas': set(), 'orbit': {'gravity'}}
+
+
+@pytest.mark.parametrize('scene_name', sorted(SCENE_EFFECTS))
+def test_each_scene_runs_only_the_effects_it_names(scene_name, monkeypatch):
+    present = SCENE_EFFECTS[scene_name]
+    entered = set()
+    for name, (module, attribute) in KERNELS.items():
+        original = getattr(module, attribute)
+
+        def spy(*args, _name=name, _original=original, **kwargs):
+            entered.add(_name)
+            return _original(*args, **kwargs)
+        monkeypatch.setattr(module, attribute, spy)
+    world = World(Scene.from_yaml(SCENES / f'{scene_name}.yaml'))
+    world.step(20)
+    assert entered == present
+    assert {k[5:] for k in world.stats if k.startswith('time.') and k[5:] in KERNELS} == present
+    assert np.isfinite(world.positions).all()
+
+
+def test_zero_k_and_zero_blend_skip_their_kicks(monkeypatch):
+    world = World(Scene.from_yaml(SCENES / 'fountain.yaml'))
+    world.set('effects.gravity.k', 0.0)
+    world.set('effects.field.blend', 0.0)
+    for module, attribute in (KERNELS['field'], KERNELS['gravity']):
+        monkeypatch.setattr(module, attribute, lambda *a, **k: pytest.fail('kick entered'))
+    world.step(5)
+    assert world.count_alive > 0
+
+
+def test_runtime_set_validates_and_keeps_the_old_value():
+    world = World(Scene.from_yaml(SCENES / 'fountain.yaml'))
+    with pytest.raises(ValueError, match='effects.field.blend: 2 is outside'):
+        world.set('effects.field.blend', 2.0)
+    with pytest.raises(ValueError, match=r'effects.field.curve: expected at least 2 points'):
+        world.set('effects.field.curve', [[0, 0, 0]])
+    with pytest.raises(ValueError, match='fixed when the scene is loaded'):
+        world.set('obstacle.radius', 2.0)
+    assert world.scene.get('effects.field.blend') == 0.2
+    world.set('effects.field.curve', [[0, 0, 0], [1, 0, 0]])
+    assert len(world.effects[1].vertices) == 2

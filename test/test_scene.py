@@ -1,0 +1,62 @@
+"""Scene files: defaults, and bad input named by file, key path and reason."""
+from pathlib import Path
+
+import pytest
+
+from particle_sim import Scene, SceneError
+from particle_sim.core.params import BY_ROS_NAME, TABLE
+
+SCENES = Path(__file__).resolve().parents[1] / 'config' / 'scenes'
+
+
+@pytest.mark.parametrize('name', ['fountain', 'curve_flow', 'gas', 'orbit'])
+def test_shipped_scenes_load(name):
+    scene = Scene.from_yaml(SCENES / f'{name}.yaml')
+    assert scene.get('rate') > 0
+
+
+def test_defaults_fill_what_a_section_leaves_out():
+    scene = Scene.from_dict({'effects': {'gravity': {}}})
+    assert scene.get('effects.gravity.k') == 1.0
+    assert scene.has('effects.gravity') and not scene.has('effects.field')
+
+
+BAD = [
+    ({'effects': {'field': {'blend': 0.5, 'colour': 1}}}, r'effects.field.colour: unknown key'),
+    ({'effects': {'gravty': {}}}, r'effects.gravty: unknown key'),
+    ({'rate': 'fast'}, r'rate: expected a number'),
+    ({'effects': {'gravity': {'k': float('nan')}}}, r'effects.gravity.k: must be finite'),
+    ({'particles': {'radius': -0.1}}, r'particles.radius: -0.1 is outside \(0, inf\)'),
+    ({'effects': {'field': {'curve': [[0, 0, 0]]}}}, r'effects.field.curve: expected at least 2 points'),
+    ({'effects': {'field': {'curve': [[1, 1, 1], [1, 1, 1]]}}}, r'effects.field.curve: all points coincide'),
+    ({'obstacle': {'radius': 2.0}, 'effects': {'generator': {'center': [0, 0, 0], 'radius': 0.5}}},
+     r'effects.generator: the generator sphere lies inside the obstacle'),
+    ({'effects': {'bounds': {'min': [0, 0, 0], 'max': [1, 0, 1]}}}, r'effects.bounds: min .* must be below max'),
+    ({'effects': {'collisions': {'engine': 'magic'}}}, r"effects.collisions.engine: 'magic' is not one of"),
+    ({'substeps': 2.5}, r'substeps: expected an integer'),
+]
+
+
+@pytest.mark.parametrize('data, message', BAD)
+def test_bad_scenes_name_the_key_and_the_reason(data, message):
+    with pytest.raises(SceneError, match=r'^<dict>: ' + message):
+        Scene.from_dict(data)
+
+
+def test_bad_file_errors_name_the_file(tmp_path):
+    path = tmp_path / 'broken.yaml'
+    path.write_text('effects:\n  gravity: {k: -1}\n')
+    with pytest.raises(SceneError, match=rf'^{path}: effects.gravity.k: -1 is outside'):
+        Scene.from_yaml(path)
+    path.write_text('rate: [1\n')
+    with pytest.raises(SceneError, match=rf'^{path}: not valid YAML'):
+        Scene.from_yaml(path)
+    with pytest.raises(SceneError, match='cannot read scene'):
+        Scene.from_yaml(tmp_path / 'missing.yaml')
+
+
+def test_the_three_mission_parameters_exist_in_the_table():
+    assert BY_ROS_NAME['blend'].path == 'effects.field.blend'
+    assert BY_ROS_NAME['k'].path == 'effects.gravity.k'
+    assert BY_ROS_NAME['field_curve'].path == 'effects.field.curve'
+    assert all(p.description for p in TABLE)
