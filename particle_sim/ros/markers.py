@@ -1,0 +1,159 @@
+"""The world as visualization_msgs/MarkerArray: one description, two builders.
+
+``describe`` turns a world into marker specs (plain numpy). ``to_cdr`` writes the CDR bytes of the
+MarkerArray with numpy (the fast path, published as bytes); ``to_message`` builds the rclpy objects
+(the slow path, kept as the reference the bytes are tested against).
+"""
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+
+import numpy as np
+
+SPHERE, LINE_STRIP, SPHERE_LIST = 2, 4, 7
+ADD = 0
+CURVE_WIDTH = 0.02
+
+
+@dataclass
+class MarkerSpec:
+    ns: str
+    id: int
+    type: int
+    scale: tuple
+    color: tuple
+    position: tuple = (0.0, 0.0, 0.0)
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    colors: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))
+
+
+def speed_colors(velocities: np.ndarray, full_scale: float) -> np.ndarray:
+    """RGBA per particle from speed: blue (slow) through green to red (at ``full_scale`` and above)."""
+    s = np.clip(np.linalg.norm(velocities, axis=1) / full_scale, 0.0, 1.0).astype(np.float32)
+    colors = np.empty((len(s), 4), np.float32)
+    colors[:, 0] = np.clip(2.0 * s - 1.0, 0.0, 1.0)
+    colors[:, 1] = 1.0 - np.abs(2.0 * s - 1.0)
+    colors[:, 2] = np.clip(1.0 - 2.0 * s, 0.0, 1.0)
+    colors[:, 3] = 1.0
+    return colors
+
+
+def describe(world, color_scale: float = 2.0) -> list[MarkerSpec]:
+    """Marker specs: one SPHERE_LIST per particle radius, then obstacle, generator and curve if present."""
+    n = world.particles.n
+    pos, vel, radius = world.particles.pos[:n], world.particles.vel[:n], world.particles.radius[:n]
+    colors = speed_colors(vel, color_scale)
+    specs = []
+    radii = np.unique(radius) if n else np.array([world.scene.get('particles.radius')])
+    for index, r in enumerate(radii):
+        rows = radius == r
+        specs.append(MarkerSpec('particles', index, SPHERE_LIST, (2 * r,) * 3, (1.0, 1.0, 1.0, 1.0),
+                                points=pos[rows], colors=colors[rows]))
+    obstacle = world.scene.obstacle()
+    if obstacle is not None:
+        specs.append(MarkerSpec('obstacle', 0, SPHERE, (2 * obstacle[1],) * 3, (0.6, 0.6, 0.65, 1.0),
+                                position=tuple(obstacle[0])))
+    for part in world.effects:
+        if part.name == 'generator':
+            specs.append(MarkerSpec('generator', 0, SPHERE, (2 * part.radius,) * 3, (1.0, 0.8, 0.2, 0.3),
+                                    position=tuple(part.center)))
+        elif part.name == 'field':
+            specs.append(MarkerSpec('field_curve', 0, LINE_STRIP, (CURVE_WIDTH, 0.0, 0.0), (0.2, 0.9, 1.0, 1.0),
+                                    points=part.vertices))
+    return specs
+
+
+class _Cdr:
+    """Little-endian CDR (XCDR1) writer; alignment counts from after the 4-byte encapsulation header."""
+
+    def __init__(self):
+        self.parts = [b'\x00\x01\x00\x00']
+        self.offset = 0
+
+    def _put(self, data: bytes):
+        self.parts.append(data)
+        self.offset += len(data)
+
+    def align(self, size: int):
+        pad = -self.offset % size
+        if pad:
+            self._put(b'\x00' * pad)
+
+    def pack(self, fmt: str, *values, alignment: int):
+        self.align(alignment)
+        self._put(struct.pack('<' + fmt, *values))
+
+    def string(self, text: str):
+        data = text.encode() + b'\x00'
+        self.pack('I', len(data), alignment=4)
+        self._put(data)
+
+    def array(self, values: np.ndarray, alignment: int):
+        """A sequence of fixed-size elements: count, then the packed rows."""
+        self.pack('I', len(values), alignment=4)
+        if len(values):
+            self.align(alignment)
+            self._put(np.ascontiguousarray(values).tobytes())
+
+    def header(self, sec: int, nanosec: int, frame_id: str):
+        self.pack('iI', sec, nanosec, alignment=4)
+        self.string(frame_id)
+
+    def bytes(self) -> bytes:
+        return b''.join(self.parts)
+
+
+def to_cdr(specs: list[MarkerSpec], frame_id: str, sec: int, nanosec: int) -> bytes:
+    """The serialized MarkerArray, byte for byte what rclpy's serialize_message writes."""
+    w = _Cdr()
+    w.pack('I', len(specs), alignment=4)
+    for s in specs:
+        w.header(sec, nanosec, frame_id)
+        w.string(s.ns)
+        w.pack('iii', s.id, s.type, ADD, alignment=4)
+        w.pack('7d', *s.position, 0.0, 0.0, 0.0, 1.0, alignment=8)
+        w.pack('3d', *s.scale, alignment=8)
+        w.pack('4f', *s.color, alignment=4)
+        w.pack('iI?', 0, 0, False, alignment=4)  # lifetime, frame_locked
+        w.array(np.asarray(s.points, '<f8'), 8)
+        w.array(np.asarray(s.colors, '<f4'), 4)
+        w.string('')  # texture_resource
+        w.header(0, 0, '')  # texture.header
+        w.string('')  # texture.format
+        w.array(np.zeros(0, np.uint8), 1)  # texture.data
+        w.array(np.zeros((0, 2), '<f4'), 4)  # uv_coordinates
+        w.string('')  # text
+        w.string('')  # mesh_resource
+        w.string('')  # mesh_file.filename
+        w.array(np.zeros(0, np.uint8), 1)  # mesh_file.data
+        w.pack('?', False, alignment=1)  # mesh_use_embedded_materials
+    return w.bytes()
+
+
+def to_message(specs: list[MarkerSpec], frame_id: str, sec: int, nanosec: int):
+    """The same MarkerArray built from rclpy message objects (slow; the reference for ``to_cdr``)."""
+    from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import Point
+    from std_msgs.msg import ColorRGBA
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    array = MarkerArray()
+    for s in specs:
+        m = Marker()
+        m.header.stamp = Time(sec=sec, nanosec=nanosec)
+        m.header.frame_id = frame_id
+        m.ns, m.id, m.type, m.action = s.ns, int(s.id), s.type, ADD
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = map(float, s.position)
+        m.pose.orientation.w = 1.0
+        m.scale.x, m.scale.y, m.scale.z = map(float, s.scale)
+        m.color = _rgba(ColorRGBA, np.asarray(s.color, np.float32))
+        m.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in s.points]
+        m.colors = [_rgba(ColorRGBA, c) for c in np.asarray(s.colors, np.float32)]
+        array.markers.append(m)
+    return array
+
+
+def _rgba(color_type, c):
+    """A ColorRGBA holding the float32 values the wire carries."""
+    return color_type(r=float(c[0]), g=float(c[1]), b=float(c[2]), a=float(c[3]))

@@ -1,0 +1,41 @@
+"""The hand-built CDR bytes deserialize to exactly the MarkerArray built the slow way, for 0, 1 and many particles."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from visualization_msgs.msg import MarkerArray
+
+from particle_sim import Scene, World
+from particle_sim.ros.markers import SPHERE_LIST, describe, to_cdr, to_message
+
+FOUNTAIN = Path(__file__).resolve().parents[1] / 'config' / 'scenes' / 'fountain.yaml'
+
+
+def fountain_with(count):
+    world = World(Scene.from_yaml(FOUNTAIN))
+    rng = np.random.default_rng(0)
+    if count:
+        grid = np.stack(np.meshgrid(*[np.arange(10) * 0.11 + 1.5] * 3, indexing='ij'), -1).reshape(-1, 3)
+        world.add_particles(grid[:count], rng.normal(size=(count, 3)),
+                            radii=np.where(np.arange(count) % 3 == 0, 0.05, 0.03))
+    return world
+
+
+@pytest.mark.parametrize('count', [0, 1, 500])
+def test_cdr_bytes_deserialize_to_the_message_built_the_slow_way(count):
+    specs = describe(fountain_with(count))
+    raw = to_cdr(specs, 'world', 12, 345)
+    slow = to_message(specs, 'world', 12, 345)
+    assert deserialize_message(raw, MarkerArray) == slow
+    # rclpy leaves its padding bytes uninitialised, so compare sizes, not bytes.
+    assert len(raw) == len(serialize_message(slow))
+
+
+def test_one_sphere_list_per_radius_with_diameter_scale_and_speed_colours():
+    world = fountain_with(500)
+    lists = [s for s in describe(world) if s.type == SPHERE_LIST]
+    assert sorted(s.scale[0] for s in lists) == [0.06, 0.1]
+    assert sum(len(s.points) for s in lists) == 500
+    assert all(np.all(s.colors[:, 3] == 1.0) for s in lists)
+    assert {s.ns for s in describe(world)} == {'particles', 'obstacle', 'generator', 'field_curve'}
