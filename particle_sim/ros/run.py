@@ -1,0 +1,44 @@
+"""The console-script side of every node: --help without ROS, then init, spin, and a quiet exit."""
+from __future__ import annotations
+
+import sys
+
+from ..core.scene import SceneError
+
+
+def run_node(node_factory, usage: str, args=None) -> int:
+    """Print ``usage`` for -h/--help; else spin the node until Ctrl-C or SIGTERM and return 0.
+
+    A bad scene or parameter at start-up ends with one clear line and exit code 1, no traceback.
+    """
+    argv = sys.argv[1:] if args is None else list(args)
+    user_args = argv[:argv.index('--ros-args')] if '--ros-args' in argv else argv
+    if '-h' in user_args or '--help' in user_args:
+        print(usage)
+        return 0
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=argv)
+    node = None
+    try:
+        node = node_factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (SceneError, ValueError, FileNotFoundError, FileExistsError) as error:
+        print(f'error: {error}', file=sys.stderr)
+        return 1
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def node_logger(node):
+    """A logger for the last lines of a node: after Ctrl-C /rosout is gone, so this one only prints."""
+    import rclpy.logging
+
+    return rclpy.logging.get_logger(f'particle_sim.{node.get_name()}')
