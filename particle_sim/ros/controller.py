@@ -154,7 +154,13 @@ class ControllerNode(Node):
         if response is None:
             return
         for name, result in zip(names, response.results):
-            if not result.successful:
+            if result.successful:
+                continue
+            if 'not declared' in result.reason.lower():
+                # Still starting (or a scene without this effect): send everything again next tick.
+                self.connected = False
+                self.get_logger().info(f'/{self.target} has no parameter {name} yet', throttle_duration_sec=5.0)
+            else:
                 self.get_logger().warn(f'/{self.target} rejected {name}: {result.reason}')
 
     def close(self):
