@@ -29,6 +29,10 @@ def run_node(node_factory, usage: str, args=None) -> int:
     except (SceneError, ValueError, FileNotFoundError, FileExistsError) as error:
         print(f'error: {error}', file=sys.stderr)
         return 1
+    except Exception:
+        if rclpy.ok():
+            raise
+        # SIGTERM shut the context down while the executor was waiting: a clean stop, too.
     finally:
         if node is not None:
             node.close()
