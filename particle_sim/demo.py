@@ -44,7 +44,8 @@ def main(argv=None) -> int:
     run_dir = args.out / time.strftime('demo_%Y%m%d_%H%M%S')
     run_dir.mkdir(parents=True)
     bag = run_dir / 'bag'
-    print(f'demo: {args.scene} for {args.seconds:g} s, logs in {run_dir}/ (ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]})')
+    domain = os.environ['ROS_DOMAIN_ID']
+    print(f'demo: {args.scene} for {args.seconds:g} s, logs in {run_dir}/ (ROS_DOMAIN_ID={domain})')
     started = time.perf_counter()
     World(Scene.from_yaml(resolve_scene(args.scene))).step(1)  # compile or load the kernels once, here
     print(f'demo: kernels ready in {time.perf_counter() - started:.1f} s')
