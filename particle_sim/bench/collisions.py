@@ -1,0 +1,57 @@
+"""Collision engine speed: hard-sphere gas in a wrap box, no kicks, one core.
+
+    python -m particle_sim.bench.collisions [--quick]
+"""
+import argparse
+import time
+import tracemalloc
+
+from .common import gas_world
+
+REFERENCE_C = {(0.10, 4000): 2.4e5, (0.25, 4000): 5.7e5, (0.25, 32000): 3.3e5, (0.45, 4000): 9.4e5,
+               (0.45, 32000): 7.3e5}
+
+
+def collisions_per_second(world, seconds: float) -> tuple[float, int]:
+    world.step(1)  # compile / build the grid outside the timing
+    before = world.stats['pp_collisions']
+    started = time.perf_counter()
+    frames = 0
+    while time.perf_counter() - started < seconds:
+        world.step(1)
+        frames += 1
+    elapsed = time.perf_counter() - started
+    return (world.stats['pp_collisions'] - before) / elapsed, frames
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument('--quick', action='store_true', help='shorter runs')
+    args = parser.parse_args(argv)
+    seconds = 1.0 if args.quick else 4.0
+    print('## fast engine: hard-sphere gas, wrap box, r = 0.05, 30 Hz frames')
+    print('| packing | N | collisions/s | C EDMD code | ratio | bytes/particle |')
+    print('|---|---|---|---|---|---|')
+    for packing in (0.10, 0.25, 0.45):
+        for n in (4000, 32000):
+            tracemalloc.start()
+            world = gas_world(n, packing)
+            rate, _ = collisions_per_second(world, seconds)
+            _, peak = tracemalloc.get_traced_memory()
+            tracemalloc.stop()
+            reference = REFERENCE_C.get((packing, n))
+            ratio = f'{rate / reference:.2f}' if reference else '-'
+            print(f'| {packing:.2f} | {n} | {rate:.3g} | {reference or "-":} | {ratio} | {peak / n:.0f} |')
+    print()
+    print('## fast against reference (same run), packing 0.10, reflecting box')
+    print('(the reference runs with a budget of 50 events per frame: its rate is per wall second all the same)')
+    print('| N | fast collisions/s | reference collisions/s | speed-up |')
+    print('|---|---|---|---|')
+    for n in (200, 1000, 2000):
+        fast, _ = collisions_per_second(gas_world(n, 0.10, mode='reflect'), seconds)
+        ref, _ = collisions_per_second(gas_world(n, 0.10, engine='reference', mode='reflect', budget=50), seconds)
+        print(f'| {n} | {fast:.3g} | {ref:.3g} | {fast / ref:.0f}x |')
+
+
+if __name__ == '__main__':
+    main()
