@@ -1,5 +1,24 @@
 """The generator: a sphere that emits particles on its surface, moving outward, and retires old ones."""
+import math
+
 import numpy as np
+
+from ..jit import kernel
+
+
+@kernel
+def near_surface(pos, center, radius, reach):
+    """Indices of particles whose centre is within ``reach`` of the sphere's surface."""
+    found = np.empty(pos.shape[0], np.int64)
+    count = 0
+    for i in range(pos.shape[0]):
+        dx = pos[i, 0] - center[0]
+        dy = pos[i, 1] - center[1]
+        dz = pos[i, 2] - center[2]
+        if abs(math.sqrt(dx * dx + dy * dy + dz * dz) - radius) < reach:
+            found[count] = i
+            count += 1
+    return found[:count]
 
 
 def sample_directions(rng, count: int, sampling: str) -> np.ndarray:
@@ -68,8 +87,7 @@ class Generator:
         n = particles.n
         # Only particles near the emitting surface can overlap a spawn.
         reach = r + (particles.radius[:n].max() if n else r)
-        gap = np.abs(np.linalg.norm(particles.pos[:n] - self.center, axis=1) - self.radius)
-        near = gap < reach
+        near = near_surface(particles.pos[:n], self.center, self.radius, reach)
         others_pos = particles.pos[:n][near]
         others_sigma = particles.radius[:n][near] + r
         placed = []

@@ -1,0 +1,44 @@
+"""Per-frame cost of the kicks: field (200-point curve), gravity and the generator, one core.
+
+    python -m particle_sim.bench.kicks
+"""
+import time
+
+import numpy as np
+
+from ..core import Scene, World
+
+
+def kick_world(n: int) -> World:
+    t = np.linspace(0.0, 4.0 * np.pi, 200)
+    curve = np.stack([3.0 * np.cos(t), 3.0 * np.sin(t), t / 2.0 - np.pi], axis=1).tolist()
+    scene = Scene.from_dict({
+        'rate': 30.0, 'particles': {'radius': 0.001, 'max_count': n + 10000},
+        'obstacle': {'center': [0, 0, 0], 'radius': 0.5},
+        'effects': {'field': {'curve': curve, 'influence': 0.8, 'blend': 0.2, 'speed': 1.0},
+                    'gravity': {'k': 1.0}, 'generator': {'center': [0, 4.5, 0], 'radius': 0.3, 'rate': 300.0}}})
+    world = World(scene)
+    per_axis = int(np.ceil(n ** (1.0 / 3.0)))
+    g = np.linspace(-4.0, 4.0, per_axis)
+    positions = np.stack(np.meshgrid(g, g, g, indexing='ij'), axis=-1).reshape(-1, 3)[:n]
+    positions = positions[np.linalg.norm(positions, axis=1) > 0.6]
+    world.add_particles(positions, np.zeros_like(positions))
+    return world
+
+
+def main():
+    print('| N | field ms | gravity ms | generator ms | kicks total ms |')
+    print('|---|---|---|---|---|')
+    for n in (10_000, 100_000, 1_000_000):
+        world = kick_world(n)
+        world.step(1)
+        samples = []
+        for _ in range(10):
+            world.step(1)
+            samples.append([world.stats[f'time.{k}'] for k in ('field', 'gravity', 'generator')])
+        field, gravity, generator = 1e3 * np.median(samples, axis=0)
+        print(f'| {world.count_alive} | {field:.2f} | {gravity:.2f} | {generator:.2f} | {field + gravity + generator:.2f} |')
+
+
+if __name__ == '__main__':
+    main()
