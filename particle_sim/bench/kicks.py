@@ -2,7 +2,6 @@
 
     python -m particle_sim.bench.kicks
 """
-import time
 
 import numpy as np
 
