@@ -36,7 +36,8 @@ def main():
             world.step(1)
             samples.append([world.stats[f'time.{k}'] for k in ('field', 'gravity', 'generator')])
         field, gravity, generator = 1e3 * np.median(samples, axis=0)
-        print(f'| {world.count_alive} | {field:.2f} | {gravity:.2f} | {generator:.2f} | {field + gravity + generator:.2f} |')
+        total = field + gravity + generator
+        print(f'| {world.count_alive} | {field:.2f} | {gravity:.2f} | {generator:.2f} | {total:.2f} |')
 
 
 if __name__ == '__main__':
