@@ -60,3 +60,10 @@ def test_the_three_mission_parameters_exist_in_the_table():
     assert BY_ROS_NAME['k'].path == 'effects.gravity.k'
     assert BY_ROS_NAME['field_curve'].path == 'effects.field.curve'
     assert all(p.description for p in TABLE)
+
+
+def test_parameter_docs_match_the_table():
+    from particle_sim.core.params import markdown_reference
+
+    docs = Path(__file__).resolve().parents[1] / 'docs' / 'parameters.md'
+    assert docs.read_text() == markdown_reference(), 'run: python -m particle_sim.core.params > docs/parameters.md'

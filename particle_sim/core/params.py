@@ -185,3 +185,23 @@ def coerce(param: Param, value):
     if param.high is not None and number > param.high:
         raise ValueError(f'{what}: {number:g} is outside {param.range_text()}')
     return number
+
+
+def markdown_reference() -> str:
+    """docs/parameters.md: the table as a page (regenerate with `python -m particle_sim.core.params`)."""
+    lines = ['# Scene parameters', '',
+             'Generated from `particle_sim/core/params.py` by',
+             '`python -m particle_sim.core.params > docs/parameters.md`.',
+             'A section absent from a scene builds nothing and declares no ROS parameters. *Runtime* parameters',
+             'can change while the simulation runs (`World.set(path, value)`, `ros2 param set /simulator NAME VALUE`).',
+             '', '| key | ROS parameter | type | default | allowed | unit | description |',
+             '|---|---|---|---|---|---|---|']
+    for p in TABLE:
+        default = p.default if p.kind != 'points' else [list(point) for point in p.default]
+        lines.append(f'| `{p.path}` | {f"`{p.ros_name}`" if p.ros_name else "(load time)"} | {p.kind} | '
+                     f'`{default}` | {p.range_text()} | {p.unit} | {p.description} |')
+    return '\n'.join(lines) + '\n'
+
+
+if __name__ == '__main__':
+    print(markdown_reference(), end='')

@@ -45,11 +45,14 @@ def describe(world, color_scale: float = 2.0) -> list[MarkerSpec]:
     pos, vel, radius = world.particles.pos[:n], world.particles.vel[:n], world.particles.radius[:n]
     colors = speed_colors(vel, color_scale)
     specs = []
-    radii = np.unique(radius) if n else np.array([world.scene.get('particles.radius')])
-    for index, r in enumerate(radii):
-        rows = radius == r
-        specs.append(MarkerSpec('particles', index, SPHERE_LIST, (2 * r,) * 3, (1.0, 1.0, 1.0, 1.0),
-                                points=pos[rows], colors=colors[rows]))
+    if n == 0 or radius.min() == radius.max():  # one radius: no sort, no copies
+        r = radius[0] if n else world.scene.get('particles.radius')
+        groups = [(r, pos, colors)]
+    else:
+        groups = [(r, pos[radius == r], colors[radius == r]) for r in np.unique(radius)]
+    for index, (r, points, point_colors) in enumerate(groups):
+        specs.append(MarkerSpec('particles', index, SPHERE_LIST, (2 * float(r),) * 3, (1.0, 1.0, 1.0, 1.0),
+                                points=points, colors=point_colors))
     obstacle = world.scene.obstacle()
     if obstacle is not None:
         specs.append(MarkerSpec('obstacle', 0, SPHERE, (2 * obstacle[1],) * 3, (0.6, 0.6, 0.65, 1.0),
