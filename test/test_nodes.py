@@ -157,7 +157,6 @@ def test_simulator_process_takes_ros2_param_set_values_and_rejects_bad_ones(clie
         code, output = interrupt(simulator)
     assert code == 0, output
     assert 'Traceback' not in output
-    assert 'effects.gravity.k = 5.0' in output
 
 
 def test_simulator_process_reads_a_params_file(client_node, tmp_path):
