@@ -6,6 +6,10 @@ in an indexed min-heap; an event naming a partner records the partner's collisio
 made stale by the partner's later collision is recognised when it is popped and re-predicted.
 Positions are lazy: particle i is at ``pos[i] + vel[i] * (t - tloc[i])``.
 
+The kernel is one function on purpose: numba reference-counts arrays handed to inlined helpers, and in
+the event loop that cost about 40 % of the time, so prediction, heap and cell-list updates are written
+inline, once each, over a small queue of particles to re-predict.
+
 Times are local to one call of ``fast_flight``: the call starts at 0 and, at its end, every particle is
 brought to the time flown and every pending event is shifted back by it, so predictions carry over to
 the next call when nothing else changed the velocities.
@@ -32,7 +36,7 @@ from .contact import (
     time_of_impact,
     wall_time,
 )
-from .jit import helper, kernel
+from .jit import kernel
 
 _NONE, _PAIR, _OBSTACLE, _CROSS, _WALL, _REMOVE = 0, 1, 2, 3, 4, 5
 
@@ -80,204 +84,172 @@ def plan_grid(pos, alive, radius, bounds_mode, low, high):
     return np.array(low, float), extent / dims, dims
 
 
-@helper
-def _sift_up(heap, hpos, key, k):
-    item = heap[k]
-    while k > 0:
-        parent = (k - 1) >> 1
-        if key[heap[parent]] <= key[item]:
-            break
-        heap[k] = heap[parent]
-        hpos[heap[k]] = k
-        k = parent
-    heap[k] = item
-    hpos[item] = k
-
-
-@helper
-def _sift_down(heap, hpos, key, k, size):
-    item = heap[k]
-    while True:
-        child = 2 * k + 1
-        if child >= size:
-            break
-        if child + 1 < size and key[heap[child + 1]] < key[heap[child]]:
-            child += 1
-        if key[heap[child]] >= key[item]:
-            break
-        heap[k] = heap[child]
-        hpos[heap[k]] = k
-        k = child
-    heap[k] = item
-    hpos[item] = k
-
-
-@helper
-def _heap_update(heap, hpos, key, i, size):
-    k = hpos[i]
-    _sift_up(heap, hpos, key, k)
-    _sift_down(heap, hpos, key, hpos[i], size)
-
-
-@helper
-def _flat(cell, gdim, i):
-    return (cell[i, 0] * gdim[1] + cell[i, 1]) * gdim[2] + cell[i, 2]
-
-
-@helper
-def _link(head, nxt, prv, c, i):
-    nxt[i] = head[c]
-    prv[i] = -1
-    if head[c] >= 0:
-        prv[head[c]] = i
-    head[c] = i
-
-
-@helper
-def _unlink(head, nxt, prv, c, i):
-    if prv[i] >= 0:
-        nxt[prv[i]] = nxt[i]
-    else:
-        head[c] = nxt[i]
-    if nxt[i] >= 0:
-        prv[nxt[i]] = prv[i]
-    nxt[i] = -1
-    prv[i] = -1
-
-
-@helper
-def _advance(pos, vel, tloc, i, t):
-    dt = t - tloc[i]
-    if dt != 0.0:
-        pos[i, 0] += vel[i, 0] * dt
-        pos[i, 1] += vel[i, 1] * dt
-        pos[i, 2] += vel[i, 2] * dt
-    tloc[i] = t
-
-
-@helper
-def _predict(i, t, pos, vel, radius, alive, collide_pairs, collide_obstacle, obstacle_c, obstacle_r,
-             bounds_mode, low, high, tloc, count, cell, nxt, head, gdim, glo, gw, ev_t, ev_kind, ev_other,
-             ev_count, ev_shift):
-    """Find i's earliest event after t (i is already at time t) and store it in i's event slot."""
-    best = NEVER
-    kind = _NONE
-    other = -1
-    partner_count = 0
-    periodic = bounds_mode == BOUNDS_WRAP
-    for axis in range(3):
-        v = vel[i, axis]
-        c = cell[i, axis]
-        if v > 0.0 and (periodic or c < gdim[axis] - 1):
-            edge = high[axis] if c == gdim[axis] - 1 else glo[axis] + (c + 1) * gw[axis]
-            dt = (edge - pos[i, axis]) / v
-        elif v < 0.0 and (periodic or c > 0):
-            edge = low[axis] if c == 0 else glo[axis] + c * gw[axis]
-            dt = (edge - pos[i, axis]) / v
-        else:
-            continue
-        dt = dt if dt > 0.0 else 0.0
-        if t + dt < best:
-            best, kind, other = t + dt, _CROSS, 2 * axis + (1 if v > 0.0 else 0)
-    if bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE:
-        for axis in range(3):
-            if bounds_mode == BOUNDS_REFLECT:
-                dt = wall_time(pos[i, axis], vel[i, axis], radius[i], low[axis], high[axis])
-            else:
-                dt = face_time(pos[i, axis], vel[i, axis], low[axis], high[axis])
-            if t + dt < best:
-                best, kind, other = t + dt, (_WALL if bounds_mode == BOUNDS_REFLECT else _REMOVE), axis
-    if collide_obstacle:
-        dt = time_of_impact(pos[i, 0] - obstacle_c[0], pos[i, 1] - obstacle_c[1], pos[i, 2] - obstacle_c[2],
-                            vel[i, 0], vel[i, 1], vel[i, 2], obstacle_r + radius[i])
-        if t + dt < best:
-            best, kind = t + dt, _OBSTACLE
-    sx = 0.0
-    sy = 0.0
-    sz = 0.0
-    if collide_pairs:
-        for dx in range(-1, 2):
-            cx = cell[i, 0] + dx
-            shift_x = 0.0
-            if cx < 0 or cx >= gdim[0]:
-                if not periodic:
-                    continue
-                shift_x = -(high[0] - low[0]) if cx < 0 else high[0] - low[0]
-                cx = cx % gdim[0]
-            for dy in range(-1, 2):
-                cy = cell[i, 1] + dy
-                shift_y = 0.0
-                if cy < 0 or cy >= gdim[1]:
-                    if not periodic:
-                        continue
-                    shift_y = -(high[1] - low[1]) if cy < 0 else high[1] - low[1]
-                    cy = cy % gdim[1]
-                for dz in range(-1, 2):
-                    cz = cell[i, 2] + dz
-                    shift_z = 0.0
-                    if cz < 0 or cz >= gdim[2]:
-                        if not periodic:
-                            continue
-                        shift_z = -(high[2] - low[2]) if cz < 0 else high[2] - low[2]
-                        cz = cz % gdim[2]
-                    j = head[(cx * gdim[1] + cy) * gdim[2] + cz]
-                    while j >= 0:
-                        if j != i:
-                            _advance(pos, vel, tloc, j, t)
-                            dt = time_of_impact(pos[j, 0] + shift_x - pos[i, 0], pos[j, 1] + shift_y - pos[i, 1],
-                                                pos[j, 2] + shift_z - pos[i, 2], vel[j, 0] - vel[i, 0],
-                                                vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2],
-                                                radius[i] + radius[j])
-                            if t + dt < best:
-                                best, kind, other, partner_count = t + dt, _PAIR, j, count[j]
-                                sx, sy, sz = shift_x, shift_y, shift_z
-                        j = nxt[j]
-    ev_t[i] = best
-    ev_kind[i] = kind
-    ev_other[i] = other
-    ev_count[i] = partner_count
-    ev_shift[i, 0] = sx
-    ev_shift[i, 1] = sy
-    ev_shift[i, 2] = sz
-
-
 @kernel
-def fast_rebuild(pos, vel, radius, alive, collide_pairs, collide_obstacle, obstacle_c, obstacle_r, bounds_mode,
-                 low, high, tloc, count, cell, nxt, prv, ev_t, ev_kind, ev_other, ev_count, ev_shift, heap,
-                 hpos, head, gdim, glo, gw):
-    """Assign cells, predict every particle's event from scratch, and order the heap (O(N))."""
-    n = pos.shape[0]
-    head[:] = -1
-    for i in range(n):
-        tloc[i] = 0.0
-        for axis in range(3):
-            c = int(math.floor((pos[i, axis] - glo[axis]) / gw[axis]))
-            cell[i, axis] = min(max(c, 0), gdim[axis] - 1)
-        if alive[i]:
-            _link(head, nxt, prv, _flat(cell, gdim, i), i)
-    for i in range(n):
-        if alive[i]:
-            _predict(i, 0.0, pos, vel, radius, alive, collide_pairs, collide_obstacle, obstacle_c, obstacle_r,
-                     bounds_mode, low, high, tloc, count, cell, nxt, head, gdim, glo, gw, ev_t, ev_kind,
-                     ev_other, ev_count, ev_shift)
-        else:
-            ev_t[i] = NEVER
-            ev_kind[i] = _NONE
-        heap[i] = i
-        hpos[i] = i
-    for k in range(n // 2 - 1, -1, -1):
-        _sift_down(heap, hpos, ev_t, k, n)
-
-
-@kernel
-def fast_flight(pos, vel, radius, mass, alive, duration, collide_pairs, collide_obstacle, obstacle_c,
+def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, collide_pairs, collide_obstacle, obstacle_c,
                 obstacle_r, bounds_mode, low, high, restitution, elastic_below, budget, counters, tloc, count,
                 cell, nxt, prv, ev_t, ev_kind, ev_other, ev_count, ev_shift, heap, hpos, head, gdim, glo, gw):
-    """Process events in time order until ``duration`` or the budget; returns the time flown."""
+    """Process events in time order until ``duration`` or the budget; returns the time flown.
+
+    With ``rebuild``, first assign cells and predict every particle from scratch (O(N)).
+    """
     n = pos.shape[0]
+    periodic = bounds_mode == BOUNDS_WRAP
+    walls = bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE
+    queue = np.empty(max(n, 2), np.int64)
+    queued = 0
+    if rebuild:
+        head[:] = -1
+        for i in range(n):
+            tloc[i] = 0.0
+            for axis in range(3):
+                c = int(math.floor((pos[i, axis] - glo[axis]) / gw[axis]))
+                cell[i, axis] = min(max(c, 0), gdim[axis] - 1)
+            if alive[i]:
+                c = (cell[i, 0] * gdim[1] + cell[i, 1]) * gdim[2] + cell[i, 2]
+                nxt[i] = head[c]
+                prv[i] = -1
+                if head[c] >= 0:
+                    prv[head[c]] = i
+                head[c] = i
+            queue[i] = i
+        queued = n
+    t = 0.0
     events = 0
     flown = duration
-    while n > 0:
+    while True:
+        # -- predict the queued particles at time t and put them in their place in the heap --------------------
+        for q in range(queued):
+            i = queue[q]
+            best = NEVER
+            kind = _NONE
+            other = -1
+            partner_count = 0
+            sx = 0.0
+            sy = 0.0
+            sz = 0.0
+            if alive[i]:
+                for axis in range(3):
+                    v = vel[i, axis]
+                    c = cell[i, axis]
+                    if v > 0.0 and (periodic or c < gdim[axis] - 1):
+                        edge = high[axis] if c == gdim[axis] - 1 else glo[axis] + (c + 1) * gw[axis]
+                    elif v < 0.0 and (periodic or c > 0):
+                        edge = low[axis] if c == 0 else glo[axis] + c * gw[axis]
+                    else:
+                        continue
+                    dt = (edge - pos[i, axis]) / v
+                    dt = dt if dt > 0.0 else 0.0
+                    if t + dt < best:
+                        best, kind, other = t + dt, _CROSS, 2 * axis + (1 if v > 0.0 else 0)
+                if walls:
+                    for axis in range(3):
+                        if bounds_mode == BOUNDS_REFLECT:
+                            dt = wall_time(pos[i, axis], vel[i, axis], radius[i], low[axis], high[axis])
+                        else:
+                            dt = face_time(pos[i, axis], vel[i, axis], low[axis], high[axis])
+                        if t + dt < best:
+                            best, kind, other = t + dt, (_WALL if bounds_mode == BOUNDS_REFLECT else _REMOVE), axis
+                if collide_obstacle:
+                    dt = time_of_impact(pos[i, 0] - obstacle_c[0], pos[i, 1] - obstacle_c[1],
+                                        pos[i, 2] - obstacle_c[2], vel[i, 0], vel[i, 1], vel[i, 2],
+                                        obstacle_r + radius[i])
+                    if t + dt < best:
+                        best, kind = t + dt, _OBSTACLE
+                if collide_pairs:
+                    for dx in range(-1, 2):
+                        cx = cell[i, 0] + dx
+                        shift_x = 0.0
+                        if cx < 0 or cx >= gdim[0]:
+                            if not periodic:
+                                continue
+                            shift_x = -(high[0] - low[0]) if cx < 0 else high[0] - low[0]
+                            cx = cx % gdim[0]
+                        for dy in range(-1, 2):
+                            cy = cell[i, 1] + dy
+                            shift_y = 0.0
+                            if cy < 0 or cy >= gdim[1]:
+                                if not periodic:
+                                    continue
+                                shift_y = -(high[1] - low[1]) if cy < 0 else high[1] - low[1]
+                                cy = cy % gdim[1]
+                            for dz in range(-1, 2):
+                                cz = cell[i, 2] + dz
+                                shift_z = 0.0
+                                if cz < 0 or cz >= gdim[2]:
+                                    if not periodic:
+                                        continue
+                                    shift_z = -(high[2] - low[2]) if cz < 0 else high[2] - low[2]
+                                    cz = cz % gdim[2]
+                                j = head[(cx * gdim[1] + cy) * gdim[2] + cz]
+                                while j >= 0:
+                                    if j != i:
+                                        lag = t - tloc[j]
+                                        dt = time_of_impact(
+                                            pos[j, 0] + vel[j, 0] * lag + shift_x - pos[i, 0],
+                                            pos[j, 1] + vel[j, 1] * lag + shift_y - pos[i, 1],
+                                            pos[j, 2] + vel[j, 2] * lag + shift_z - pos[i, 2],
+                                            vel[j, 0] - vel[i, 0], vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2],
+                                            radius[i] + radius[j])
+                                        if t + dt < best:
+                                            best, kind, other, partner_count = t + dt, _PAIR, j, count[j]
+                                            sx, sy, sz = shift_x, shift_y, shift_z
+                                    j = nxt[j]
+            ev_t[i] = best
+            ev_kind[i] = kind
+            ev_other[i] = other
+            ev_count[i] = partner_count
+            ev_shift[i, 0] = sx
+            ev_shift[i, 1] = sy
+            ev_shift[i, 2] = sz
+            if rebuild:
+                continue
+            # sift i up, then down
+            k = hpos[i]
+            while k > 0:
+                parent = (k - 1) >> 1
+                if ev_t[heap[parent]] <= best:
+                    break
+                heap[k] = heap[parent]
+                hpos[heap[k]] = k
+                k = parent
+            while True:
+                child = 2 * k + 1
+                if child >= n:
+                    break
+                if child + 1 < n and ev_t[heap[child + 1]] < ev_t[heap[child]]:
+                    child += 1
+                if ev_t[heap[child]] >= best:
+                    break
+                heap[k] = heap[child]
+                hpos[heap[k]] = k
+                k = child
+            heap[k] = i
+            hpos[i] = k
+        queued = 0
+        if rebuild:
+            rebuild = False
+            for i in range(n):
+                heap[i] = i
+                hpos[i] = i
+            for start in range(n // 2 - 1, -1, -1):
+                k = start
+                item = heap[k]
+                while True:
+                    child = 2 * k + 1
+                    if child >= n:
+                        break
+                    if child + 1 < n and ev_t[heap[child + 1]] < ev_t[heap[child]]:
+                        child += 1
+                    if ev_t[heap[child]] >= ev_t[item]:
+                        break
+                    heap[k] = heap[child]
+                    hpos[heap[k]] = k
+                    k = child
+                heap[k] = item
+                hpos[item] = k
+        # -- the next event -----------------------------------------------------------------------------------
+        if n == 0:
+            break
         i = heap[0]
         t = ev_t[i]
         if t >= duration:
@@ -288,21 +260,28 @@ def fast_flight(pos, vel, radius, mass, alive, duration, collide_pairs, collide_
             break
         events += 1
         kind = ev_kind[i]
-        _advance(pos, vel, tloc, i, t)
+        lag = t - tloc[i]
+        for axis in range(3):
+            pos[i, axis] += vel[i, axis] * lag
+        tloc[i] = t
+        queue[0] = i
+        queued = 1
         if kind == _PAIR:
             j = ev_other[i]
             if alive[j] and count[j] == ev_count[i]:
-                _advance(pos, vel, tloc, j, t)
+                lag = t - tloc[j]
+                for axis in range(3):
+                    pos[j, axis] += vel[j, axis] * lag
+                tloc[j] = t
                 if pair_response(vel, mass, i, j, pos[j, 0] + ev_shift[i, 0] - pos[i, 0],
                                  pos[j, 1] + ev_shift[i, 1] - pos[i, 1], pos[j, 2] + ev_shift[i, 2] - pos[i, 2],
                                  restitution, elastic_below):
                     counters[PP] += 1
                 count[i] += 1
                 count[j] += 1
-                _predict(j, t, pos, vel, radius, alive, collide_pairs, collide_obstacle, obstacle_c, obstacle_r,
-                         bounds_mode, low, high, tloc, count, cell, nxt, head, gdim, glo, gw, ev_t, ev_kind,
-                         ev_other, ev_count, ev_shift)
-                _heap_update(heap, hpos, ev_t, j, n)
+                queue[0] = j  # j first, so that i's prediction sees j's new counter and velocity
+                queue[1] = i
+                queued = 2
         elif kind == _OBSTACLE:
             if obstacle_response(vel, i, pos[i, 0] - obstacle_c[0], pos[i, 1] - obstacle_c[1],
                                  pos[i, 2] - obstacle_c[2], restitution, elastic_below):
@@ -312,18 +291,21 @@ def fast_flight(pos, vel, radius, mass, alive, duration, collide_pairs, collide_
             vel[i, ev_other[i]] = -vel[i, ev_other[i]]
             counters[WALL] += 1
             count[i] += 1
-        elif kind == _REMOVE:
-            alive[i] = False
-            _unlink(head, nxt, prv, _flat(cell, gdim, i), i)
-            count[i] += 1
-            counters[REMOVED] += 1
-            ev_t[i] = NEVER
-            _heap_update(heap, hpos, ev_t, i, n)
-            continue
-        elif kind == _CROSS:
+        elif kind == _REMOVE or kind == _CROSS:
+            c = (cell[i, 0] * gdim[1] + cell[i, 1]) * gdim[2] + cell[i, 2]
+            if prv[i] >= 0:
+                nxt[prv[i]] = nxt[i]
+            else:
+                head[c] = nxt[i]
+            if nxt[i] >= 0:
+                prv[nxt[i]] = prv[i]
+            if kind == _REMOVE:
+                alive[i] = False
+                count[i] += 1
+                counters[REMOVED] += 1
+                continue
             axis = ev_other[i] >> 1
             step = 1 if ev_other[i] & 1 else -1
-            _unlink(head, nxt, prv, _flat(cell, gdim, i), i)
             c = cell[i, axis] + step
             if c < 0 or c >= gdim[axis]:
                 # A periodic face: re-enter through the opposite one. Partners' recorded images change.
@@ -331,14 +313,17 @@ def fast_flight(pos, vel, radius, mass, alive, duration, collide_pairs, collide_
                 c = c % gdim[axis]
                 count[i] += 1
             cell[i, axis] = c
-            _link(head, nxt, prv, _flat(cell, gdim, i), i)
-        _predict(i, t, pos, vel, radius, alive, collide_pairs, collide_obstacle, obstacle_c, obstacle_r,
-                 bounds_mode, low, high, tloc, count, cell, nxt, head, gdim, glo, gw, ev_t, ev_kind, ev_other,
-                 ev_count, ev_shift)
-        _heap_update(heap, hpos, ev_t, i, n)
+            c = (cell[i, 0] * gdim[1] + cell[i, 1]) * gdim[2] + cell[i, 2]
+            nxt[i] = head[c]
+            prv[i] = -1
+            if head[c] >= 0:
+                prv[head[c]] = i
+            head[c] = i
     for i in range(n):
         if alive[i]:
-            _advance(pos, vel, tloc, i, flown)
+            lag = flown - tloc[i]
+            for axis in range(3):
+                pos[i, axis] += vel[i, axis] * lag
         tloc[i] = 0.0
         ev_t[i] -= flown
     counters[EVENTS] += events

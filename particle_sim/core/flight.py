@@ -5,7 +5,7 @@ import numpy as np
 
 from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, COUNTER_NAMES
 from .engine_discrete import discrete_flight
-from .engine_fast import FastArrays, fast_flight, fast_rebuild, plan_grid
+from .engine_fast import FastArrays, fast_flight, plan_grid
 from .engine_reference import reference_flight
 
 
@@ -76,17 +76,14 @@ class Flight:
                                     self.mode, self.low, self.high, self.restitution, self.elastic_below, glo,
                                     gw, gdim, self.counters)
         else:
-            if self.fast is None:
+            rebuild = self.fast is None
+            if rebuild:
                 self.fast = FastArrays(n)
                 self.fast.glo, self.fast.gw, self.fast.gdim = plan_grid(pos, alive, radius, self.mode,
                                                                         self.low, self.high)
                 self.fast.head = np.full(int(np.prod(self.fast.gdim)), -1, np.int64)
-                f = self.fast
-                fast_rebuild(pos, vel, radius, alive, *common, f.tloc, f.count, f.cell, f.next, f.prev, f.ev_t,
-                             f.ev_kind, f.ev_other, f.ev_count, f.ev_shift, f.heap, f.hpos, f.head, f.gdim,
-                             f.glo, f.gw)
             f = self.fast
-            flown = fast_flight(pos, vel, radius, mass, alive, duration, *common, self.restitution,
+            flown = fast_flight(pos, vel, radius, mass, alive, duration, rebuild, *common, self.restitution,
                                 self.elastic_below, budget, self.counters, f.tloc, f.count, f.cell, f.next,
                                 f.prev, f.ev_t, f.ev_kind, f.ev_other, f.ev_count, f.ev_shift, f.heap, f.hpos,
                                 f.head, f.gdim, f.glo, f.gw)
