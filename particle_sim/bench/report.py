@@ -1,0 +1,255 @@
+"""What accuracy costs in time: every accuracy knob against an exact or analytic reference, with its price.
+
+    python -m particle_sim.bench.report        (make report) -> docs/accuracy.md, docs/accuracy.png
+
+Knobs: the collision engine (fast and reference are exact; discrete with 1-16 substeps), kick substeps
+(1-64), and the event budget per frame. Every scene is fixed and seeded.
+"""
+from __future__ import annotations
+
+import datetime
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..core import Scene, World
+from .common import gas_world, kinetic_energy
+
+DOCS = Path(__file__).resolve().parents[2] / 'docs'
+FRAMES = 15
+PACKING = 0.2
+
+
+def ms_per_frame(world: World, frames: int) -> float:
+    started = time.perf_counter()
+    world.step(frames)
+    return 1e3 * (time.perf_counter() - started) / frames
+
+
+def engine_rows() -> list[dict]:
+    """Collision counts, overlap and energy of each engine on the same gas, and its time per frame."""
+    rows = []
+    settings = [('fast', 'fast', 1), ('reference', 'reference', 1)] + [
+        (f'discrete x{s}', 'discrete', s) for s in (1, 2, 4, 8, 16)]
+    exact_counts = {}
+    for label, engine, substeps in settings:
+        row = {'setting': label}
+        for n in (1000, 10000):
+            if engine == 'reference':
+                # O(N^2) per event: time a few budgeted frames and scale by the exact events per frame.
+                world = gas_world(n, PACKING, engine='reference', mode='reflect', budget=20 if n > 1000 else 200)
+                world.step(1)
+                events_before = world.stats['events']
+                started = time.perf_counter()
+                world.step(2)
+                per_event = (time.perf_counter() - started) / max(world.stats['events'] - events_before, 1)
+                row[f'ms_{n}'] = 1e3 * per_event * exact_counts[n]['events_per_frame']
+                row[f'estimated_{n}'] = True
+                continue
+            world = gas_world(n, PACKING, engine=engine, mode='reflect', discrete_substeps=substeps)
+            world.step(1)
+            energy = kinetic_energy(world)
+            before = world.stats
+            row[f'ms_{n}'] = ms_per_frame(world, FRAMES)
+            after = world.stats
+            counted = after['pp_collisions'] - before['pp_collisions']
+            if engine == 'fast':
+                exact_counts[n] = {'pp': counted, 'events_per_frame': (after['events'] - before['events']) / FRAMES}
+            exact = exact_counts[n]['pp']
+            row[f'missed_{n}'] = (exact - counted) / exact
+            row[f'overlap_{n}'] = overlap_depth(world)
+            row[f'energy_{n}'] = abs(kinetic_energy(world) - energy) / energy
+        if engine == 'reference':
+            row.update({f'{k}_{n}': np.nan for k in ('missed', 'overlap', 'energy') for n in (1000, 10000)})
+        row['tunnelled'] = tunnelled_fraction(engine, substeps)
+        rows.append(row)
+    return rows
+
+
+def reference_agreement(n: int = 200) -> dict:
+    """fast against reference on the same small gas: collision counts and the largest position difference."""
+    worlds = {engine: gas_world(n, PACKING, engine=engine, mode='reflect') for engine in ('fast', 'reference')}
+    for world in worlds.values():
+        world.step(FRAMES)
+    fast, reference = worlds['fast'], worlds['reference']
+    return {'n': n, 'fast': fast.stats['pp_collisions'], 'reference': reference.stats['pp_collisions'],
+            'position_diff': float(np.abs(fast.positions - reference.positions).max()),
+            'overlap': overlap_depth(reference)}
+
+
+def overlap_depth(world: World) -> float:
+    from ..core.engine_fast import plan_grid
+    from ..core.neighbours import deepest_overlap
+
+    pos, radius = world.positions, world.radii
+    alive = np.ones(len(pos), dtype=np.bool_)
+    f = world.flight
+    glo, gw, gdim = plan_grid(pos, alive, radius, f.mode, f.low, f.high)
+    return deepest_overlap(pos, radius, alive, 0, glo, gw, gdim, f.periodic, f.high - f.low)[0]
+
+
+def tunnelled_fraction(engine: str, substeps: int) -> float:
+    """Particles at 30 m/s (one metre per frame) aimed at the obstacle that pass through it untouched."""
+    scene = Scene.from_dict({'rate': 30.0, 'obstacle': {'center': [0, 0, 0], 'radius': 0.3},
+                             'particles': {'radius': 0.05, 'max_count': 200},
+                             'effects': {'collisions': {'engine': engine, 'substeps': substeps, 'particles': False}}})
+    world = World(scene)
+    rng = np.random.default_rng(7)
+    offsets = rng.uniform(-0.2, 0.2, (200, 2))
+    positions = np.column_stack([-2.0 - 0.11 * np.arange(200), offsets])  # a file of particles, 0.11 m apart
+    world.add_particles(positions, np.tile([30.0, 0.0, 0.0], (200, 1)))
+    world.step(45)
+    return float(np.mean(np.all(world.velocities == [30.0, 0.0, 0.0], axis=1)))
+
+
+def orbit_rows() -> list[dict]:
+    """Radius error of a circular orbit after one period, and kick cost per frame at 10 000 particles."""
+    rows = []
+    for substeps in (1, 2, 4, 16, 64):
+        world = World(Scene.from_dict({'rate': 30.0, 'substeps': substeps,
+                                       'effects': {'gravity': {'k': 1.0, 'softening': 0.0}}}))
+        world.add_particles([[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+        world.step(int(round(2 * np.pi * 30)))
+        error = abs(np.linalg.norm(world.positions[0]) - 1.0)
+        big = World(Scene.from_dict({'rate': 30.0, 'substeps': substeps, 'particles': {'max_count': 10000},
+                                     'effects': {'gravity': {'k': 1.0}}}))
+        g = np.linspace(1.0, 4.0, 22)  # 0.14 m apart: no overlaps
+        big.add_particles(np.stack(np.meshgrid(g, g, g, indexing='ij'), -1).reshape(-1, 3)[:10000],
+                          np.zeros((10000, 3)))
+        big.step(1)
+        rows.append({'setting': f'substeps {substeps}', 'orbit_error': error, 'ms_10000': ms_per_frame(big, 10),
+                     'field_error': field_error(substeps)})
+    return rows
+
+
+def field_error(substeps: int) -> float:
+    """Velocity of a particle moving along a straight curve against v_n = U + (v0 - U)(1 - f)^n."""
+    world = World(Scene.from_dict({'rate': 30.0, 'substeps': substeps, 'effects': {'field': {
+        'curve': [[-100, 0, 0], [100, 0, 0]], 'speed': 2.0, 'influence': 1.0, 'blend': 0.3}}}))
+    world.add_particles([[0.0, 0.0, 0.0]], [[0.5, 0.0, 0.0]])
+    world.step(30)
+    exact = 2.0 + (0.5 - 2.0) * 0.7 ** 30
+    return abs(world.velocities[0, 0] - exact) / 2.0
+
+
+def budget_rows() -> list[dict]:
+    """Flight time lost to the event budget in a dense gas, against the cost per frame."""
+    rows = []
+    for budget in (1000, 3000, 10000, 30000, 10**9):
+        world = gas_world(10000, 0.4, mode='reflect', budget=budget)
+        world.step(1)
+        cut_before = world.stats['flight_cut']
+        ms = ms_per_frame(world, 10)
+        rows.append({'setting': 'unlimited' if budget == 10**9 else f'{budget}',
+                     'cut': (world.stats['flight_cut'] - cut_before) / (10 / 30.0), 'ms_10000': ms})
+    return rows
+
+
+def fmt(value, digits=3):
+    if isinstance(value, float) and np.isnan(value):
+        return '-'
+    return f'{value:.{digits}g}'
+
+
+def write_markdown(engines, orbits, budgets, agreement, seconds) -> str:
+    fast = next(r for r in engines if r['setting'] == 'fast')
+    d8 = next(r for r in engines if r['setting'] == 'discrete x8')
+    lines = [
+        '# What accuracy costs', '',
+        f'Made by `make report` (`python -m particle_sim.bench.report`) on {datetime.date.today()} in '
+        f'{seconds:.0f} s; machine: {platform.processor() or platform.machine()}, {platform.system()}, '
+        f'Python {platform.python_version()}, one core.', '',
+        '## In short', '',
+        f'- Exact events cost {fast["ms_10000"]:.1f} ms per frame for a gas of 10 000 particles at packing '
+        f'{PACKING} (30 Hz frames) and miss nothing, overlap nothing, conserve energy to '
+        f'{fmt(fast["energy_10000"], 2)}.',
+        f'- `discrete` with 8 substeps costs {d8["ms_10000"]:.1f} ms per frame there and still misses '
+        f'{100 * d8["missed_10000"]:.1f}% of the collisions (net), leaves overlaps of '
+        f'{100 * d8["overlap_10000"]:.0f}% of a diameter and lets {100 * d8["tunnelled"]:.0f}% of particles at 30 m/s '
+        f'pass through the obstacle.',
+        f'- Kick substeps buy orbit accuracy at first order: 4 times the substeps cut the orbit radius error '
+        f'{orbits[0]["orbit_error"] / orbits[2]["orbit_error"]:.1f} times (1 -> 4) and '
+        f'{orbits[3]["orbit_error"] / orbits[4]["orbit_error"]:.1f} times (16 -> 64), at a cost linear in substeps '
+        f'({orbits[0]["ms_10000"]:.2f} -> {orbits[4]["ms_10000"]:.1f} ms per frame for 10 000 particles). '
+        'The field kick matches its closed form at any substeps.',
+        '- The event budget bounds the work of a frame; when it is hit, flight stops for the rest of that frame '
+        '(no overlap is ever created), and the table shows how much simulated time that loses.', '',
+        '## Collision engines (hard-sphere gas in a reflecting box, r = 0.05, 15 frames at 30 Hz)', '',
+        '"missed" is the net fraction of the exact collision count not counted (negative: invented); '
+        '"overlap" the deepest overlap as a fraction of the contact distance; "energy" the relative drift of the '
+        'kinetic energy; "tunnelled" the fraction of 200 particles at 30 m/s that pass through the obstacle. '
+        'The reference engine is timed on a budgeted frame and scaled to the exact number of events (marked ~). '
+        f'On a gas of {agreement["n"]} it counts {agreement["reference"]} collisions where fast counts '
+        f'{agreement["fast"]}, final positions agree to {agreement["position_diff"]:.1e} m (rounding differences grow '
+        'through the chaos of a gas), deepest overlap '
+        f'{agreement["overlap"]:.1e}.', '',
+        '| engine | ms/frame N=1000 | ms/frame N=10000 | missed N=1000 | missed N=10000 | overlap N=10000 | '
+        'energy N=10000 | tunnelled |',
+        '|---|---|---|---|---|---|---|---|']
+    for r in engines:
+        ms1 = ('~' if r.get('estimated_1000') else '') + fmt(r['ms_1000'])
+        ms2 = ('~' if r.get('estimated_10000') else '') + fmt(r['ms_10000'])
+        lines.append(f'| {r["setting"]} | {ms1} | {ms2} | {fmt(r["missed_1000"])} | {fmt(r["missed_10000"])} | '
+                     f'{fmt(r["overlap_10000"])} | {fmt(r["energy_10000"])} | {fmt(r["tunnelled"])} |')
+    lines += ['', '## Kick substeps', '',
+              'Orbit: one particle on a circular orbit (k = 1, r = 1) for one period; error = |r - 1|. Field: a '
+              'particle moving along a straight curve for 30 frames against the closed form; relative error. '
+              'Cost: gravity kick + flight for 10 000 particles per frame.', '',
+              '| substeps | orbit radius error | field velocity error | ms/frame N=10000 |', '|---|---|---|---|']
+    for r in orbits:
+        lines.append(f'| {r["setting"][9:]} | {fmt(r["orbit_error"])} | {fmt(r["field_error"])} | '
+                     f'{fmt(r["ms_10000"])} |')
+    lines += ['', '## Event budget (gas of 10 000 at packing 0.4, 30 Hz)', '',
+              '| max_events_per_frame | flight time lost | ms/frame |', '|---|---|---|']
+    for r in budgets:
+        lines.append(f'| {r["setting"]} | {100 * r["cut"]:.1f}% | {fmt(r["ms_10000"])} |')
+    lines += ['', '![error against time per frame](accuracy.png)', '']
+    return '\n'.join(lines)
+
+
+def plot(engines, orbits, budgets, path: Path):
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    floor = 1e-16
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    discrete = [r for r in engines if r['setting'].startswith('discrete')]
+    ax.plot([r['ms_10000'] for r in discrete], [max(abs(r['missed_10000']), floor) for r in discrete], 'o-',
+            label='collision engine: discrete x1..x16 (missed collisions)')
+    fast = next(r for r in engines if r['setting'] == 'fast')
+    ax.plot([fast['ms_10000']], [floor], 's', ms=9, label='collision engine: fast (exact: 0, drawn at 1e-16)')
+    ax.plot([r['ms_10000'] for r in orbits], [max(r['orbit_error'], floor) for r in orbits], '^-',
+            label='kick substeps 1..64 (orbit radius error)')
+    ax.plot([r['ms_10000'] for r in budgets], [max(r['cut'], floor) for r in budgets], 'd-',
+            label='event budget (fraction of flight lost)')
+    ax.set_xscale('log')
+    ax.set_yscale('log')
+    ax.set_xlabel('wall time per frame, N = 10 000 [ms]')
+    ax.set_ylabel('error against the exact or analytic reference')
+    ax.set_title('particle_sim: what accuracy costs')
+    ax.grid(True, which='both', alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main():
+    started = time.perf_counter()
+    engines = engine_rows()
+    orbits = orbit_rows()
+    budgets = budget_rows()
+    agreement = reference_agreement()
+    seconds = time.perf_counter() - started
+    DOCS.mkdir(exist_ok=True)
+    (DOCS / 'accuracy.md').write_text(write_markdown(engines, orbits, budgets, agreement, seconds))
+    plot(engines, orbits, budgets, DOCS / 'accuracy.png')
+    print((DOCS / 'accuracy.md').read_text())
+    print(f'wrote {DOCS / "accuracy.md"} and {DOCS / "accuracy.png"} in {seconds:.0f} s')
+
+
+if __name__ == '__main__':
+    main()
