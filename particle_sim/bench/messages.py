@@ -34,9 +34,9 @@ def main():
         g = np.arange(per_axis) * 0.2
         positions = np.stack(np.meshgrid(g, g, g, indexing='ij'), -1).reshape(-1, 3)[:n]
         world.add_particles(positions, np.random.default_rng(0).normal(size=(n, 3)))
+        fast = median_ms(lambda w=world: publisher.publish(to_cdr(describe(w), 'world', 0, 0)), 30)
         slow = median_ms(lambda w=world: publisher.publish(to_message(describe(w), 'world', 0, 0)),
                          3 if n > 10_000 else 10)
-        fast = median_ms(lambda w=world: publisher.publish(to_cdr(describe(w), 'world', 0, 0)), 30)
         print(f'| {n} | {slow:.2f} | {fast:.2f} | {slow / fast:.0f}x |')
     node.destroy_node()
     rclpy.shutdown()

@@ -6,10 +6,13 @@ MarkerArray with numpy (the fast path, published as bytes); ``to_message`` build
 """
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from ..core.jit import kernel
 
 SPHERE, LINE_STRIP, SPHERE_LIST = 2, 4, 7
 ADD = 0
@@ -28,14 +31,18 @@ class MarkerSpec:
     colors: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))
 
 
-def speed_colors(velocities: np.ndarray, full_scale: float) -> np.ndarray:
+@kernel
+def speed_colors(velocities, full_scale):
     """RGBA per particle from speed: blue (slow) through green to red (at ``full_scale`` and above)."""
-    s = np.clip(np.linalg.norm(velocities, axis=1) / full_scale, 0.0, 1.0).astype(np.float32)
-    colors = np.empty((len(s), 4), np.float32)
-    colors[:, 0] = np.clip(2.0 * s - 1.0, 0.0, 1.0)
-    colors[:, 1] = 1.0 - np.abs(2.0 * s - 1.0)
-    colors[:, 2] = np.clip(1.0 - 2.0 * s, 0.0, 1.0)
-    colors[:, 3] = 1.0
+    n = velocities.shape[0]
+    colors = np.empty((n, 4), np.float32)
+    for i in range(n):
+        v = velocities[i]
+        s = min(math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) / full_scale, 1.0)
+        colors[i, 0] = min(max(2.0 * s - 1.0, 0.0), 1.0)
+        colors[i, 1] = 1.0 - abs(2.0 * s - 1.0)
+        colors[i, 2] = min(max(1.0 - 2.0 * s, 0.0), 1.0)
+        colors[i, 3] = 1.0
     return colors
 
 
@@ -108,7 +115,7 @@ class _Cdr:
 
 
 def to_cdr(specs: list[MarkerSpec], frame_id: str, sec: int, nanosec: int) -> bytes:
-    """The serialized MarkerArray, byte for byte what rclpy's serialize_message writes."""
+    """The serialized MarkerArray (CDR), which rclpy's deserialize_message reads as ``to_message`` builds it."""
     w = _Cdr()
     w.pack('I', len(specs), alignment=4)
     for s in specs:
