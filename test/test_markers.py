@@ -39,3 +39,11 @@ def test_one_sphere_list_per_radius_with_diameter_scale_and_speed_colours():
     assert sum(len(s.points) for s in lists) == 500
     assert all(np.all(s.colors[:, 3] == 1.0) for s in lists)
     assert {s.ns for s in describe(world)} == {'particles', 'obstacle', 'generator', 'field_curve'}
+
+
+def test_the_simulator_keeps_freed_memory_on_glibc():
+    import platform
+
+    from particle_sim.ros.memory import keep_freed_memory
+
+    assert keep_freed_memory() == (platform.libc_ver()[0] == 'glibc')

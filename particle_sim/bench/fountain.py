@@ -15,6 +15,7 @@ from visualization_msgs.msg import MarkerArray
 
 from ..core import Scene, World
 from ..ros.markers import describe, to_cdr
+from ..ros.memory import keep_freed_memory
 from ..ros.simulator import PARTICLES_QOS
 
 FOUNTAIN = Path(__file__).resolve().parents[2] / 'config' / 'scenes' / 'fountain.yaml'
@@ -27,6 +28,7 @@ def fountain(n: int) -> World:
 
 
 def main():
+    keep_freed_memory()  # as the simulator node does
     rclpy.init()
     node = rclpy.create_node('bench_fountain')
     publisher = node.create_publisher(MarkerArray, 'bench_particles', PARTICLES_QOS)

@@ -6,6 +6,7 @@ MarkerArray with numpy (the fast path, published as bytes); ``to_message`` build
 """
 from __future__ import annotations
 
+import ctypes
 import math
 import struct
 from dataclasses import dataclass, field
@@ -74,15 +75,28 @@ def describe(world, color_scale: float = 2.0) -> list[MarkerSpec]:
     return specs
 
 
+# A bytes object filled in place: the C API allows writing the contents of an object just made by
+# PyBytes_FromStringAndSize(NULL, size), and it saves copying megabytes of points twice per frame.
+_new_bytes = ctypes.pythonapi.PyBytes_FromStringAndSize
+_new_bytes.restype = ctypes.py_object
+_new_bytes.argtypes = (ctypes.c_void_p, ctypes.c_ssize_t)
+_bytes_contents = ctypes.pythonapi.PyBytes_AsString
+_bytes_contents.restype = ctypes.c_void_p
+_bytes_contents.argtypes = (ctypes.py_object,)
+
+
 class _Cdr:
     """Little-endian CDR (XCDR1) writer; alignment counts from after the 4-byte encapsulation header."""
 
     def __init__(self):
-        self.parts = [b'\x00\x01\x00\x00']
+        self.parts = [bytearray(b'\x00\x01\x00\x00')]  # small fields gather in bytearrays between arrays
         self.offset = 0
 
-    def _put(self, data: bytes):
-        self.parts.append(data)
+    def _put(self, data):
+        if isinstance(data, np.ndarray):
+            self.parts += [data, bytearray()]
+        else:
+            self.parts[-1] += data
         self.offset += len(data)
 
     def align(self, size: int):
@@ -100,18 +114,26 @@ class _Cdr:
         self._put(data)
 
     def array(self, values: np.ndarray, alignment: int):
-        """A sequence of fixed-size elements: count, then the packed rows."""
+        """A sequence of fixed-size elements: count, then the packed rows (a view: copied once, in bytes())."""
         self.pack('I', len(values), alignment=4)
         if len(values):
             self.align(alignment)
-            self._put(np.ascontiguousarray(values).tobytes())
+            self._put(np.ascontiguousarray(values).reshape(-1).view(np.uint8))
 
     def header(self, sec: int, nanosec: int, frame_id: str):
         self.pack('iI', sec, nanosec, alignment=4)
         self.string(frame_id)
 
     def bytes(self) -> bytes:
-        return b''.join(self.parts)
+        """Every part written once, straight into a new bytes object (no intermediate copies)."""
+        size = sum(len(part) for part in self.parts)
+        out = _new_bytes(None, size)
+        target = np.frombuffer((ctypes.c_char * size).from_address(_bytes_contents(out)), np.uint8)
+        offset = 0
+        for part in filter(len, self.parts):
+            target[offset:offset + len(part)] = np.frombuffer(part, np.uint8) if isinstance(part, bytearray) else part
+            offset += len(part)
+        return out
 
 
 def to_cdr(specs: list[MarkerSpec], frame_id: str, sec: int, nanosec: int) -> bytes:

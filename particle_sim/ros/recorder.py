@@ -12,6 +12,7 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from .memory import keep_freed_memory
 from .run import node_logger, run_node
 
 RECORD_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100)
@@ -45,6 +46,7 @@ def message_class(type_name: str):
 class RecorderNode(Node):
     def __init__(self, **kwargs):
         super().__init__('recorder', **kwargs)
+        keep_freed_memory()
         self.declare_parameter('topics', ['/particles', '/diagnostics'],
                                ParameterDescriptor(description='topics to record', read_only=True))
         default_output = time.strftime('bags/particle_sim_%Y%m%d_%H%M%S')

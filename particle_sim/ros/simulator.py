@@ -13,6 +13,7 @@ from visualization_msgs.msg import MarkerArray
 from ..core import Scene, World
 from ..core.jit import cache_location, compile_counts
 from . import markers
+from .memory import keep_freed_memory
 from .parameters import ROS_TYPES, descriptor, from_ros, runtime_params, to_ros, widen
 from .run import node_logger, run_node
 
@@ -68,6 +69,7 @@ def resolve_scene(name_or_path: str) -> Path:
 class SimulatorNode(Node):
     def __init__(self, **kwargs):
         super().__init__('simulator', **kwargs)
+        keep_freed_memory()
         self.declare_parameter('scene', 'fountain', ParameterDescriptor(
             description='scene file path, or name in share/particle_sim/config/scenes/', read_only=True))
         self.declare_parameter('frame_id', 'world', ParameterDescriptor(description='header.frame_id of markers'))
