@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.executors import SingleThreadedExecutor
@@ -53,8 +54,9 @@ def test_parameters_change_the_published_markers_as_the_physics_says(ros_context
     simulator = SimulatorNode(context=ros_context, parameter_overrides=[Parameter('scene', value=str(scene))])
     simulator.world.add_particles([[0.0, 0.0, 0.0]], [[0.0, 0.0, 0.0]])
     probe = rclpy.create_node('probe', context=ros_context)
-    received = []
+    received, diagnostics = [], []
     probe.create_subscription(MarkerArray, 'particles', received.append, PARTICLES_QOS)
+    probe.create_subscription(DiagnosticArray, '/diagnostics', diagnostics.append, 10)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(simulator)
     executor.add_node(probe)
@@ -75,6 +77,10 @@ def test_parameters_change_the_published_markers_as_the_physics_says(ros_context
         x = np.array([particle_x(m) for m in received])
         np.testing.assert_allclose(np.diff(x), 2.0 / 30.0, rtol=1e-9)
         assert simulator.world.scene.get('effects.field.blend') == 1.0
+        spin_until(executor, lambda: len(diagnostics) > 0)
+        values = {kv.key: kv.value for kv in diagnostics[-1].status[0].values}
+        assert values['particles'] == '1'
+        assert {'frame_ms', 'real_time_factor', 'collisions_per_s', 'budget_hits', 'time.field_ms'} <= set(values)
     finally:
         executor.shutdown()
         simulator.destroy_node()
@@ -189,6 +195,24 @@ def test_controller_drives_the_simulator_and_survives_its_restart(client_node, t
         interrupt(simulator)
         code, output = interrupt(controller)
     assert code == 0, output
+
+
+def test_controller_logs_the_simulators_reason_for_a_rejected_change(client_node, tmp_path):
+    schedule = tmp_path / 'bad.yaml'
+    schedule.write_text('steps:\n  - {time: 0.0, set: {blend: 2.0, k: 1.5}}\n')
+    simulator = start_node('simulator')
+    controller = start_node('controller', '-p', f'schedule:={schedule}')
+    try:
+        deadline = time.monotonic() + 60
+        while ros2_param_get(client_node, '/simulator', 'k') != 1.5:
+            assert time.monotonic() < deadline, 'controller did not set k'
+            time.sleep(0.2)
+        time.sleep(0.5)
+    finally:
+        code, output = interrupt(controller)
+        interrupt(simulator)
+    assert code == 0
+    assert 'rejected blend' in output and 'out of range' in output, output
 
 
 def test_recorder_bag_round_trip(client_node, tmp_path):
