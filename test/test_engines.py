@@ -183,6 +183,19 @@ def test_fast_matches_reference(bounds, obstacle, seed):
     np.testing.assert_allclose(fast.velocities, reference.velocities, atol=1e-9)
 
 
+def test_fast_and_reference_collide_the_same_pairs_in_the_same_order():
+    positions, velocities = random_layout(5, 80, None)
+    logs = []
+    for engine in ('reference', 'fast'):
+        world = world_of(engine, bounds='reflect')
+        world.add_particles(positions, velocities)
+        world.record_pairs(10_000)
+        world.step(30)
+        logs.append(world.recorded_pairs)
+    assert len(logs[0]) == world.stats['pp_collisions'] > 20
+    np.testing.assert_array_equal(logs[0], logs[1])
+
+
 # -- properties on random states ---------------------------------------------------------------------------
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])

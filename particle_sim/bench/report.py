@@ -10,6 +10,7 @@ from __future__ import annotations
 import datetime
 import platform
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -54,27 +55,55 @@ def engine_rows() -> list[dict]:
             before = world.stats
             row[f'ms_{n}'] = ms_per_frame(world, FRAMES)
             after = world.stats
-            counted = after['pp_collisions'] - before['pp_collisions']
             if engine == 'fast':
-                exact_counts[n] = {'pp': counted, 'events_per_frame': (after['events'] - before['events']) / FRAMES}
-            exact = exact_counts[n]['pp']
-            row[f'missed_{n}'] = (exact - counted) / exact
+                exact_counts[n] = {'events_per_frame': (after['events'] - before['events']) / FRAMES}
+            row[f'missed_{n}'], row[f'invented_{n}'] = pair_differences(n, engine, substeps)
             row[f'overlap_{n}'] = overlap_depth(world)
             row[f'energy_{n}'] = abs(kinetic_energy(world) - energy) / energy
         if engine == 'reference':
-            row.update({f'{k}_{n}': np.nan for k in ('missed', 'overlap', 'energy') for n in (1000, 10000)})
+            row.update({f'{k}_{n}': np.nan for k in ('missed', 'invented', 'overlap', 'energy') for n in (1000, 10000)})
         row['tunnelled'] = tunnelled_fraction(engine, substeps)
         rows.append(row)
     return rows
+
+
+def pair_differences(n: int, engine: str, substeps: int, frames: int = 4) -> tuple[float, float]:
+    """Fractions of the exact colliding pairs an engine misses, and of pairs it invents, frame by frame from
+    the same exact state (so that the comparison does not drift with the chaos of the gas)."""
+    exact = gas_world(n, PACKING, mode='reflect')
+    exact.step(1)
+    missed = invented = total = 0
+    for _ in range(frames):
+        trial = gas_world(n, PACKING, engine=engine, mode='reflect', discrete_substeps=substeps)
+        trial.particles.pos[:n], trial.particles.vel[:n] = exact.positions, exact.velocities
+        trial.flight.invalidate()
+        for world in (exact, trial):
+            world.record_pairs(10 * n)
+            world.step(1)
+        wanted = Counter(map(tuple, exact.recorded_pairs))
+        got = Counter(map(tuple, trial.recorded_pairs))
+        missed += sum((wanted - got).values())
+        invented += sum((got - wanted).values())
+        total += sum(wanted.values())
+    return missed / total, invented / total
+
+
+def common_prefix(a: np.ndarray, b: np.ndarray) -> int:
+    """How many leading rows two pair logs share."""
+    length = min(len(a), len(b))
+    differ = np.flatnonzero(np.any(a[:length] != b[:length], axis=1))
+    return int(differ[0]) if len(differ) else length
 
 
 def reference_agreement(n: int = 200) -> dict:
     """fast against reference on the same small gas: collision counts and the largest position difference."""
     worlds = {engine: gas_world(n, PACKING, engine=engine, mode='reflect') for engine in ('fast', 'reference')}
     for world in worlds.values():
+        world.record_pairs(100 * n)
         world.step(FRAMES)
     fast, reference = worlds['fast'], worlds['reference']
     return {'n': n, 'fast': fast.stats['pp_collisions'], 'reference': reference.stats['pp_collisions'],
+            'common_prefix': common_prefix(fast.recorded_pairs, reference.recorded_pairs),
             'position_diff': float(np.abs(fast.positions - reference.positions).max()),
             'overlap': overlap_depth(reference)}
 
@@ -166,7 +195,8 @@ def write_markdown(engines, orbits, budgets, agreement, seconds) -> str:
         f'{PACKING} (30 Hz frames) and miss nothing, overlap nothing, conserve energy to '
         f'{fmt(fast["energy_10000"], 2)}.',
         f'- `discrete` with 8 substeps costs {d8["ms_10000"]:.1f} ms per frame there and still misses '
-        f'{100 * d8["missed_10000"]:.1f}% of the collisions (net), leaves overlaps of '
+        f'{100 * d8["missed_10000"]:.1f}% of the colliding pairs (and invents {100 * d8["invented_10000"]:.1f}%), '
+        f'leaves overlaps of '
         f'{100 * d8["overlap_10000"]:.0f}% of a diameter and lets {100 * d8["tunnelled"]:.0f}% of particles at 30 m/s '
         f'pass through the obstacle.',
         f'- Kick substeps buy orbit accuracy at first order: 4 times the substeps cut the orbit radius error '
@@ -177,22 +207,26 @@ def write_markdown(engines, orbits, budgets, agreement, seconds) -> str:
         '- The event budget bounds the work of a frame; when it is hit, flight stops for the rest of that frame '
         '(no overlap is ever created), and the table shows how much simulated time that loses.', '',
         '## Collision engines (hard-sphere gas in a reflecting box, r = 0.05, 15 frames at 30 Hz)', '',
-        '"missed" is the net fraction of the exact collision count not counted (negative: invented); '
+        '"missed" / "invented": colliding pairs of the exact engine an engine does not see, and pairs it sees that '
+        'the exact engine does not, as fractions of the exact count, compared frame by frame from the same exact '
+        'state over 4 frames; '
         '"overlap" the deepest overlap as a fraction of the contact distance; "energy" the relative drift of the '
         'kinetic energy; "tunnelled" the fraction of 200 particles at 30 m/s that pass through the obstacle. '
         'The reference engine is timed on a budgeted frame and scaled to the exact number of events (marked ~). '
         f'On a gas of {agreement["n"]} it counts {agreement["reference"]} collisions where fast counts '
-        f'{agreement["fast"]}, final positions agree to {agreement["position_diff"]:.1e} m (rounding differences grow '
-        'through the chaos of a gas), deepest overlap '
+        f'{agreement["fast"]}; the first {agreement["common_prefix"]} colliding pairs are the same, in the same '
+        f'order; final positions agree to {agreement["position_diff"]:.1e} m (differences of rounding grow '
+        'through the chaos of a gas until trajectories part), deepest overlap '
         f'{agreement["overlap"]:.1e}.', '',
-        '| engine | ms/frame N=1000 | ms/frame N=10000 | missed N=1000 | missed N=10000 | overlap N=10000 | '
-        'energy N=10000 | tunnelled |',
-        '|---|---|---|---|---|---|---|---|']
+        '| engine | ms/frame N=1000 | ms/frame N=10000 | missed N=1000 | invented N=1000 | missed N=10000 | '
+        'invented N=10000 | overlap N=10000 | energy N=10000 | tunnelled |',
+        '|---|---|---|---|---|---|---|---|---|---|']
     for r in engines:
         ms1 = ('~' if r.get('estimated_1000') else '') + fmt(r['ms_1000'])
         ms2 = ('~' if r.get('estimated_10000') else '') + fmt(r['ms_10000'])
-        lines.append(f'| {r["setting"]} | {ms1} | {ms2} | {fmt(r["missed_1000"])} | {fmt(r["missed_10000"])} | '
-                     f'{fmt(r["overlap_10000"])} | {fmt(r["energy_10000"])} | {fmt(r["tunnelled"])} |')
+        lines.append(f'| {r["setting"]} | {ms1} | {ms2} | {fmt(r["missed_1000"])} | {fmt(r["invented_1000"])} | '
+                     f'{fmt(r["missed_10000"])} | {fmt(r["invented_10000"])} | {fmt(r["overlap_10000"])} | '
+                     f'{fmt(r["energy_10000"])} | {fmt(r["tunnelled"])} |')
     lines += ['', '## Kick substeps', '',
               'Orbit: one particle on a circular orbit (k = 1, r = 1) for one period; error = |r - 1|. Field: a '
               'particle moving along a straight curve for 30 frames against the closed form; relative error. '
@@ -217,8 +251,8 @@ def plot(engines, orbits, budgets, path: Path):
     floor = 1e-16
     fig, ax = plt.subplots(figsize=(8, 5.5))
     discrete = [r for r in engines if r['setting'].startswith('discrete')]
-    ax.plot([r['ms_10000'] for r in discrete], [max(abs(r['missed_10000']), floor) for r in discrete], 'o-',
-            label='collision engine: discrete x1..x16 (missed collisions)')
+    ax.plot([r['ms_10000'] for r in discrete], [max(r['missed_10000'], floor) for r in discrete], 'o-',
+            label='collision engine: discrete x1..x16 (colliding pairs missed)')
     fast = next(r for r in engines if r['setting'] == 'fast')
     ax.plot([fast['ms_10000']], [floor], 's', ms=9, label='collision engine: fast (exact: 0, drawn at 1e-16)')
     ax.plot([r['ms_10000'] for r in orbits], [max(r['orbit_error'], floor) for r in orbits], '^-',

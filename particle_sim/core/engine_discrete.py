@@ -24,7 +24,7 @@ from .neighbours import separation, sort_into_cells
 @kernel
 def discrete_flight(pos, vel, radius, mass, alive, duration, steps, collide_pairs, collide_obstacle,
                     obstacle_c, obstacle_r, bounds_mode, low, high, restitution, elastic_below, glo, gw, gdim,
-                    counters):
+                    counters, pair_log):
     """``steps`` rounds of move, then bounce what overlaps and approaches; returns the time flown."""
     n = pos.shape[0]
     h = duration / steps
@@ -84,5 +84,8 @@ def discrete_flight(pos, vel, radius, mass, alive, duration, steps, collide_pair
                             sigma = radius[i] + radius[j]
                             if r[0] * r[0] + r[1] * r[1] + r[2] * r[2] < sigma * sigma:
                                 if pair_response(vel, mass, i, j, r[0], r[1], r[2], restitution, elastic_below):
+                                    if counters[PP] < pair_log.shape[0]:  # the pairs, in order, when asked for
+                                        pair_log[counters[PP], 0] = i
+                                        pair_log[counters[PP], 1] = j
                                     counters[PP] += 1
     return duration

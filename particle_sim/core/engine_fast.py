@@ -86,8 +86,8 @@ def plan_grid(pos, alive, radius, bounds_mode, low, high):
 
 @kernel
 def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, collide_pairs, collide_obstacle, obstacle_c,
-                obstacle_r, bounds_mode, low, high, restitution, elastic_below, budget, counters, tloc, count,
-                cell, nxt, prv, ev_t, ev_kind, ev_other, ev_count, ev_shift, heap, hpos, head, gdim, glo, gw):
+                obstacle_r, bounds_mode, low, high, restitution, elastic_below, budget, counters, pair_log, tloc,
+                count, cell, nxt, prv, ev_t, ev_kind, ev_other, ev_count, ev_shift, heap, hpos, head, gdim, glo, gw):
     """Process events in time order until ``duration`` or the budget; returns the time flown.
 
     With ``rebuild``, first assign cells and predict every particle from scratch (O(N)).
@@ -276,6 +276,9 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, collide_pairs,
                 if pair_response(vel, mass, i, j, pos[j, 0] + ev_shift[i, 0] - pos[i, 0],
                                  pos[j, 1] + ev_shift[i, 1] - pos[i, 1], pos[j, 2] + ev_shift[i, 2] - pos[i, 2],
                                  restitution, elastic_below):
+                    if counters[PP] < pair_log.shape[0]:  # the pairs, in order, when asked for
+                        pair_log[counters[PP], 0] = i
+                        pair_log[counters[PP], 1] = j
                     counters[PP] += 1
                 count[i] += 1
                 count[j] += 1

@@ -29,7 +29,7 @@ _NONE, _PAIR, _OBSTACLE, _WALL, _FACE = 0, 1, 2, 3, 4
 
 @kernel
 def reference_flight(pos, vel, radius, mass, alive, duration, collide_pairs, collide_obstacle, obstacle_c,
-                     obstacle_r, bounds_mode, low, high, restitution, elastic_below, budget, counters):
+                     obstacle_r, bounds_mode, low, high, restitution, elastic_below, budget, counters, pair_log):
     """Fly and collide all alive particles for ``duration`` seconds; returns the time actually flown."""
     n = pos.shape[0]
     length = high - low
@@ -94,6 +94,9 @@ def reference_flight(pos, vel, radius, mass, alive, duration, collide_pairs, col
         if kind == _PAIR:
             if pair_response(vel, mass, a, b, pos[b, 0] + image[0] - pos[a, 0], pos[b, 1] + image[1] - pos[a, 1],
                              pos[b, 2] + image[2] - pos[a, 2], restitution, elastic_below):
+                if counters[PP] < pair_log.shape[0]:  # the pairs, in order, when asked for
+                    pair_log[counters[PP], 0] = a
+                    pair_log[counters[PP], 1] = b
                 counters[PP] += 1
         elif kind == _OBSTACLE:
             if obstacle_response(vel, a, pos[a, 0] - obstacle_c[0], pos[a, 1] - obstacle_c[1],

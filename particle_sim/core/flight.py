@@ -33,6 +33,7 @@ class Flight:
         self.timing_key = ('time.collisions' if self.has_collisions else
                            'time.bounds' if self.has_bounds else None)
         self.counters = np.zeros(len(COUNTER_NAMES), np.int64)
+        self.pair_log = np.zeros((0, 2), np.int64)  # rows of particle indices, filled while there is room
         self.fast = None
         self.configure(scene)
 
@@ -68,13 +69,13 @@ class Flight:
                   self.low, self.high)
         if self.engine == 'reference':
             flown = reference_flight(pos, vel, radius, mass, alive, duration, *common, self.restitution,
-                                     self.elastic_below, budget, self.counters)
+                                     self.elastic_below, budget, self.counters, self.pair_log)
         elif self.engine == 'discrete':
             glo, gw, gdim = plan_grid(pos, alive, radius, self.mode, self.low, self.high)
             flown = discrete_flight(pos, vel, radius, mass, alive, duration, self.discrete_steps,
                                     self.collide_pairs, self.collide_obstacle, self.obstacle_c, self.obstacle_r,
                                     self.mode, self.low, self.high, self.restitution, self.elastic_below, glo,
-                                    gw, gdim, self.counters)
+                                    gw, gdim, self.counters, self.pair_log)
         else:
             rebuild = self.fast is None
             if rebuild:
@@ -84,8 +85,8 @@ class Flight:
                 self.fast.head = np.full(int(np.prod(self.fast.gdim)), -1, np.int64)
             f = self.fast
             flown = fast_flight(pos, vel, radius, mass, alive, duration, rebuild, *common, self.restitution,
-                                self.elastic_below, budget, self.counters, f.tloc, f.count, f.cell, f.next,
-                                f.prev, f.ev_t, f.ev_kind, f.ev_other, f.ev_count, f.ev_shift, f.heap, f.hpos,
+                                self.elastic_below, budget, self.counters, self.pair_log, f.tloc, f.count, f.cell,
+                                f.next, f.prev, f.ev_t, f.ev_kind, f.ev_other, f.ev_count, f.ev_shift, f.heap, f.hpos,
                                 f.head, f.gdim, f.glo, f.gw)
             if not alive.all():
                 self.invalidate()

@@ -75,6 +75,21 @@ class World:
         stats.update(self._timings)
         return stats
 
+    def record_pairs(self, capacity: int):
+        """From now on, note the ids of the first ``capacity`` colliding pairs (for accuracy studies).
+
+        Pairs are noted by position in the arrays, so it suits worlds whose population does not change.
+        """
+        self._pairs_from = int(self.flight.counters[COUNTER_NAMES.index('pp_collisions')])
+        self.flight.pair_log = np.zeros((self._pairs_from + capacity, 2), np.int64)  # indexed by the counter
+
+    @property
+    def recorded_pairs(self) -> np.ndarray:
+        """(k, 2) ids of the pairs collided since ``record_pairs``, each row sorted."""
+        count = int(self.flight.counters[COUNTER_NAMES.index('pp_collisions')])
+        rows = self.flight.pair_log[self._pairs_from:min(count, len(self.flight.pair_log))]
+        return np.sort(self.particles.ids[rows], axis=1)
+
     def count(self, name: str, amount: int):
         self._stats[name] += amount
 
