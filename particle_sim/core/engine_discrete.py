@@ -18,7 +18,7 @@ from .contact import (
     pair_response,
 )
 from .jit import kernel
-from .neighbours import separation, sort_into_cells
+from .neighbours import neighbour_cells, separation, sort_into_cells
 
 
 @kernel
@@ -31,6 +31,7 @@ def discrete_flight(pos, vel, radius, mass, alive, duration, steps, collide_pair
     length = high - low
     periodic = bounds_mode == BOUNDS_WRAP
     r = np.empty(3)
+    cells = np.empty(27, np.int64)
     for _ in range(steps):
         for i in range(n):
             if not alive[i]:
@@ -64,28 +65,18 @@ def discrete_flight(pos, vel, radius, mass, alive, duration, steps, collide_pair
             c = cell_of[i]
             if c < 0:
                 continue
-            cz = c % gdim[2]
-            cy = (c // gdim[2]) % gdim[1]
-            cx = c // (gdim[1] * gdim[2])
-            for dx in range(-1, 2):
-                for dy in range(-1, 2):
-                    for dz in range(-1, 2):
-                        ox, oy, oz = cx + dx, cy + dy, cz + dz
-                        if periodic:
-                            ox, oy, oz = ox % gdim[0], oy % gdim[1], oz % gdim[2]
-                        elif ox < 0 or oy < 0 or oz < 0 or ox >= gdim[0] or oy >= gdim[1] or oz >= gdim[2]:
-                            continue
-                        other = (ox * gdim[1] + oy) * gdim[2] + oz
-                        for k in range(start[other], start[other + 1]):
-                            j = order[k]
-                            if j <= i:
-                                continue
-                            separation(pos, i, j, periodic, length, r)
-                            sigma = radius[i] + radius[j]
-                            if r[0] * r[0] + r[1] * r[1] + r[2] * r[2] < sigma * sigma:
-                                if pair_response(vel, mass, i, j, r[0], r[1], r[2], restitution, elastic_below):
-                                    if counters[PP] < pair_log.shape[0]:  # the pairs, in order, when asked for
-                                        pair_log[counters[PP], 0] = i
-                                        pair_log[counters[PP], 1] = j
-                                    counters[PP] += 1
+            for m in range(neighbour_cells(c, gdim, periodic, cells)):
+                other = cells[m]
+                for k in range(start[other], start[other + 1]):
+                    j = order[k]
+                    if j <= i:
+                        continue
+                    separation(pos, i, j, periodic, length, r)
+                    sigma = radius[i] + radius[j]
+                    if r[0] * r[0] + r[1] * r[1] + r[2] * r[2] < sigma * sigma:
+                        if pair_response(vel, mass, i, j, r[0], r[1], r[2], restitution, elastic_below):
+                            if counters[PP] < pair_log.shape[0]:  # the pairs, in order, when asked for
+                                pair_log[counters[PP], 0] = i
+                                pair_log[counters[PP], 1] = j
+                            counters[PP] += 1
     return duration

@@ -44,6 +44,26 @@ def separation(pos, i, j, periodic, length, out):
         out[axis] = d
 
 
+@helper
+def neighbour_cells(c, gdim, periodic, out):
+    """Flat indices of cell c and the cells around it (wrapped when periodic) into ``out``; returns how many."""
+    cz = c % gdim[2]
+    cy = (c // gdim[2]) % gdim[1]
+    cx = c // (gdim[1] * gdim[2])
+    count = 0
+    for dx in range(-1, 2):
+        for dy in range(-1, 2):
+            for dz in range(-1, 2):
+                ox, oy, oz = cx + dx, cy + dy, cz + dz
+                if periodic:
+                    ox, oy, oz = ox % gdim[0], oy % gdim[1], oz % gdim[2]
+                elif ox < 0 or oy < 0 or oz < 0 or ox >= gdim[0] or oy >= gdim[1] or oz >= gdim[2]:
+                    continue
+                out[count] = (ox * gdim[1] + oy) * gdim[2] + oz
+                count += 1
+    return count
+
+
 @kernel
 def deepest_overlap(pos, radius, alive, first_new, glo, gw, gdim, periodic, length):
     """(depth / contact distance, i, j) of the deepest overlapping pair with j >= first_new; (0, -1, -1) if none.
@@ -53,29 +73,20 @@ def deepest_overlap(pos, radius, alive, first_new, glo, gw, gdim, periodic, leng
     cell_of, start, order = sort_into_cells(pos, alive, glo, gw, gdim)
     worst, worst_i, worst_j = 0.0, -1, -1
     r = np.empty(3)
+    cells = np.empty(27, np.int64)
     for j in range(first_new, pos.shape[0]):
         c = cell_of[j]
         if c < 0:
             continue
-        cz = c % gdim[2]
-        cy = (c // gdim[2]) % gdim[1]
-        cx = c // (gdim[1] * gdim[2])
-        for dx in range(-1, 2):
-            for dy in range(-1, 2):
-                for dz in range(-1, 2):
-                    ox, oy, oz = cx + dx, cy + dy, cz + dz
-                    if periodic:
-                        ox, oy, oz = ox % gdim[0], oy % gdim[1], oz % gdim[2]
-                    elif ox < 0 or oy < 0 or oz < 0 or ox >= gdim[0] or oy >= gdim[1] or oz >= gdim[2]:
-                        continue
-                    other = (ox * gdim[1] + oy) * gdim[2] + oz
-                    for k in range(start[other], start[other + 1]):
-                        i = order[k]
-                        if i == j or (i >= first_new and i > j):
-                            continue
-                        separation(pos, i, j, periodic, length, r)
-                        sigma = radius[i] + radius[j]
-                        depth = (sigma - math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])) / sigma
-                        if depth > worst:
-                            worst, worst_i, worst_j = depth, i, j
+        for m in range(neighbour_cells(c, gdim, periodic, cells)):
+            other = cells[m]
+            for k in range(start[other], start[other + 1]):
+                i = order[k]
+                if i == j or (i >= first_new and i > j):
+                    continue
+                separation(pos, i, j, periodic, length, r)
+                sigma = radius[i] + radius[j]
+                depth = (sigma - math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])) / sigma
+                if depth > worst:
+                    worst, worst_i, worst_j = depth, i, j
     return worst, worst_i, worst_j
