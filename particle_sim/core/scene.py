@@ -144,10 +144,3 @@ def _flatten(data: dict, prefix: str, flat: dict, present: set, source: str):
             present.add(path)
         _flatten(value, path, flat, present, source)
 
-
-def finite_or_fail(what: str, array: np.ndarray):
-    """Raise ValueError naming the first non-finite row of ``array``."""
-    bad = ~np.isfinite(array).reshape(len(array), -1).all(axis=1)
-    if bad.any():
-        raise ValueError(f'{what}[{int(np.argmax(bad))}]: non-finite value')
-
