@@ -210,3 +210,13 @@ def test_runtime_set_validates_and_keeps_the_old_value():
     assert world.scene.get('effects.field.blend') == 0.2
     world.set('effects.field.curve', [[0, 0, 0], [1, 0, 0]])
     assert len(world.effects[1].vertices) == 2
+
+
+def test_changes_checked_together_apply_together():
+    world = World(Scene.from_yaml(SCENES / 'fountain.yaml'))
+    # Each alone would put the generator inside the obstacle; the pair moves it to a valid place.
+    world.set_many({'effects.generator.center': [0.0, 0.2, 0.0], 'effects.generator.radius': 1.5})
+    assert world.effects[0].radius == 1.5
+    with pytest.raises(ValueError, match='inside the obstacle'):
+        world.set_many({'effects.generator.center': [0.0, 0.0, 0.0], 'effects.generator.radius': 0.5})
+    assert world.effects[0].radius == 1.5 and world.scene.get('effects.generator.radius') == 1.5

@@ -72,13 +72,18 @@ class Scene:
 
     def with_value(self, path: str, value) -> Scene:
         """A copy with one value changed, validated like a loaded scene; ValueError if it is not allowed."""
-        param = BY_PATH.get(path)
-        if param is None:
-            raise SceneError(f'{path}: no such parameter')
-        if param.section not in self.sections:
-            raise SceneError(f'{path}: the scene has no {param.section} section')
+        return self.with_values({path: value})
+
+    def with_values(self, changes: dict) -> Scene:
+        """A copy with several values changed, checked together (as one file would be)."""
         values = dict(self._values)
-        values[path] = coerce(param, value)
+        for path, value in changes.items():
+            param = BY_PATH.get(path)
+            if param is None:
+                raise SceneError(f'{path}: no such parameter')
+            if param.section not in self.sections:
+                raise SceneError(f'{path}: the scene has no {param.section} section')
+            values[path] = coerce(param, value)
         scene = Scene(values, self.sections, self.source)
         scene._check_consistency()
         return scene

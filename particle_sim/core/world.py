@@ -148,12 +148,17 @@ class World:
 
         A bad value raises ValueError and changes nothing.
         """
-        param = BY_PATH.get(path)
-        if param is None:
-            raise ValueError(f'{path}: no such parameter')
-        if not param.runtime:
-            raise ValueError(f'{path}: fixed when the scene is loaded; it cannot change while running')
-        scene = self.scene.with_value(path, value)
+        self.set_many({path: value})
+
+    def set_many(self, changes: dict):
+        """Change several runtime parameters at once: checked together, applied together, or not at all."""
+        for path in changes:
+            param = BY_PATH.get(path)
+            if param is None:
+                raise ValueError(f'{path}: no such parameter')
+            if not param.runtime:
+                raise ValueError(f'{path}: fixed when the scene is loaded; it cannot change while running')
+        scene = self.scene.with_values(changes)
         self.scene = scene
         for part in self.effects:
             part.configure(scene)

@@ -12,11 +12,13 @@ from visualization_msgs.msg import MarkerArray
 
 from ..core import Scene, World
 from ..core.jit import cache_location, compile_counts
+from ..core.params import TABLE
 from . import markers
 from .memory import keep_freed_memory
 from .parameters import ROS_TYPES, descriptor, from_ros, runtime_params, to_ros, widen
 from .run import node_logger, run_node
 
+POINT_PATHS = {p.path for p in TABLE if p.kind == 'points'}
 PARTICLES_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=5)
 
 USAGE = """usage: ros2 run particle_sim simulator [--ros-args -p scene:=NAME_OR_PATH ...]
@@ -107,8 +109,8 @@ class SimulatorNode(Node):
         self.add_on_set_parameters_callback(self.parameters_callback)
 
     def parameters_callback(self, parameters) -> SetParametersResult:
-        """Validate the whole request against the current scene; accepted values apply next frame."""
-        scene = self.world.scene
+        """Validate the request against the scene with the changes already waiting; they apply next frame."""
+        scene = self.world.scene.with_values(self.pending)
         accepted = {}
         for p in parameters:
             param = self.by_ros_name.get(p.name)
@@ -128,10 +130,15 @@ class SimulatorNode(Node):
 
     def frame_callback(self):
         started = time.perf_counter()
-        for path, value in self.pending.items():
-            self.world.set(path, value)
-            self.get_logger().info(f'{path} = {value}')
-        self.pending.clear()
+        if self.pending:
+            self.world.set_many(self.pending)
+            scalars = [f'{path} = {value}' for path, value in self.pending.items() if path not in POINT_PATHS]
+            if scalars:
+                self.get_logger().info('applied ' + ', '.join(scalars))
+            if POINT_PATHS & self.pending.keys():
+                # The controller animates the curve several times a second: say so once in 10 s.
+                self.get_logger().info('applied a new field curve', throttle_duration_sec=10.0)
+            self.pending.clear()
         self.world.step(1)
         specs = markers.describe(self.world, self.get_parameter('color_scale').value)
         stamp = self.get_clock().now().seconds_nanoseconds()
