@@ -47,3 +47,17 @@ def test_the_simulator_keeps_freed_memory_on_glibc():
     from particle_sim.ros.memory import keep_freed_memory
 
     assert keep_freed_memory() == (platform.libc_ver()[0] == 'glibc')
+
+
+def test_rviz_config_shows_the_published_topic_in_the_default_frame():
+    import yaml
+
+    from particle_sim.ros.simulator import PARTICLES_QOS
+
+    config = yaml.safe_load((Path(__file__).resolve().parents[1] / 'config' / 'particle_sim.rviz').read_text())
+    manager = config['Visualization Manager']
+    assert manager['Global Options']['Fixed Frame'] == 'world'
+    marker_displays = [d for d in manager['Displays'] if d['Class'] == 'rviz_default_plugins/MarkerArray']
+    assert marker_displays and marker_displays[0]['Topic']['Value'] == '/particles'
+    assert marker_displays[0]['Topic']['Reliability Policy'] == 'Reliable'
+    assert marker_displays[0]['Topic']['Depth'] == PARTICLES_QOS.depth
