@@ -183,6 +183,32 @@ def test_fast_matches_reference(bounds, obstacle, seed):
     np.testing.assert_allclose(fast.velocities, reference.velocities, atol=1e-9)
 
 
+@pytest.mark.parametrize('bounds', ['reflect', 'wrap'])
+def test_fast_matches_reference_with_mixed_radii_and_masses(bounds):
+    rng = np.random.default_rng(11)
+    radii = rng.uniform(0.02, 0.12, 80)
+    positions = []
+    while len(positions) < len(radii):
+        r = radii[len(positions)]
+        p = rng.uniform(r, BOX - r, 3)
+        if all(np.linalg.norm(p - q) >= r + radii[k] for k, q in enumerate(positions)):
+            positions.append(p)
+    velocities, masses = rng.normal(0, 1, (80, 3)), rng.uniform(0.5, 4.0, 80)
+    results = []
+    for engine in ('reference', 'fast'):
+        world = world_of(engine, bounds=bounds)
+        world.add_particles(np.array(positions), velocities, radii=radii, masses=masses)
+        world.step(30)
+        results.append(world)
+    reference, fast = results
+    assert reference.stats['pp_collisions'] == fast.stats['pp_collisions'] > 10
+    np.testing.assert_allclose(fast.positions, reference.positions, atol=1e-9)
+    np.testing.assert_allclose(fast.velocities, reference.velocities, atol=1e-9)
+    momentum = (masses[:, None] * velocities).sum(axis=0)
+    if bounds == 'wrap':
+        np.testing.assert_allclose((fast.masses[:, None] * fast.velocities).sum(axis=0), momentum, atol=1e-9)
+
+
 def test_fast_and_reference_collide_the_same_pairs_in_the_same_order():
     positions, velocities = random_layout(5, 80, None)
     logs = []
