@@ -39,6 +39,9 @@ from .contact import (
 from .jit import kernel
 
 _NONE, _PAIR, _OBSTACLE, _CROSS, _WALL, _REMOVE = 0, 1, 2, 3, 4, 5
+# The cell itself, then the 13 neighbours that come after it: every neighbouring pair of cells once.
+HALF_SHELL = np.array([(0, 0, 0)] + [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)
+                                     if (dx, dy, dz) > (0, 0, 0)], dtype=np.int64)
 
 
 class FastArrays:
@@ -97,6 +100,9 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, collide_pairs,
     walls = bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE
     queue = np.empty(max(n, 2), np.int64)
     queued = 0
+    # A rebuild finds pair events cell pair by cell pair, each pair once (where the box is at least 3 cells
+    # wide, so that no two offsets name the same neighbour); later predictions scan all 27 cells.
+    half_shell = rebuild and collide_pairs and (not periodic or min(gdim[0], gdim[1], gdim[2]) >= 3)
     if rebuild:
         head[:] = -1
         for i in range(n):
@@ -155,7 +161,7 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, collide_pairs,
                                         obstacle_r + radius[i])
                     if t + dt < best:
                         best, kind = t + dt, _OBSTACLE
-                if collide_pairs:
+                if collide_pairs and not half_shell:
                     for dx in range(-1, 2):
                         cx = cell[i, 0] + dx
                         shift_x = 0.0
@@ -226,6 +232,44 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, collide_pairs,
             heap[k] = i
             hpos[i] = k
         queued = 0
+        if half_shell:
+            half_shell = False
+            length_x, length_y, length_z = high[0] - low[0], high[1] - low[1], high[2] - low[2]
+            for c in range(gdim[0] * gdim[1] * gdim[2]):
+                cx = c // (gdim[1] * gdim[2])
+                cy = (c // gdim[2]) % gdim[1]
+                cz = c % gdim[2]
+                i = head[c]
+                while i >= 0:
+                    for o in range(14):
+                        dx, dy, dz = HALF_SHELL[o, 0], HALF_SHELL[o, 1], HALF_SHELL[o, 2]
+                        ox, oy, oz = cx + dx, cy + dy, cz + dz
+                        shift_x = shift_y = shift_z = 0.0
+                        if ox < 0 or ox >= gdim[0] or oy < 0 or oy >= gdim[1] or oz < 0 or oz >= gdim[2]:
+                            if not periodic:
+                                continue
+                            if ox < 0 or ox >= gdim[0]:
+                                shift_x = -length_x if ox < 0 else length_x
+                                ox = ox % gdim[0]
+                            if oy < 0 or oy >= gdim[1]:
+                                shift_y = -length_y if oy < 0 else length_y
+                                oy = oy % gdim[1]
+                            if oz < 0 or oz >= gdim[2]:
+                                shift_z = -length_z if oz < 0 else length_z
+                                oz = oz % gdim[2]
+                        j = nxt[i] if o == 0 else head[(ox * gdim[1] + oy) * gdim[2] + oz]
+                        while j >= 0:
+                            dt = time_of_impact(pos[j, 0] + shift_x - pos[i, 0], pos[j, 1] + shift_y - pos[i, 1],
+                                                pos[j, 2] + shift_z - pos[i, 2], vel[j, 0] - vel[i, 0],
+                                                vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2], radius[i] + radius[j])
+                            if dt < ev_t[i]:
+                                ev_t[i], ev_kind[i], ev_other[i], ev_count[i] = dt, _PAIR, j, count[j]
+                                ev_shift[i, 0], ev_shift[i, 1], ev_shift[i, 2] = shift_x, shift_y, shift_z
+                            if dt < ev_t[j]:
+                                ev_t[j], ev_kind[j], ev_other[j], ev_count[j] = dt, _PAIR, i, count[i]
+                                ev_shift[j, 0], ev_shift[j, 1], ev_shift[j, 2] = -shift_x, -shift_y, -shift_z
+                            j = nxt[j]
+                    i = nxt[i]
         if rebuild:
             rebuild = False
             for i in range(n):
