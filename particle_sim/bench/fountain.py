@@ -36,7 +36,7 @@ def main():
     print('| N | step ms | build + publish ms | frame ms | real-time factor |')
     print('|---|---|---|---|---|')
     largest = 0
-    for n in (1000, 2000, 5000, 10000, 20000, 40000):
+    for n in (1000, 2000, 5000, 10000, 20000, 30000, 40000):
         world = fountain(n)
         world.step(2)
         steps, messages = [], []
