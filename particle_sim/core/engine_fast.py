@@ -36,12 +36,23 @@ from .contact import (
     time_of_impact,
     wall_time,
 )
-from .jit import kernel
+from .jit import helper, kernel
 
 _NONE, _PAIR, _OBSTACLE, _CROSS, _WALL, _REMOVE = 0, 1, 2, 3, 4, 5
 # The cell itself, then the 13 neighbours that come after it: every neighbouring pair of cells once.
 HALF_SHELL = np.array([(0, 0, 0)] + [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)
                                      if (dx, dy, dz) > (0, 0, 0)], dtype=np.int64)
+
+
+@helper
+def _neighbour(c, step, cells, length, periodic):
+    """Cell c + step on one axis: (index, image shift of what it holds, whether it exists)."""
+    o = c + step
+    if 0 <= o < cells:
+        return o, 0.0, True
+    if not periodic:
+        return o, 0.0, False
+    return o % cells, (-length if o < 0 else length), True
 
 
 class FastArrays:
@@ -163,29 +174,18 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, collide_pairs,
                         best, kind = t + dt, _OBSTACLE
                 if collide_pairs and not half_shell:
                     for dx in range(-1, 2):
-                        cx = cell[i, 0] + dx
-                        shift_x = 0.0
-                        if cx < 0 or cx >= gdim[0]:
-                            if not periodic:
-                                continue
-                            shift_x = -(high[0] - low[0]) if cx < 0 else high[0] - low[0]
-                            cx = cx % gdim[0]
+                        cx, shift_x, inside_x = _neighbour(cell[i, 0], dx, gdim[0], high[0] - low[0], periodic)
+                        if not inside_x:
+                            continue
                         for dy in range(-1, 2):
-                            cy = cell[i, 1] + dy
-                            shift_y = 0.0
-                            if cy < 0 or cy >= gdim[1]:
-                                if not periodic:
-                                    continue
-                                shift_y = -(high[1] - low[1]) if cy < 0 else high[1] - low[1]
-                                cy = cy % gdim[1]
+                            cy, shift_y, inside_y = _neighbour(cell[i, 1], dy, gdim[1], high[1] - low[1], periodic)
+                            if not inside_y:
+                                continue
                             for dz in range(-1, 2):
-                                cz = cell[i, 2] + dz
-                                shift_z = 0.0
-                                if cz < 0 or cz >= gdim[2]:
-                                    if not periodic:
-                                        continue
-                                    shift_z = -(high[2] - low[2]) if cz < 0 else high[2] - low[2]
-                                    cz = cz % gdim[2]
+                                cz, shift_z, inside_z = _neighbour(cell[i, 2], dz, gdim[2], high[2] - low[2],
+                                                                   periodic)
+                                if not inside_z:
+                                    continue
                                 j = head[(cx * gdim[1] + cy) * gdim[2] + cz]
                                 while j >= 0:
                                     if j != i:
@@ -234,7 +234,6 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, collide_pairs,
         queued = 0
         if half_shell:
             half_shell = False
-            length_x, length_y, length_z = high[0] - low[0], high[1] - low[1], high[2] - low[2]
             for c in range(gdim[0] * gdim[1] * gdim[2]):
                 cx = c // (gdim[1] * gdim[2])
                 cy = (c // gdim[2]) % gdim[1]
@@ -243,20 +242,11 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, collide_pairs,
                 while i >= 0:
                     for o in range(14):
                         dx, dy, dz = HALF_SHELL[o, 0], HALF_SHELL[o, 1], HALF_SHELL[o, 2]
-                        ox, oy, oz = cx + dx, cy + dy, cz + dz
-                        shift_x = shift_y = shift_z = 0.0
-                        if ox < 0 or ox >= gdim[0] or oy < 0 or oy >= gdim[1] or oz < 0 or oz >= gdim[2]:
-                            if not periodic:
-                                continue
-                            if ox < 0 or ox >= gdim[0]:
-                                shift_x = -length_x if ox < 0 else length_x
-                                ox = ox % gdim[0]
-                            if oy < 0 or oy >= gdim[1]:
-                                shift_y = -length_y if oy < 0 else length_y
-                                oy = oy % gdim[1]
-                            if oz < 0 or oz >= gdim[2]:
-                                shift_z = -length_z if oz < 0 else length_z
-                                oz = oz % gdim[2]
+                        ox, shift_x, inside_x = _neighbour(cx, dx, gdim[0], high[0] - low[0], periodic)
+                        oy, shift_y, inside_y = _neighbour(cy, dy, gdim[1], high[1] - low[1], periodic)
+                        oz, shift_z, inside_z = _neighbour(cz, dz, gdim[2], high[2] - low[2], periodic)
+                        if not (inside_x and inside_y and inside_z):
+                            continue
                         j = nxt[i] if o == 0 else head[(ox * gdim[1] + oy) * gdim[2] + oz]
                         while j >= 0:
                             dt = time_of_impact(pos[j, 0] + shift_x - pos[i, 0], pos[j, 1] + shift_y - pos[i, 1],
