@@ -56,9 +56,10 @@ def _neighbour(c, step, cells, length, periodic):
 
 
 class FastArrays:
-    """Everything the fast engine keeps between calls, for particles 0..n-1 (structure of arrays)."""
+    """Everything the fast engine keeps between calls, for particles 0..n-1 (structure of arrays), on the
+    grid of ``plan_grid``."""
 
-    def __init__(self, n: int):
+    def __init__(self, glo, gw, gdim, n: int):
         self.tloc = np.zeros(n)
         self.count = np.zeros(n, np.int64)
         self.cell = np.zeros((n, 3), np.int64)
@@ -71,10 +72,8 @@ class FastArrays:
         self.ev_shift = np.zeros((n, 3))
         self.heap = np.arange(n, dtype=np.int64)
         self.hpos = np.arange(n, dtype=np.int64)
-        self.head = np.full(1, -1, np.int64)
-        self.gdim = np.ones(3, np.int64)
-        self.glo = np.zeros(3)
-        self.gw = np.ones(3)
+        self.glo, self.gw, self.gdim = glo, gw, gdim
+        self.head = np.full(int(np.prod(gdim)), -1, np.int64)
 
 
 def plan_grid(pos, alive, radius, bounds_mode, low, high):

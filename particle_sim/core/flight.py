@@ -79,10 +79,7 @@ class Flight:
         else:
             rebuild = self.fast is None
             if rebuild:
-                self.fast = FastArrays(n)
-                self.fast.glo, self.fast.gw, self.fast.gdim = plan_grid(pos, alive, radius, self.mode,
-                                                                        self.low, self.high)
-                self.fast.head = np.full(int(np.prod(self.fast.gdim)), -1, np.int64)
+                self.fast = FastArrays(*plan_grid(pos, alive, radius, self.mode, self.low, self.high), n)
             f = self.fast
             flown = fast_flight(pos, vel, radius, mass, alive, duration, rebuild, *common, self.restitution,
                                 self.elastic_below, budget, self.counters, self.pair_log, f.tloc, f.count, f.cell,

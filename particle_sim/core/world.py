@@ -242,8 +242,7 @@ def _rows(values, what: str) -> np.ndarray:
 def _per_particle(values, n: int, default: float, what: str) -> np.ndarray:
     if values is None:
         return np.full(n, default)
-    array = np.broadcast_to(np.asarray(values, dtype=float), (n,)).copy() if np.ndim(values) == 0 else \
-        np.asarray(values, dtype=float)
+    array = np.full(n, values, dtype=float) if np.ndim(values) == 0 else np.asarray(values, dtype=float)
     if array.shape != (n,):
         raise ValueError(f'{what}: expected shape ({n},), got {array.shape}')
     bad = ~(np.isfinite(array) & (array > 0))

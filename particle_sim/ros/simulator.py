@@ -12,7 +12,7 @@ from visualization_msgs.msg import MarkerArray
 
 from ..core import Scene, World
 from ..core.jit import cache_location, compile_counts
-from ..core.params import TABLE
+from ..core.params import TABLE, coerce
 from . import markers
 from .memory import keep_freed_memory
 from .parameters import ROS_TYPES, descriptor, from_ros, runtime_params, to_ros, widen
@@ -99,13 +99,15 @@ class SimulatorNode(Node):
         self.by_ros_name = {p.ros_name: p for p in runtime_params(self.world.scene)}
         self.declared_types = {name: ROS_TYPES[p.kind] for name, p in self.by_ros_name.items()}
         self.add_pre_set_parameters_callback(lambda params: widen(params, self.declared_types))
+        start_values = {}
         for name, param in self.by_ros_name.items():
             value = self.declare_parameter(name, to_ros(param, self.world.scene.get(param.path)),
                                            descriptor(param)).value
-            try:  # the value may come from a params file: validate it like the scene
-                self.world.set(param.path, from_ros(param, value))
+            try:  # the value may come from a params file: check it like the scene
+                start_values[param.path] = coerce(param, from_ros(param, value))
             except ValueError as error:
                 raise ValueError(f'parameter {name}: {error}') from None
+        self.world.set_many(start_values)  # together, as one file: the effects are configured once
         self.add_on_set_parameters_callback(self.parameters_callback)
 
     def parameters_callback(self, parameters) -> SetParametersResult:
