@@ -177,6 +177,15 @@ def test_simulator_process_reads_a_params_file(client_node, tmp_path):
     assert code == 0, output
 
 
+def test_a_bad_params_file_value_ends_with_one_clear_line(tmp_path):
+    params = tmp_path / 'params.yaml'
+    params.write_text('simulator:\n  ros__parameters:\n    k: -2.0\n')
+    simulator = start_node('simulator', '--params-file', str(params))
+    output, _ = simulator.communicate(timeout=60)
+    assert simulator.returncode == 1
+    assert 'Traceback' not in output and 'Parameter k out of range' in output, output
+
+
 def test_controller_drives_the_simulator_and_survives_its_restart(client_node, tmp_path):
     schedule = tmp_path / 'schedule.yaml'
     schedule.write_text('steps:\n  - {time: 0.0, set: {k: 3.5, blend: 0.05}}\n')

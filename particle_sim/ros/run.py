@@ -17,6 +17,7 @@ def run_node(node_factory, usage: str, args=None) -> int:
         print(usage)
         return 0
     import rclpy
+    from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException
 
     rclpy.init(args=argv)
@@ -26,7 +27,7 @@ def run_node(node_factory, usage: str, args=None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (SceneError, ValueError, FileNotFoundError, FileExistsError) as error:
+    except (SceneError, ValueError, FileNotFoundError, FileExistsError, ParameterException) as error:
         print(f'error: {error}', file=sys.stderr)
         return 1
     except Exception:
