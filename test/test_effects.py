@@ -203,7 +203,7 @@ def test_runtime_set_validates_and_keeps_the_old_value():
     world = World(Scene.from_yaml(SCENES / 'fountain.yaml'))
     with pytest.raises(ValueError, match='effects.field.blend: 2 is outside'):
         world.set('effects.field.blend', 2.0)
-    with pytest.raises(ValueError, match=r'effects.field.curve: expected at least 2 points'):
+    with pytest.raises(ValueError, match=r'effects.field.curve: expected 2 to 10000 points'):
         world.set('effects.field.curve', [[0, 0, 0]])
     with pytest.raises(ValueError, match='fixed when the scene is loaded'):
         world.set('obstacle.radius', 2.0)

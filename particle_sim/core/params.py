@@ -9,6 +9,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+# Every coordinate and length is bounded: at |x| <= 1e4 m a float64 still resolves 2e-12 m, so contact
+# tests stay exact, and nothing the kernels compute (grid sizes, speeds) can overflow.
+MAX_COORDINATE = 1e4
+MAX_SPEED = 1e4  # [m/s], for speeds a user sets
+MAX_CURVE_POINTS = 10000  # control points of the field curve
+MAX_CURVE_VERTICES = 100000  # after Catmull-Rom sampling (points x smooth)
+
 # Sections a scene may contain; the optional ones build nothing when absent.
 OPTIONAL_SECTIONS = ('obstacle', 'effects.collisions', 'effects.bounds', 'effects.field',
                      'effects.generator', 'effects.gravity')
@@ -19,7 +26,7 @@ class Param:
     """One scene parameter: where it lives, what it may hold, and what it means."""
 
     path: str
-    kind: str  # float | int | bool | choice | vec3 | points
+    kind: str  # float | int | bool | choice | string | vec3 | points (vec3/points: low, high bound each coordinate)
     default: object
     description: str
     unit: str = ''
@@ -29,6 +36,7 @@ class Param:
     choices: tuple = ()
     runtime: bool = False
     ros_name: str | None = None
+    meaningless_with: str | None = None  # a section whose presence makes this key do nothing: then refused
 
     @property
     def section(self) -> str:
@@ -44,10 +52,15 @@ class Param:
             return 'one of ' + ', '.join(self.choices)
         if self.kind == 'bool':
             return 'true or false'
+        if self.kind == 'string':
+            return 'a non-empty string'
         if self.kind == 'vec3':
-            return '3 finite numbers [x, y, z]'
+            return f'3 numbers [x, y, z], each in {self._interval()}'
         if self.kind == 'points':
-            return 'at least 2 points [[x, y, z], ...]'
+            return f'2 to {MAX_CURVE_POINTS} points [[x, y, z], ...], each coordinate in {self._interval()}'
+        return self._interval()
+
+    def _interval(self) -> str:
         if self.low is None and self.high is None:
             return 'any finite number'
         low = '-inf' if self.low is None else f'{self.low:g}'
@@ -61,19 +74,20 @@ TABLE: tuple[Param, ...] = (
     P('substeps', 'int', 1, 'equal parts per frame; each part emits, kicks, then flies and collides',
       '', 1, 4096),
     P('seed', 'int', 0, 'seed of the random generator (emission directions)', '', 0, 2**63 - 1),
-    P('particles.radius', 'float', 0.05, 'radius of particles added without one', 'm', 0.0, None,
+    P('particles.radius', 'float', 0.05, 'radius of particles added without one', 'm', 0.0, 100.0,
       low_open=True),
-    P('particles.mass', 'float', 1.0, 'mass of particles added without one', 'kg', 0.0, None, low_open=True),
-    P('particles.max_count', 'int', 100000, 'capacity: emission stops at this population', '', 1, 10**8),
-    P('particles.initial', 'int', 0, 'particles placed when the world starts', '', 0, 10**8),
+    P('particles.mass', 'float', 1.0, 'mass of particles added without one', 'kg', 0.0, 1e9, low_open=True),
+    P('particles.max_count', 'int', 100000, 'capacity: emission stops at this population', '', 1, 10**7),
+    P('particles.initial', 'int', 0, 'particles placed when the world starts', '', 0, 10**7),
     P('particles.initial_layout', 'choice', 'lattice',
       'lattice: a shuffled grid filling the bounds (or a 4 m cube), random directions at initial_speed; '
       'orbits: circular orbits in the xy plane around the gravity centre, radii 1.5 to 3 m',
       choices=('lattice', 'orbits')),
     P('particles.initial_speed', 'float', 1.0, 'speed of the initial particles (lattice layout)', 'm/s',
-      0.0, None),
-    P('obstacle.center', 'vec3', (0.0, 0.0, 0.0), 'centre of the static spherical obstacle', 'm'),
-    P('obstacle.radius', 'float', 1.0, 'radius of the obstacle', 'm', 0.0, None, low_open=True),
+      0.0, MAX_SPEED),
+    P('obstacle.center', 'vec3', (0.0, 0.0, 0.0), 'centre of the static spherical obstacle', 'm',
+      -MAX_COORDINATE, MAX_COORDINATE),
+    P('obstacle.radius', 'float', 1.0, 'radius of the obstacle', 'm', 0.0, MAX_COORDINATE, low_open=True),
     P('effects.collisions.particles', 'bool', True, 'particles collide with each other'),
     P('effects.collisions.obstacle', 'bool', True, 'particles collide with the obstacle'),
     P('effects.collisions.engine', 'choice', 'fast',
@@ -84,50 +98,67 @@ TABLE: tuple[Param, ...] = (
       0.0, 1.0, low_open=True, runtime=True, ros_name='restitution'),
     P('effects.collisions.elastic_below', 'float', 1e-6,
       'normal speeds below this collide elastically (guards against inelastic collapse when e < 1)',
-      'm/s', 0.0, None, runtime=True, ros_name='elastic_below'),
+      'm/s', 0.0, MAX_SPEED, runtime=True, ros_name='elastic_below'),
     P('effects.collisions.max_events_per_frame', 'int', 1000000,
       'event budget per frame; when hit, flight stops for the rest of the frame (no overlap)', '',
       1, 10**12, runtime=True, ros_name='max_events_per_frame'),
     P('effects.collisions.substeps', 'int', 1, 'discrete engine only: move-then-resolve steps per part',
-      '', 1, 4096, runtime=True, ros_name='discrete_substeps'),
-    P('effects.bounds.min', 'vec3', (-5.0, -5.0, -5.0), 'lower corner of the box', 'm'),
-    P('effects.bounds.max', 'vec3', (5.0, 5.0, 5.0), 'upper corner of the box', 'm'),
+      '', 1, 1024, runtime=True, ros_name='discrete_substeps'),
+    P('effects.bounds.min', 'vec3', (-5.0, -5.0, -5.0), 'lower corner of the box', 'm', -MAX_COORDINATE,
+      MAX_COORDINATE),
+    P('effects.bounds.max', 'vec3', (5.0, 5.0, 5.0), 'upper corner of the box', 'm', -MAX_COORDINATE,
+      MAX_COORDINATE),
     P('effects.bounds.mode', 'choice', 'reflect',
       'reflect: elastic walls; wrap: periodic box; remove: particles leaving the box are removed',
       choices=('reflect', 'wrap', 'remove')),
     P('effects.field.curve', 'points', ((-2.0, 2.0, 0.0), (0.0, 2.5, 0.0), (2.0, 2.0, 0.0)),
-      'control points of the field curve (flat x, y, z triples in ROS)', 'm', runtime=True,
-      ros_name='field_curve'),
+      'control points of the field curve (flat x, y, z triples in ROS)', 'm', -MAX_COORDINATE, MAX_COORDINATE,
+      runtime=True, ros_name='field_curve'),
     P('effects.field.closed', 'bool', False, 'the curve returns from its last point to its first',
       runtime=True, ros_name='field_closed'),
     P('effects.field.smooth', 'int', 0,
-      'Catmull-Rom samples per span (0: the polyline through the control points)', '', 0, 64,
+      'Catmull-Rom samples per span (0: the polyline through the control points; points x smooth at most '
+      f'{MAX_CURVE_VERTICES})', '', 0, 64,
       runtime=True, ros_name='field_smooth'),
-    P('effects.field.speed', 'float', 1.0, 'speed of the field along the curve tangent', 'm/s', None, None,
+    P('effects.field.speed', 'float', 1.0, 'speed of the field along the curve tangent', 'm/s', -MAX_SPEED, MAX_SPEED,
       runtime=True, ros_name='field_speed'),
     P('effects.field.influence', 'float', 0.5, 'influence distance L: w(d) = cos^2(pi d / 2L) for d < L',
-      'm', 0.0, None, low_open=True, runtime=True, ros_name='field_influence'),
+      'm', 0.0, MAX_COORDINATE, low_open=True, runtime=True, ros_name='field_influence'),
     P('effects.field.blend', 'float', 0.1, 'fraction f of the gap to the field velocity closed per frame '
       'on the curve (scaled by w(d))', '', 0.0, 1.0, runtime=True, ros_name='blend'),
     P('effects.generator.center', 'vec3', (0.0, 3.0, 0.0), 'centre of the emitting sphere', 'm',
-      runtime=True, ros_name='generator_center'),
-    P('effects.generator.radius', 'float', 0.3, 'radius of the emitting sphere', 'm', 0.0, None,
+      -MAX_COORDINATE, MAX_COORDINATE, runtime=True, ros_name='generator_center'),
+    P('effects.generator.radius', 'float', 0.3, 'radius of the emitting sphere', 'm', 0.0, MAX_COORDINATE,
       low_open=True, runtime=True, ros_name='generator_radius'),
-    P('effects.generator.rate', 'float', 60.0, 'particles emitted per second (fractions accumulate)', '1/s',
-      0.0, 1e7, runtime=True, ros_name='generator_rate'),
-    P('effects.generator.speed', 'float', 1.0, 'outward speed of emitted particles', 'm/s', 0.0, None,
+    P('effects.generator.rate', 'float', 60.0, 'particles emitted per second (fractions accumulate; no more '
+      'per part than fit on the sphere, the rest count as skipped)', '1/s', 0.0, 1e5, runtime=True,
+      ros_name='generator_rate'),
+    P('effects.generator.speed', 'float', 1.0, 'outward speed of emitted particles', 'm/s', 0.0, MAX_SPEED,
       runtime=True, ros_name='generator_speed'),
     P('effects.generator.sampling', 'choice', 'uniform',
       "uniform: area-uniform on the sphere; seed_angles: the seed's two uniform angles (bunch at the poles)",
       choices=('uniform', 'seed_angles'), runtime=True, ros_name='generator_sampling'),
     P('effects.generator.lifetime', 'float', 0.0, 'age at which particles are removed (0: never)', 's',
-      0.0, None, runtime=True, ros_name='lifetime'),
-    P('effects.gravity.k', 'float', 1.0, 'strength: a = k / r^2 toward the centre', 'm^3/s^2', 0.0, None,
+      0.0, 1e9, runtime=True, ros_name='lifetime'),
+    P('effects.gravity.k', 'float', 1.0, 'strength: a = k / r^2 toward the centre', 'm^3/s^2', 0.0, 1e6,
       runtime=True, ros_name='k'),
     P('effects.gravity.softening', 'float', 1e-3, 'softening length eps: a = k (c-p) / (r^2+eps^2)^1.5',
-      'm', 0.0, None, runtime=True, ros_name='gravity_softening'),
-    P('effects.gravity.center', 'vec3', (0.0, 0.0, 0.0), "attracting point when the scene has no obstacle "
-      "(else the obstacle's centre)", 'm', runtime=True, ros_name='gravity_center'),
+      'm', 0.0, MAX_COORDINATE, runtime=True, ros_name='gravity_softening'),
+    P('effects.gravity.center', 'vec3', (0.0, 0.0, 0.0), "attracting point; with an obstacle gravity pulls "
+      "toward the obstacle's centre, so a scene with one refuses this key", 'm', -MAX_COORDINATE,
+      MAX_COORDINATE, runtime=True, ros_name='gravity_center', meaningless_with='obstacle'),
+)
+del P
+
+# The simulator node's own parameters (not scene keys): validated by the same ``coerce``.
+P = Param
+NODE_TABLE: tuple[Param, ...] = (
+    P('frame_id', 'string', 'world', 'header.frame_id of everything published', runtime=True,
+      ros_name='frame_id'),
+    P('color_scale', 'float', 2.0, 'speed drawn as full red', 'm/s', 0.0, MAX_SPEED, low_open=True,
+      runtime=True, ros_name='color_scale'),
+    P('real_time_factor', 'float', 1.0, 'simulated seconds per wall second (0: as fast as the machine allows)',
+      '', 0.0, 1000.0, runtime=True, ros_name='real_time_factor'),
 )
 del P
 
@@ -158,18 +189,22 @@ def coerce(param: Param, value):
         if value not in param.choices:
             raise ValueError(f'{what}: {value!r} is not {param.range_text()}')
         return value
+    if param.kind == 'string':
+        if not isinstance(value, str) or not value:
+            raise ValueError(f'{what}: expected {param.range_text()}, got {value!r}')
+        return value
     if param.kind == 'vec3':
         if not isinstance(value, (list, tuple)) or len(value) != 3:
-            raise ValueError(f'{what}: expected {param.range_text()}, got {value!r}')
-        return tuple(_number(v, what) for v in value)
+            raise ValueError(f'{what}: expected {param.range_text()}, got {_short(value)}')
+        return tuple(_bounded(param, _number(v, what), what) for v in value)
     if param.kind == 'points':
-        if not isinstance(value, (list, tuple)) or len(value) < 2:
-            raise ValueError(f'{what}: expected {param.range_text()}, got {value!r}')
+        if not isinstance(value, (list, tuple)) or not 2 <= len(value) <= MAX_CURVE_POINTS:
+            raise ValueError(f'{what}: expected {param.range_text()}, got {_short(value)}')
         points = []
         for i, point in enumerate(value):
             if not isinstance(point, (list, tuple)) or len(point) != 3:
-                raise ValueError(f'{what}[{i}]: expected [x, y, z], got {point!r}')
-            points.append(tuple(_number(v, f'{what}[{i}]') for v in point))
+                raise ValueError(f'{what}[{i}]: expected [x, y, z], got {_short(point)}')
+            points.append(tuple(_bounded(param, _number(v, f'{what}[{i}]'), f'{what}[{i}]') for v in point))
         return tuple(points)
     if param.kind == 'int':
         if isinstance(value, bool) or not isinstance(value, int):
@@ -180,11 +215,21 @@ def coerce(param: Param, value):
         number = value
     else:
         number = _number(value, what)
+    return _bounded(param, number, what)
+
+
+def _bounded(param: Param, number, what: str):
     if param.low is not None and (number < param.low or (param.low_open and number == param.low)):
-        raise ValueError(f'{what}: {number:g} is outside {param.range_text()}')
+        raise ValueError(f'{what}: {number:g} is outside {param._interval()}')
     if param.high is not None and number > param.high:
-        raise ValueError(f'{what}: {number:g} is outside {param.range_text()}')
+        raise ValueError(f'{what}: {number:g} is outside {param._interval()}')
     return number
+
+
+def _short(value) -> str:
+    """A value for an error message, cut to a readable length (a curve may hold thousands of numbers)."""
+    text = repr(value)
+    return text if len(text) <= 80 else f'{text[:70]} ... ({len(value)} items)'
 
 
 def markdown_reference() -> str:
@@ -200,6 +245,11 @@ def markdown_reference() -> str:
         default = p.default if p.kind != 'points' else [list(point) for point in p.default]
         lines.append(f'| `{p.path}` | {f"`{p.ros_name}`" if p.ros_name else "(load time)"} | {p.kind} | '
                      f'`{default}` | {p.range_text()} | {p.unit} | {p.description} |')
+    lines += ['', '## Simulator node parameters', '',
+              'Not scene keys: they change how the `simulator` node runs and publishes, never the physics.', '',
+              '| ROS parameter | type | default | allowed | unit | description |', '|---|---|---|---|---|---|']
+    for p in NODE_TABLE:
+        lines.append(f'| `{p.ros_name}` | {p.kind} | `{p.default}` | {p.range_text()} | {p.unit} | {p.description} |')
     return '\n'.join(lines) + '\n'
 
 

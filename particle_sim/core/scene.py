@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .params import BY_PATH, OPTIONAL_SECTIONS, SECTION_KEYS, TABLE, coerce
+from .params import BY_PATH, MAX_CURVE_VERTICES, OPTIONAL_SECTIONS, SECTION_KEYS, TABLE, coerce
 
 ALWAYS_SECTIONS = ('', 'particles')
 
@@ -51,6 +51,9 @@ class Scene:
         for param in TABLE:
             if param.section not in present:
                 continue
+            if param.meaningless_with in present and param.path in flat:
+                raise SceneError(f'{source}: {param.path}: refused in a scene with {param.meaningless_with} '
+                                 f'({param.description})')
             raw = flat.get(param.path, param.default)
             try:
                 values[param.path] = coerce(param, raw)
@@ -83,6 +86,8 @@ class Scene:
                 raise SceneError(f'{path}: no such parameter')
             if param.section not in self.sections:
                 raise SceneError(f'{path}: the scene has no {param.section} section')
+            if param.meaningless_with in self.sections:
+                raise SceneError(f'{path}: refused in a scene with {param.meaningless_with} ({param.description})')
             values[path] = coerce(param, value)
         scene = Scene(values, self.sections, self.source)
         scene._check_consistency()
@@ -107,13 +112,18 @@ class Scene:
         if self.has('effects.bounds'):
             low, high = np.array(self.get('effects.bounds.min')), np.array(self.get('effects.bounds.max'))
             if np.any(low >= high):
-                self._fail('effects.bounds', f'min {list(low)} must be below max {list(high)} on every axis')
+                self._fail('effects.bounds', f'min {low.tolist()} must be below max {high.tolist()} on every axis')
             if self.get('effects.bounds.mode') == 'wrap' and np.any(high - low < 4 * radius):
                 self._fail('effects.bounds', 'a wrap box needs every side at least 2 particle diameters')
         if self.has('effects.field'):
             curve = np.array(self.get('effects.field.curve'))
             if not np.any(np.linalg.norm(np.diff(curve, axis=0), axis=1) > 0):
                 self._fail('effects.field.curve', 'all points coincide: the curve has no tangent')
+            spans = len(curve) - (0 if self.get('effects.field.closed') else 1)
+            vertices = spans * max(self.get('effects.field.smooth'), 1) + 1
+            if vertices > MAX_CURVE_VERTICES:
+                self._fail('effects.field.smooth', f'{len(curve)} points sampled {self.get("effects.field.smooth")} '
+                           f'times per span make {vertices} vertices; at most {MAX_CURVE_VERTICES}')
         if self.has('effects.generator'):
             center = np.array(self.get('effects.generator.center'))
             gen_radius = self.get('effects.generator.radius')
@@ -138,8 +148,9 @@ def _flatten(data: dict, prefix: str, flat: dict, present: set, source: str):
             continue
         is_section = path in OPTIONAL_SECTIONS or path in ('particles', 'effects')
         if not is_section:
-            known = sorted(SECTION_KEYS.get(prefix, ())) or sorted(
-                s.rpartition('.')[2] for s in OPTIONAL_SECTIONS if s.rpartition('.')[0] == prefix)
+            known = sorted(SECTION_KEYS.get(prefix, set()) | {
+                s.rpartition('.')[2] for s in OPTIONAL_SECTIONS if s.rpartition('.')[0] == prefix}
+                | ({'effects', 'particles'} if prefix == '' else set()))
             raise SceneError(f'{source}: {path}: unknown key (known here: {", ".join(known)})')
         if value is None:
             value = {}

@@ -1,7 +1,11 @@
 """The particles as a structure of arrays, sized once to the scene's capacity."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from .jit import kernel
 
 
 class Particles:
@@ -35,7 +39,32 @@ class Particles:
         kept = int(mask.sum())
         removed = self.n - kept
         if removed:
-            for array in (self.pos, self.vel, self.radius, self.mass, self.birth, self.ids):
+            for array in self._arrays():
                 array[:kept] = array[:self.n][mask]
             self.n = kept
         return removed
+
+    def snapshot(self) -> tuple:
+        """A copy of the alive rows, to put back with ``restore`` (a refused frame keeps the old state)."""
+        n = self.n
+        return n, self.next_id, [array[:n].copy() for array in self._arrays()]
+
+    def restore(self, snapshot: tuple):
+        self.n, self.next_id, rows = snapshot
+        for array, saved in zip(self._arrays(), rows):
+            array[:self.n] = saved
+
+    def _arrays(self) -> tuple:
+        return self.pos, self.vel, self.radius, self.mass, self.birth, self.ids
+
+
+@kernel
+def first_unfit(pos, vel, speed_limit):
+    """Index of the first particle with a non-finite position or velocity or a speed above the limit; -1."""
+    limit2 = speed_limit * speed_limit
+    for i in range(pos.shape[0]):
+        v2 = vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1] + vel[i, 2] * vel[i, 2]
+        if not (v2 <= limit2) or not (math.isfinite(pos[i, 0]) and math.isfinite(pos[i, 1])
+                                      and math.isfinite(pos[i, 2])):
+            return i
+    return -1

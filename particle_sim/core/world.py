@@ -12,13 +12,27 @@ from .flight import Flight
 from .neighbours import deepest_overlap
 from .params import BY_PATH
 from .scene import Scene, SceneError
-from .state import Particles
+from .state import Particles, first_unfit
 
 OVERLAP_TOLERANCE = 1e-9  # relative to the contact distance
 
 
+class UnstableStep(ValueError):
+    """A frame would have left a non-finite or absurd state; the world is back at the frame's start."""
+
+    def __init__(self, section: str, particle_id: int, what: str):
+        super().__init__(f'{section} {what} (particle id {particle_id}); the frame was refused')
+        self.section = section
+
+
 class World:
-    """Steps a scene frame by frame: each of ``substeps`` parts emits, kicks, then flies and collides."""
+    """Steps a scene frame by frame: each of ``substeps`` parts emits, kicks, then flies and collides.
+
+    After every kick and every flight the state is checked: a non-finite value or a speed above
+    ``speed_limit`` refuses the frame (``UnstableStep``) and puts the state back as it was before it.
+    """
+
+    speed_limit = 1e6  # [m/s]: 100x the fastest speed a parameter can ask for
 
     def __init__(self, scene: Scene):
         self.scene = scene
@@ -114,34 +128,74 @@ class World:
         self.flight.invalidate()
         return ids
 
-    def step(self, frames: int = 1):
-        """Advance ``frames`` frames of dt = 1/rate each."""
+    def step(self, frames: int = 1, seconds: float | None = None):
+        """Advance ``frames`` frames of dt = 1/rate each, or as many whole frames as fit in ``seconds``.
+
+        Raises ``UnstableStep`` (naming the effect) if a frame would go non-finite; the world then stays at
+        the start of that frame.
+        """
+        if seconds is not None:
+            frames = int(round(seconds / self.scene.dt))
+        for _ in range(frames):
+            saved = (self.particles.snapshot(), self.flight.counters.copy(), dict(self._stats),
+                     self.rng.bit_generator.state)
+            try:
+                self._frame()
+            except UnstableStep:
+                particles, counters, stats, rng_state = saved
+                self.particles.restore(particles)
+                self.flight.counters[:] = counters
+                self._stats = stats
+                self.rng.bit_generator.state = rng_state
+                self.flight.invalidate()
+                self.time_now = self.time
+                raise
+            self.frame += 1
+        self.time_now = self.time
+
+    def _frame(self):
         substeps = self.scene.get('substeps')
         h = self.scene.dt / substeps
-        for _ in range(frames):
-            timings = {f'time.{part.name}': 0.0 for part in self.effects}
-            if self.flight.timing_key:
-                timings[self.flight.timing_key] = 0.0
-            events_before = int(self.flight.counters[COUNTER_NAMES.index('events')])
-            for part_index in range(substeps):
-                self.time_now = self.time + part_index * h
-                for part in self.effects:
-                    started = clock.perf_counter()
-                    if part.apply(self, h):
-                        self.flight.invalidate()
-                    timings[f'time.{part.name}'] += clock.perf_counter() - started
+        timings = {f'time.{effect.name}': 0.0 for effect in self.effects}
+        if self.flight.timing_key:
+            timings[self.flight.timing_key] = 0.0
+        events_before = int(self.flight.counters[COUNTER_NAMES.index('events')])
+        for part_index in range(substeps):
+            self.time_now = self.time + part_index * h
+            for effect in self.effects:
                 started = clock.perf_counter()
-                used = int(self.flight.counters[COUNTER_NAMES.index('events')]) - events_before
-                flown, alive = self.flight.fly(self.particles, h, max(self.flight.budget - used, 0))
-                if flown < h:
-                    self._stats['flight_cut'] += h - flown
-                if not alive.all():
-                    self.particles.keep(alive)
-                if self.flight.timing_key:
-                    timings[self.flight.timing_key] += clock.perf_counter() - started
-            self.frame += 1
-            self._timings = timings
-        self.time_now = self.time
+                if effect.apply(self, h):
+                    self.flight.invalidate()
+                    self._check(effect.section, 'made a velocity')
+                timings[f'time.{effect.name}'] += clock.perf_counter() - started
+            started = clock.perf_counter()
+            used = int(self.flight.counters[COUNTER_NAMES.index('events')]) - events_before
+            flown, alive = self.flight.fly(self.particles, h, max(self.flight.budget - used, 0))
+            if flown < h:
+                self._stats['flight_cut'] += h - flown
+            if not alive.all():
+                self.particles.keep(alive)
+            self._check('effects.collisions' if self.flight.has_collisions else 'flight', 'made a state')
+            if self.flight.timing_key:
+                timings[self.flight.timing_key] += clock.perf_counter() - started
+        self._timings = timings
+
+    def _check(self, section: str, what: str):
+        n = self.particles.n
+        bad = first_unfit(self.particles.pos[:n], self.particles.vel[:n], self.speed_limit)
+        if bad >= 0:
+            raise UnstableStep(section, int(self.particles.ids[bad]),
+                               f'{what} non-finite or faster than {self.speed_limit:g} m/s')
+
+    def effect(self, name: str):
+        """The scene's effect called ``name`` ('field', 'gravity', 'generator'), or None if it has none."""
+        return next((effect for effect in self.effects if effect.name == name), None)
+
+    def clear(self) -> int:
+        """Remove every particle; returns how many there were."""
+        removed = self.particles.keep(np.zeros(self.particles.n, np.bool_))
+        self.flight.invalidate()
+        return removed
 
     def set(self, path: str, value):
         """Change a runtime parameter, validated like the loader; it applies from the next frame.
@@ -160,9 +214,12 @@ class World:
                 raise ValueError(f'{path}: fixed when the scene is loaded; it cannot change while running')
         scene = self.scene.with_values(changes)
         self.scene = scene
-        for part in self.effects:
-            part.configure(scene)
-        self.flight.configure(scene)
+        sections = {BY_PATH[path].section for path in changes}
+        for effect in self.effects:  # only what changed: a new k must not rebuild the field's grid
+            if effect.section in sections:
+                effect.configure(scene)
+        if 'effects.collisions' in sections:
+            self.flight.configure(scene)
 
     # -- checks --------------------------------------------------------------------------------------------
 

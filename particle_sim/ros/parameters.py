@@ -5,22 +5,20 @@ INTEGER_ARRAY; ``widen`` (a pre-set callback) turns them into the declared type 
 """
 from __future__ import annotations
 
-import math
-
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.parameter import Parameter
 
 from ..core.params import TABLE, Param
 
 ROS_TYPES = {'float': Parameter.Type.DOUBLE, 'int': Parameter.Type.INTEGER, 'bool': Parameter.Type.BOOL,
-             'choice': Parameter.Type.STRING, 'vec3': Parameter.Type.DOUBLE_ARRAY,
+             'choice': Parameter.Type.STRING, 'string': Parameter.Type.STRING, 'vec3': Parameter.Type.DOUBLE_ARRAY,
              'points': Parameter.Type.DOUBLE_ARRAY}
-INT64_MAX = 2 ** 63 - 1
 
 
 def runtime_params(scene) -> list[Param]:
-    """The runtime rows of the sections this scene has: an absent effect declares nothing."""
-    return [p for p in TABLE if p.runtime and scene.has(p.section)]
+    """The runtime rows of the sections this scene has: an absent effect declares nothing, and neither does
+    a key that another section makes meaningless (gravity_center beside an obstacle)."""
+    return [p for p in TABLE if p.runtime and scene.has(p.section) and not scene.has(p.meaningless_with or '-')]
 
 
 def descriptor(param: Param) -> ParameterDescriptor:
@@ -29,12 +27,11 @@ def descriptor(param: Param) -> ParameterDescriptor:
     if param.kind == 'points':
         text += ' (flat x, y, z triples)'
     d = ParameterDescriptor(name=param.ros_name, type=ROS_TYPES[param.kind].value, description=text)
-    if param.kind == 'float' and param.low is not None:
-        d.floating_point_range = [FloatingPointRange(
-            from_value=float(param.low), to_value=float(param.high if param.high is not None else math.inf))]
-    if param.kind == 'int' and param.low is not None:
-        d.integer_range = [IntegerRange(from_value=int(param.low),
-                                        to_value=int(param.high if param.high is not None else INT64_MAX), step=1)]
+    # Only finite ranges: rqt_reconfigure divides by (max - min). Every float and int row has both bounds.
+    if param.kind == 'float' and param.low is not None and param.high is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(param.low), to_value=float(param.high))]
+    if param.kind == 'int' and param.low is not None and param.high is not None:
+        d.integer_range = [IntegerRange(from_value=int(param.low), to_value=int(param.high), step=1)]
     if param.kind == 'choice':
         d.additional_constraints = 'one of: ' + ', '.join(param.choices)
     return d

@@ -33,18 +33,50 @@ def curve_vertices(points, closed: bool, smooth: int) -> np.ndarray:
         padded = np.vstack([points[-2:-1], points, points[1:2]])
     else:
         padded = np.vstack([2 * points[:1] - points[1:2], points, 2 * points[-1:] - points[-2:-1]])
-    s = np.arange(smooth)[:, None] / smooth
-    pieces = []
-    for k in range(len(points) - 1):
-        p0, p1, p2, p3 = padded[k:k + 4]
-        pieces.append(0.5 * (2 * p1 + (-p0 + p2) * s + (2 * p0 - 5 * p1 + 4 * p2 - p3) * s ** 2
-                             + (-p0 + 3 * p1 - 3 * p2 + p3) * s ** 3))
-    pieces.append(points[-1:])
-    return np.vstack(pieces)
+    s = (np.arange(smooth) / smooth)[None, :, None]  # (1, smooth, 1): every span at once
+    p0, p1, p2, p3 = (padded[k:k + len(points) - 1][:, None, :] for k in range(4))
+    pieces = 0.5 * (2 * p1 + (-p0 + p2) * s + (2 * p0 - 5 * p1 + 4 * p2 - p3) * s ** 2
+                    + (-p0 + 3 * p1 - 3 * p2 + p3) * s ** 3)
+    return np.vstack([pieces.reshape(-1, 3), points[-1:]])
+
+
+@kernel
+def register_segments(start, direction, influence, low, width, dims, offsets, items, last_seen, fill):
+    """Count (``fill`` False) or write (``fill`` True) the cells each segment's capsule of radius L touches.
+
+    Walks each segment in steps of half the smallest cell width and registers the cells of the box of
+    half-width L + step/2 around each sample, once per segment (``last_seen``): a long segment costs its
+    length, not the volume of its bounding box.
+    """
+    step = 0.5 * min(width[0], min(width[1], width[2]))
+    reach = influence + 0.5 * step  # the closest point of the segment is within step/2 of a sample
+    lo = np.empty(3, np.int64)
+    hi = np.empty(3, np.int64)
+    for s in range(start.shape[0]):
+        length = math.sqrt(direction[s, 0] ** 2 + direction[s, 1] ** 2 + direction[s, 2] ** 2)
+        samples = int(math.ceil(length / step)) + 1
+        for k in range(samples):
+            u = min(k * step / length, 1.0)
+            for axis in range(3):
+                p = start[s, axis] + u * direction[s, axis]
+                lo[axis] = max(int(math.floor((p - reach - low[axis]) / width[axis])), 0)
+                hi[axis] = min(int(math.floor((p + reach - low[axis]) / width[axis])), dims[axis] - 1)
+            for x in range(lo[0], hi[0] + 1):
+                for y in range(lo[1], hi[1] + 1):
+                    for z in range(lo[2], hi[2] + 1):
+                        c = (x * dims[1] + y) * dims[2] + z
+                        if last_seen[c] == s:
+                            continue
+                        last_seen[c] = s
+                        if fill:
+                            items[offsets[c]] = s
+                            offsets[c] += 1
+                        else:
+                            offsets[c + 1] += 1
 
 
 class SegmentGrid:
-    """Segments of the curve, registered in the cells of a grid that their box grown by L touches."""
+    """Segments of the curve, registered in the cells of a grid that they pass within L of."""
 
     MAX_CELLS_PER_AXIS = 64
 
@@ -58,19 +90,15 @@ class SegmentGrid:
         width = np.maximum(influence, (high - low) / self.MAX_CELLS_PER_AXIS)
         self.dims = np.maximum(np.ceil((high - low) / width), 1).astype(np.int64)
         self.low, self.width = low, width
-        members = [[] for _ in range(int(np.prod(self.dims)))]
-        for index, (a, d) in enumerate(zip(self.start, self.direction)):
-            lo_cell = np.floor((np.minimum(a, a + d) - influence - low) / width).astype(int)
-            hi_cell = np.floor((np.maximum(a, a + d) + influence - low) / width).astype(int)
-            lo_cell = np.clip(lo_cell, 0, self.dims - 1)
-            hi_cell = np.clip(hi_cell, 0, self.dims - 1)
-            for x in range(lo_cell[0], hi_cell[0] + 1):
-                for y in range(lo_cell[1], hi_cell[1] + 1):
-                    for z in range(lo_cell[2], hi_cell[2] + 1):
-                        members[(x * self.dims[1] + y) * self.dims[2] + z].append(index)
-        self.offsets = np.zeros(len(members) + 1, np.int64)
-        self.offsets[1:] = np.cumsum([len(m) for m in members])
-        self.items = np.array([i for m in members for i in m], np.int64)
+        cells = int(np.prod(self.dims))
+        self.offsets = np.zeros(cells + 1, np.int64)
+        register_segments(self.start, self.direction, influence, low, width, self.dims, self.offsets,
+                          np.zeros(0, np.int64), np.full(cells, -1, np.int64), False)
+        np.cumsum(self.offsets, out=self.offsets)
+        self.items = np.empty(self.offsets[-1], np.int64)
+        cursor = self.offsets[:-1].copy()  # each cell's next free slot; items per cell ascend by segment
+        register_segments(self.start, self.direction, influence, low, width, self.dims, cursor, self.items,
+                          np.full(cells, -1, np.int64), True)
 
 
 @kernel
@@ -116,9 +144,13 @@ def field_kick(pos, vel, seg_start, seg_dir, seg_inv_len2, glo, gw, gdim, offset
 
 
 class Field:
+    """Pulls the velocity of particles within L of the curve toward ``speed`` times its tangent, by w(d) blend."""
+
     name = 'field'
+    section = 'effects.field'
 
     def __init__(self, scene, particles):
+        self.geometry = None
         self.configure(scene)
 
     def configure(self, scene):
@@ -126,9 +158,11 @@ class Field:
         self.blend = scene.get('effects.field.blend')
         self.influence = scene.get('effects.field.influence')
         self.substeps = scene.get('substeps')
-        self.vertices = curve_vertices(scene.get('effects.field.curve'), scene.get('effects.field.closed'),
-                                       scene.get('effects.field.smooth'))
-        self.grid = SegmentGrid(self.vertices, self.influence)
+        geometry = tuple(scene.get(f'effects.field.{key}') for key in ('curve', 'closed', 'smooth', 'influence'))
+        if geometry != self.geometry:  # the segment grid is rebuilt only when the curve or L changed
+            self.geometry = geometry
+            self.vertices = curve_vertices(*geometry[:3])
+            self.grid = SegmentGrid(self.vertices, self.influence)
 
     def apply(self, world, h: float) -> bool:
         particles = world.particles

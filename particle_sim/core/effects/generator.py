@@ -33,8 +33,55 @@ def sample_directions(rng, count: int, sampling: str) -> np.ndarray:
             return g / norms[:, None]
 
 
+@kernel
+def place_on_sphere(directions, retries, wanted, center, radius, r, others_pos, others_sigma, obstacle_c,
+                    obstacle_r):
+    """Indices into ``directions`` (``retries`` candidates per wanted particle) of the spawns that overlap no
+    particle, no earlier spawn and not the obstacle (``obstacle_r`` 0: none)."""
+    chosen = np.empty(wanted, np.int64)
+    placed = 0
+    for w in range(wanted):
+        for t in range(retries):
+            d = w * retries + t
+            px = center[0] + radius * directions[d, 0]
+            py = center[1] + radius * directions[d, 1]
+            pz = center[2] + radius * directions[d, 2]
+            ok = True
+            if obstacle_r > 0.0:
+                ox, oy, oz = px - obstacle_c[0], py - obstacle_c[1], pz - obstacle_c[2]
+                ok = ox * ox + oy * oy + oz * oz >= (obstacle_r + r) ** 2
+            for j in range(others_pos.shape[0]):
+                if not ok:
+                    break
+                dx, dy, dz = others_pos[j, 0] - px, others_pos[j, 1] - py, others_pos[j, 2] - pz
+                ok = dx * dx + dy * dy + dz * dz >= others_sigma[j] ** 2
+            for k in range(placed):
+                if not ok:
+                    break
+                q = chosen[k]
+                dx = radius * (directions[q, 0] - directions[d, 0])
+                dy = radius * (directions[q, 1] - directions[d, 1])
+                dz = radius * (directions[q, 2] - directions[d, 2])
+                ok = dx * dx + dy * dy + dz * dz >= 4.0 * r * r
+            if ok:
+                chosen[placed] = d
+                placed += 1
+                break
+    return chosen[:placed]
+
+
+def sphere_capacity(radius: float, r: float) -> int:
+    """An upper bound on spheres of radius r, centred on a sphere of ``radius``, that do not overlap: each
+    needs a disc of radius r of the surface, and discs pack no denser than hexagonally (pi / sqrt(12))."""
+    return int(4.0 * math.pi * (radius + r) ** 2 / (math.sqrt(12.0) * r * r)) + 1
+
+
 class Generator:
+    """Emits particles on the surface of a sphere, moving outward at ``speed``, and retires those older than
+    ``lifetime``. Spawns never overlap: each tries a few directions, then is skipped and counted."""
+
     name = 'generator'
+    section = 'effects.generator'
     RETRIES = 8
 
     def __init__(self, scene, particles):
@@ -51,6 +98,7 @@ class Generator:
         self.speed = scene.get('effects.generator.speed')
         self.sampling = scene.get('effects.generator.sampling')
         self.lifetime = scene.get('effects.generator.lifetime')
+        self.capacity = sphere_capacity(self.radius, self.default_radius)
 
     def apply(self, world, h: float) -> bool:
         particles = world.particles
@@ -68,39 +116,31 @@ class Generator:
         if wanted > room:
             world.count('spawn_capped', wanted - room)
             wanted = room
+        if wanted > self.capacity:  # more than the sphere can hold: the rest could never be placed
+            world.count('spawn_skipped', wanted - self.capacity)
+            wanted = self.capacity
         if wanted == 0:
             return changed
         r = self.default_radius
-        spawned = self._place(world, wanted, r)
-        world.count('spawn_skipped', wanted - len(spawned))
-        if spawned:
-            directions = np.array(spawned)
+        directions = self._place(world, wanted, r)
+        world.count('spawn_skipped', wanted - len(directions))
+        if len(directions):
             particles.append(self.center + self.radius * directions, self.speed * directions,
-                             np.full(len(spawned), r), np.full(len(spawned), self.default_mass), world.time_now)
-            world.count('spawned', len(spawned))
+                             np.full(len(directions), r), np.full(len(directions), self.default_mass),
+                             world.time_now)
+            world.count('spawned', len(directions))
             changed = True
         return changed
 
-    def _place(self, world, wanted: int, r: float) -> list:
-        """Directions whose spawn point overlaps no particle and not the obstacle (a few tries each)."""
+    def _place(self, world, wanted: int, r: float) -> np.ndarray:
+        """(k, 3) unit directions whose spawn point overlaps no particle and not the obstacle."""
         particles = world.particles
         n = particles.n
         # Only particles near the emitting surface can overlap a spawn.
         reach = r + (particles.radius[:n].max() if n else r)
         near = near_surface(particles.pos[:n], self.center, self.radius, reach)
-        others_pos = particles.pos[:n][near]
-        others_sigma = particles.radius[:n][near] + r
-        placed = []
-        for _ in range(wanted):
-            for direction in sample_directions(world.rng, self.RETRIES, self.sampling):
-                point = self.center + self.radius * direction
-                if self.obstacle is not None and np.linalg.norm(point - self.obstacle[0]) < self.obstacle[1] + r:
-                    continue
-                if len(others_pos) and np.any(((others_pos - point) ** 2).sum(axis=1) < others_sigma ** 2):
-                    continue
-                if placed and np.any(np.linalg.norm(self.center + self.radius * np.array(placed) - point,
-                                                    axis=1) < 2 * r):
-                    continue
-                placed.append(direction)
-                break
-        return placed
+        candidates = sample_directions(world.rng, wanted * self.RETRIES, self.sampling)
+        obstacle_c, obstacle_r = self.obstacle if self.obstacle is not None else (np.zeros(3), 0.0)
+        chosen = place_on_sphere(candidates, self.RETRIES, wanted, self.center, self.radius, r,
+                                 particles.pos[:n][near], particles.radius[:n][near] + r, obstacle_c, obstacle_r)
+        return candidates[chosen]

@@ -30,7 +30,10 @@ def acceleration(pos, center, k, softening):
 
 
 class Gravity:
+    """Pulls every particle toward the obstacle's centre (or ``center``) with a = k / r^2, softened by eps."""
+
     name = 'gravity'
+    section = 'effects.gravity'
 
     def __init__(self, scene, particles):
         self.configure(scene)
