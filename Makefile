@@ -20,7 +20,7 @@ demo: $(STAMP)
 	$(PY) -m particle_sim.demo
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check particle_sim test
+	$(VENV)/bin/ruff check particle_sim test launch
 
 test: lint
 	$(PY) -m pytest -q test

@@ -23,6 +23,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/launch', sorted(glob('launch/*.launch.py'))),
         *config_files(),
     ],
     # Only non-ROS dependencies: rclpy and the messages come from the ROS install
@@ -40,6 +41,7 @@ setup(
             'controller = particle_sim.ros.controller:main',
             'recorder = particle_sim.ros.recorder:main',
             'render = particle_sim.render:main',
+            'param = particle_sim.ros.param:main',
         ],
     },
 )

@@ -1,5 +1,4 @@
 """The nodes without launch: in-process with a private context, and as separate processes."""
-import os
 import signal
 import subprocess
 import sys
@@ -10,11 +9,10 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.parameter import Parameter, get_parameter_value, parameter_value_to_python
+from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from support import interrupt, ros2_param_get, ros2_param_set, spin_until, start_node
 from visualization_msgs.msg import MarkerArray
 
 from particle_sim.ros.simulator import PARTICLES_QOS, SimulatorNode
@@ -25,22 +23,6 @@ effects:
   field: {curve: [[-50.0, 0.0, 0.0], [50.0, 0.0, 0.0]], speed: 1.0, influence: 1.0, blend: 0.1}
   gravity: {k: 0.0}
 """
-
-
-@pytest.fixture
-def ros_context():
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.try_shutdown(context=context)
-
-
-def spin_until(executor, condition, timeout=20.0):
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError('condition not met in time')
-        executor.spin_once(timeout_sec=0.05)
 
 
 def particle_x(message):
@@ -100,51 +82,6 @@ def test_an_absent_effect_declares_no_parameters(ros_context, tmp_path):
 
 # -- separate processes ----------------------------------------------------------------------------------------
 
-def start_node(executable, *ros_args):
-    command = [str(Path(sys.executable).with_name(executable)), '--ros-args', *ros_args]
-    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env=dict(os.environ, PYTHONUNBUFFERED='1'))
-
-
-def interrupt(process, sig=signal.SIGINT):
-    process.send_signal(sig)
-    output, _ = process.communicate(timeout=30)
-    return process.returncode, output
-
-
-@pytest.fixture
-def client_node():
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node('test_client', context=context)
-    yield node
-    node.destroy_node()
-    rclpy.try_shutdown(context=context)
-
-
-def call(node, srv_type, name, request, timeout=60.0):
-    client = node.create_client(srv_type, name)
-    assert client.wait_for_service(timeout_sec=timeout), f'{name} not available'
-    future = client.call_async(request)
-    executor = SingleThreadedExecutor(context=node.context)
-    executor.add_node(node)
-    executor.spin_until_future_complete(future, timeout_sec=timeout)
-    executor.remove_node(node)
-    assert future.done()
-    return future.result()
-
-
-def ros2_param_set(node, target, name, text):
-    """Exactly what `ros2 param set TARGET NAME TEXT` sends: the value typed by YAML."""
-    request = SetParameters.Request(parameters=[ParameterMsg(name=name, value=get_parameter_value(string_value=text))])
-    return call(node, SetParameters, f'{target}/set_parameters', request).results[0]
-
-
-def ros2_param_get(node, target, name):
-    values = call(node, GetParameters, f'{target}/get_parameters', GetParameters.Request(names=[name])).values
-    return parameter_value_to_python(values[0])
-
-
 def test_simulator_process_takes_ros2_param_set_values_and_rejects_bad_ones(client_node):
     simulator = start_node('simulator')
     try:
@@ -186,24 +123,89 @@ def test_a_bad_params_file_value_ends_with_one_clear_line(tmp_path):
     assert 'Traceback' not in output and 'Parameter k out of range' in output, output
 
 
-def test_controller_drives_the_simulator_and_survives_its_restart(client_node, tmp_path):
+def wait_for_value(client_node, name, value, timeout=60.0):
+    deadline = time.monotonic() + timeout
+    while ros2_param_get(client_node, '/simulator', name) != value:
+        assert time.monotonic() < deadline, f'{name} never became {value}'
+        time.sleep(0.2)
+
+
+@pytest.mark.slow
+def test_controller_resends_after_immediate_restarts(client_node, tmp_path):
     schedule = tmp_path / 'schedule.yaml'
     schedule.write_text('steps:\n  - {time: 0.0, set: {k: 3.5, blend: 0.05}}\n')
     controller = start_node('controller', '-p', f'schedule:={schedule}')
     simulator = start_node('simulator')
     try:
-        for _ in range(2):
-            deadline = time.monotonic() + 60
-            while ros2_param_get(client_node, '/simulator', 'k') != 3.5:
-                assert time.monotonic() < deadline, 'controller did not set k'
-                time.sleep(0.2)
+        for _ in range(3):
+            wait_for_value(client_node, 'k', 3.5)
             assert ros2_param_get(client_node, '/simulator', 'blend') == 0.05
-            interrupt(simulator)
-            simulator = start_node('simulator')  # a fresh simulator starts from the scene's k = 2.0
+            simulator.kill()  # no goodbye at all, and the next one starts at once: a fresh k = 2.0
+            simulator.wait()
+            simulator = start_node('simulator')
+        wait_for_value(client_node, 'k', 3.5)
     finally:
         interrupt(simulator)
         code, output = interrupt(controller)
     assert code == 0, output
+    assert output.count('is a new instance: sending the current values') >= 3, output
+
+
+@pytest.mark.slow
+def test_controller_resends_after_a_30_s_outage(client_node, tmp_path):
+    schedule = tmp_path / 'schedule.yaml'
+    schedule.write_text('steps:\n  - {time: 0.0, set: {k: 2.75}}\n')
+    simulator = start_node('simulator')
+    controller = start_node('controller', '-p', f'schedule:={schedule}')
+    try:
+        wait_for_value(client_node, 'k', 2.75)
+        interrupt(simulator)
+        time.sleep(30.0)
+        simulator = start_node('simulator')
+        wait_for_value(client_node, 'k', 2.75)
+    finally:
+        interrupt(simulator)
+        code, output = interrupt(controller)
+    assert code == 0 and 'went away' in output, output
+
+
+@pytest.mark.slow
+def test_controller_plays_each_shipped_scene_without_a_rejection():
+    for scene in ('fountain', 'gas', 'curve_flow', 'orbit'):
+        simulator = start_node('simulator', '-p', f'scene:={scene}')
+        controller = start_node('controller')
+        time.sleep(6.0)
+        code, output = interrupt(controller)
+        interrupt(simulator)
+        assert code == 0, output
+        assert f'schedules/{scene}.yaml' in output and 'rejected' not in output and 'has no' not in output, output
+
+
+@pytest.mark.slow
+def test_controller_reports_what_the_scene_lacks_once_and_plays_the_rest(client_node, tmp_path):
+    schedule = tmp_path / 'mixed.yaml'
+    schedule.write_text('loop: true\nperiod: 1.0\nsteps:\n  - {time: 0.0, set: {k: 1.25, blend: 0.3}}\n')
+    simulator = start_node('simulator', '-p', 'scene:=orbit')
+    controller = start_node('controller', '-p', f'schedule:={schedule}')
+    try:
+        wait_for_value(client_node, 'k', 1.25)
+        time.sleep(2.5)  # more loops: still reported once
+    finally:
+        code, output = interrupt(controller)
+        interrupt(simulator)
+    assert code == 0
+    assert output.count('has no blend: those changes are skipped') == 1 and 'rejected' not in output, output
+
+
+def test_gravity_center_is_declared_only_without_an_obstacle(ros_context):
+    made = [SimulatorNode(context=ros_context, parameter_overrides=[Parameter('scene', value=name)])
+            for name in ('fountain', 'orbit')]
+    try:
+        assert 'k' in made[0]._parameters and 'gravity_center' not in made[0]._parameters
+        assert 'gravity_center' in made[1]._parameters
+    finally:
+        for node in made:
+            node.destroy_node()
 
 
 def test_controller_logs_the_simulators_reason_for_a_rejected_change(client_node, tmp_path):
@@ -275,3 +277,40 @@ def test_console_scripts_print_help_without_ros():
         result = subprocess.run([str(Path(sys.executable).with_name(executable)), '--help'], capture_output=True,
                                 text=True, timeout=30)
         assert result.returncode == 0 and result.stdout.startswith('usage:'), executable
+
+
+def param(*args):
+    command = [str(Path(sys.executable).with_name('param')), *args]
+    return subprocess.run(command, capture_output=True, text=True, timeout=60)
+
+
+@pytest.mark.slow
+def test_param_command_sets_gets_lists_describes_dumps_and_loads(tmp_path):
+    simulator = start_node('simulator', '-p', 'scene:=orbit')
+    try:
+        result = param('set', '/simulator', 'k', '5')  # an INTEGER for a double, as ros2 param set sends it
+        assert result.returncode == 0 and result.stdout.strip() == 'Set parameter successful', result
+        assert param('get', '/simulator', 'k').stdout.strip() == 'k: 5.0'
+        result = param('set', '/simulator', 'k', '-1.0')
+        assert result.returncode == 1 and result.stdout.startswith('Setting parameter failed:'), result
+        assert param('set', '/simulator', 'gravity_center', '[0, 0, 1]').returncode == 0
+        assert {'k', 'gravity_center', 'real_time_factor'} <= set(param('list', '/simulator').stdout.split())
+        described = param('describe', '/simulator', 'k').stdout
+        assert 'Type: double' in described and 'Min value: 0.0' in described and 'm^3/s^2' in described
+        dumped = tmp_path / 'dump.yaml'
+        dumped.write_text(param('dump', '/simulator').stdout)
+        assert param('set', '/simulator', 'k', '0.5').returncode == 0
+        loaded = param('load', '/simulator', str(dumped))
+        assert loaded.returncode == 0 and 'Set parameter k successful' in loaded.stdout, loaded
+        assert param('get', '/simulator', 'k').stdout.strip() == 'k: 5.0'
+    finally:
+        interrupt(simulator)
+    restarted = start_node('simulator', '--params-file', str(dumped))  # the dump is a valid params file
+    try:
+        assert param('get', '/simulator', 'k', 'gravity_center').stdout.split('\n')[:2] == [
+            'k: 5.0', 'gravity_center: [0.0, 0.0, 1.0]']
+    finally:
+        code, output = interrupt(restarted)
+    assert code == 0, output
+    missing = param('--timeout', '1', 'get', '/nobody', 'k')
+    assert missing.returncode == 1 and 'service not available' in missing.stderr

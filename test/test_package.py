@@ -5,10 +5,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 
 
+@pytest.mark.slow
 def test_colcon_build_installs_an_ament_python_package_that_ros2_run_finds(tmp_path):
     workspace = tmp_path / 'ws'
     source = workspace / 'src' / 'particle_sim'
@@ -35,4 +38,10 @@ def test_colcon_build_installs_an_ament_python_package_that_ros2_run_finds(tmp_p
     assert result.returncode == 0 and result.stdout.startswith('usage: ros2 run particle_sim simulator'), result
     for name in ('fountain', 'curve_flow', 'gas', 'orbit'):
         assert (Path(share) / 'config' / 'scenes' / f'{name}.yaml').is_file()
+        assert (Path(share) / 'config' / 'schedules' / f'{name}.yaml').is_file()
     assert (Path(share) / 'package.xml').is_file()
+    assert (Path(share) / 'launch' / 'demo.launch.py').read_text() == (ROOT / 'launch' / 'demo.launch.py').read_text()
+    param = Path(prefix) / 'lib' / 'particle_sim' / 'param'
+    result = subprocess.run(['sh', '-c', f'. install/setup.sh && {param} --help'], cwd=workspace, env=env,
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0 and 'ros2 run particle_sim param set /simulator k 5' in result.stdout, result

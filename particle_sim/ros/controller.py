@@ -2,11 +2,13 @@
 
 It goes through the simulator's parameter services, the path `ros2 param set` uses, so the simulator
 validates every change; a rejected change is logged with the simulator's reason. It waits for the
-simulator when it starts first, and re-sends its current values when the simulator comes back.
+simulator when it starts first, and re-sends its current values whenever a new simulator instance
+appears (its read-only `instance` parameter changes on every start), however fast the restart.
 """
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -17,11 +19,13 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
 from .run import run_node
+from .simulator import config_names, resolve_config
 
 USAGE = """usage: ros2 run particle_sim controller [--ros-args -p schedule:=PATH_OR_NAME -p target:=simulator]
+       .venv/bin/controller [--ros-args ...]        (a machine with ROS from PyPI, after `make venv`)
 
 Plays a schedule (YAML) of parameter values at given times, and animations of the field curve,
-on the target node through its parameter services. config/schedules/demo.yaml shows the format:
+on the target node through its parameter services. config/schedules/fountain.yaml shows the format:
 
   loop: true            # start again after `period` seconds
   period: 12.0
@@ -34,8 +38,12 @@ on the target node through its parameter services. config/schedules/demo.yaml sh
     angular_speed: 0.5  # rad/s
     update_rate: 5.0    # Hz
 
+Times are seconds of the node clock: with use_sim_time:=true, simulated seconds (the simulator's /clock).
+Parameters the target does not have are reported once when it appears, and their steps skipped.
+
 Parameters:
-  schedule  schedule file path, or name in share/particle_sim/config/schedules/ (default demo)
+  schedule  schedule file path, or name in share/particle_sim/config/schedules/; default auto: the
+            schedule named after the target's scene (fountain, gas, curve_flow, orbit)
   target    node whose parameters are driven (default simulator)"""
 
 SCHEDULE_KEYS = {'loop', 'period', 'steps', 'curve_animation'}
@@ -91,38 +99,60 @@ def ros_parameter(name: str, value) -> Parameter:
 class ControllerNode(Node):
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
-        self.declare_parameter('schedule', 'demo', ParameterDescriptor(description='schedule file or name',
-                                                                       read_only=True))
+        self.declare_parameter('schedule', 'auto', ParameterDescriptor(
+            description="schedule file or name; auto: the one named after the target's scene", read_only=True))
         self.declare_parameter('target', 'simulator', ParameterDescriptor(description='node to drive',
                                                                           read_only=True))
-        from .simulator import scene_directories
-
-        name = self.get_parameter('schedule').value
-        path = Path(name)
-        if not path.is_file():
-            stem = name[:-5] if name.endswith('.yaml') else name
-            candidates = [folder.parent / 'schedules' / f'{stem}.yaml' for folder in scene_directories()]
-            path = next((c for c in candidates if c.is_file()), path)
-        if not path.is_file():
-            raise FileNotFoundError(f"schedule '{name}': no such file")
-        self.schedule = load_schedule(path)
+        self.schedule_name = self.get_parameter('schedule').value
+        self.schedule = None if self.schedule_name == 'auto' else self._load(self.schedule_name)
         self.target = self.get_parameter('target').value
         self.client = AsyncParameterClient(self, self.target)
         self.current: dict[str, object] = {}
-        self.connected = False
+        self.instance = None  # the target's `instance` value once it is known; None: not connected
+        self.seen = None  # the latest `instance` value read, before its parameter list came back
+        self.available: set[str] = set()
+        self.probing = 0.0  # when the pending `instance` request went out; 0: none pending
         self.start = self.get_clock().now()
+        self.last_elapsed = 0.0
         self.last_t = -1.0
-        animation = self.schedule['animation']
-        rate = float(animation.get('update_rate', 5.0)) if animation else 10.0
-        self.timer = self.create_timer(1.0 / rate, self.tick_callback)
-        self.get_logger().info(f'playing {path} on /{self.target} ({len(self.schedule["steps"])} steps, '
-                               f'{"loop every %g s" % self.schedule["period"] if self.schedule["loop"] else "once"}'
-                               f'{", curve animation" if animation else ""})')
+        self.last_curve = -math.inf
+        self.timer = self.create_timer(0.1, self.tick_callback)
+        self.get_logger().info(f'controlling /{self.target} with schedule {self.schedule_name}')
+
+    def _load(self, name: str) -> dict:
+        path = resolve_config('schedules', name)
+        schedule = load_schedule(path)
+        self.get_logger().info(f'playing {path} ({len(schedule["steps"])} steps, '
+                               f'{"loop every %g s" % schedule["period"] if schedule["loop"] else "once"}'
+                               f'{", curve animation" if schedule["animation"] else ""})')
+        return schedule
+
+    def schedule_time(self) -> tuple[float, float]:
+        """(seconds since the start, time within the schedule's loop): simulated seconds under use_sim_time."""
+        now = self.get_clock().now()
+        sim_time = self.get_parameter('use_sim_time').value
+        elapsed = now.nanoseconds * 1e-9 if sim_time else (now - self.start).nanoseconds * 1e-9
+        if elapsed < self.last_elapsed:  # simulated time went back (a reset): the schedule starts again
+            self.last_t = -1.0
+            self.last_curve = -math.inf
+        self.last_elapsed = elapsed
+        period = self.schedule['period']
+        return elapsed, (elapsed % period if self.schedule['loop'] else elapsed)
 
     def tick_callback(self):
-        elapsed = (self.get_clock().now() - self.start).nanoseconds * 1e-9
-        period = self.schedule['period']
-        t = elapsed % period if self.schedule['loop'] else elapsed
+        if not self.client.services_are_ready():
+            if self.instance is not None:
+                self.get_logger().warn(f'/{self.target} went away; waiting for it to come back')
+            self.instance = self.seen = None
+            return
+        # Every tick: a restart between two ticks still shows as a new instance. A request that went to a
+        # server killed a moment ago is never answered: after 2 s it is sent again.
+        if not self.probing or time.monotonic() - self.probing > 2.0:
+            self.probing = time.monotonic()
+            self.client.get_parameters(['instance', 'scene']).add_done_callback(self.instance_callback)
+        if self.instance is None or self.schedule is None:
+            return
+        elapsed, t = self.schedule_time()
         due = {}
         for step in self.schedule['steps']:
             if t >= self.last_t:
@@ -132,35 +162,68 @@ class ControllerNode(Node):
             if passed:
                 due.update(step['set'])
         self.last_t = t
-        if self.schedule['animation']:
-            due['field_curve'] = rotated_curve(self.schedule['animation'], elapsed)
+        animation = self.schedule['animation']
+        if animation and elapsed - self.last_curve >= 1.0 / float(animation.get('update_rate', 5.0)):
+            self.last_curve = elapsed
+            due['field_curve'] = rotated_curve(animation, elapsed)
+        due = {name: value for name, value in due.items() if name in self.available}
         self.current.update(due)
-        ready = self.client.services_are_ready()
-        if not ready:
-            if self.connected:
-                self.get_logger().warn(f'/{self.target} went away; waiting for it to come back')
-            self.connected = False
+        self.send(due)
+
+    def instance_callback(self, future):
+        self.probing = 0.0
+        response = future.result()
+        if response is None or len(response.values) < 2:
             return
-        if not self.connected:
-            self.get_logger().info(f'/{self.target} is up: sending the current values')
-            self.connected = True
-            due = dict(self.current)
-        if due:
-            future = self.client.set_parameters([ros_parameter(k, v) for k, v in due.items()])
-            future.add_done_callback(lambda f, names=list(due): self.result_callback(f, names))
+        # A target that is not a particle_sim simulator has no `instance`: one fixed name stands for it.
+        instance = response.values[0].string_value or 'no instance parameter'
+        scene = response.values[1].string_value
+        if instance != self.seen:
+            self.seen = instance
+            if self.schedule_name == 'auto':
+                self._choose_schedule(scene)
+            self.client.list_parameters().add_done_callback(
+                lambda f, new=instance: self.list_callback(f, new))
+
+    def _choose_schedule(self, scene: str):
+        stem = Path(scene).stem
+        try:
+            self.schedule = self._load(stem)
+        except FileNotFoundError:
+            self.schedule = None
+            self.get_logger().warn(f"no schedule named after /{self.target}'s scene '{stem}' (shipped: "
+                                   f"{', '.join(config_names('schedules'))}); pass -p schedule:=FILE")
+
+    def list_callback(self, future, instance: str):
+        response = future.result()
+        if response is None:
+            return
+        self.available = set(response.result.names)
+        if self.schedule is not None:
+            needed = {name for step in self.schedule['steps'] for name in step['set']}
+            if self.schedule['animation']:
+                needed.add('field_curve')
+            lacking = sorted(needed - self.available)
+            if lacking:
+                self.get_logger().warn(f'the schedule sets {", ".join(sorted(needed))}; /{self.target} has no '
+                                       f'{", ".join(lacking)}: those changes are skipped')
+        first = self.instance is None and not self.current
+        self.instance = instance
+        if not first:
+            self.get_logger().info(f'/{self.target} is a new instance: sending the current values')
+            self.send({name: value for name, value in self.current.items() if name in self.available})
+
+    def send(self, values: dict):
+        if values:
+            future = self.client.set_parameters([ros_parameter(k, v) for k, v in values.items()])
+            future.add_done_callback(lambda f, names=list(values): self.result_callback(f, names))
 
     def result_callback(self, future, names):
         response = future.result()
         if response is None:
             return
         for name, result in zip(names, response.results):
-            if result.successful:
-                continue
-            if 'not declared' in result.reason.lower():
-                # Still starting (or a scene without this effect): send everything again next tick.
-                self.connected = False
-                self.get_logger().info(f'/{self.target} has no parameter {name} yet', throttle_duration_sec=5.0)
-            else:
+            if not result.successful:
                 self.get_logger().warn(f'/{self.target} rejected {name}: {result.reason}')
 
     def close(self):

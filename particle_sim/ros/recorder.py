@@ -21,6 +21,7 @@ USAGE = """usage: ros2 run particle_sim recorder [--ros-args -p output:=PATH -p 
 
 Records topics into a rosbag2 bag (MCAP storage, metadata version 9) from raw subscriptions; topics
 that appear later are picked up when they do. Ctrl-C or SIGTERM closes the bag with every message.
+Messages are stamped with the node clock's receive time: with use_sim_time:=true, simulated time.
 
 Parameters:
   topics   topics to record (default ['/particles', '/diagnostics'])
@@ -83,7 +84,8 @@ class RecorderNode(Node):
             self.get_logger().info(f'subscribed to {topic} [{type_name}]')
 
     def message_callback(self, topic: str, data: bytes):
-        self.writer.write(self.connections[topic], time.time_ns(), data)
+        # Receive time on the node clock: simulated time under use_sim_time, as `ros2 bag record --use-sim-time`.
+        self.writer.write(self.connections[topic], self.get_clock().now().nanoseconds, data)
         self.counts[topic] += 1
 
     def close(self):

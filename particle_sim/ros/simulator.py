@@ -1,71 +1,99 @@
 """The simulator node: runs a World at the scene's rate, publishes MarkerArray, takes ROS parameters."""
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
+from rosgraph_msgs.msg import Clock as ClockMessage
+from sensor_msgs.msg import PointCloud2
+from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from ..core import Scene, World
+from ..core import Scene, UnstableStep, World
 from ..core.jit import cache_location, compile_counts
-from ..core.params import TABLE, coerce
+from ..core.params import NODE_TABLE, TABLE, coerce
 from . import markers
+from .cloud import read_spawn_cloud
 from .memory import keep_freed_memory
 from .parameters import ROS_TYPES, descriptor, from_ros, runtime_params, to_ros, widen
 from .run import node_logger, run_node
 
 POINT_PATHS = {p.path for p in TABLE if p.kind == 'points'}
+NODE_PARAMS = {p.ros_name: p for p in NODE_TABLE}
 PARTICLES_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=5)
+CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
+PAUSED_PERIOD = 0.5  # [s]: while paused the current frame is published again this often, for late viewers
 
 USAGE = """usage: ros2 run particle_sim simulator [--ros-args -p scene:=NAME_OR_PATH ...]
+       .venv/bin/simulator [--ros-args ...]        (a machine with ROS from PyPI, after `make venv`)
 
-Runs a particle_sim scene and publishes it as visualization_msgs/MarkerArray on `particles`,
-with diagnostics on /diagnostics about once a second.
+Runs a particle_sim scene and publishes it as visualization_msgs/MarkerArray on `particles`, the
+simulated time on /clock (rosgraph_msgs/Clock; run other nodes with use_sim_time:=true), and
+diagnostics on /diagnostics about once a second. Frames are paced by wall time, so the simulator runs
+the same with use_sim_time true or false.
+
+Services (std_srvs/Trigger): ~/pause, ~/resume, ~/step (one frame, while paused), ~/reset (the scene's
+initial state, same seed, current parameters; simulated time starts again at 0), ~/clear (remove every
+particle). Topic ~/spawn (sensor_msgs/PointCloud2, float fields x y z vx vy vz, optional radius mass):
+particles added at the next frame; a cloud with any bad point is refused whole, with a warning.
 
 Node parameters:
-  scene        scene file path, or the name of a file in share/particle_sim/config/scenes/ (default fountain)
-  frame_id     header.frame_id of the markers (default world)
-  color_scale  speed shown as full red [m/s] (default 2.0)
+  scene             scene file path, or the name of a file in share/particle_sim/config/scenes/ (default fountain)
+  frame_id          header.frame_id of everything published (default world)
+  color_scale       speed shown as full red [m/s] (default 2.0)
+  real_time_factor  simulated seconds per wall second; 0: as fast as the machine allows (default 1.0)
 
 Runtime parameters come from the scene's effects (only those present are declared), e.g.
   blend, field_curve, field_speed   (effects.field)
   k, gravity_softening              (effects.gravity)
   generator_rate, lifetime          (effects.generator)
   restitution, max_events_per_frame (effects.collisions)
-`ros2 param describe /simulator NAME` gives each one's unit and range; docs/parameters.md lists them all."""
+`ros2 param describe /simulator NAME` (or `.venv/bin/param describe /simulator NAME`) gives each one's
+unit and range; docs/parameters.md lists them all."""
 
 
-def scene_directories() -> list[Path]:
-    """Installed scenes first (ament index), then the source tree's."""
+def config_directories(kind: str) -> list[Path]:
+    """share/particle_sim/config/<kind>/ of the installed package first (ament index), then the source tree's."""
     folders = []
     try:
         from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
         try:
-            folders.append(Path(get_package_share_directory('particle_sim')) / 'config' / 'scenes')
+            folders.append(Path(get_package_share_directory('particle_sim')) / 'config' / kind)
         except (PackageNotFoundError, OSError):  # not installed, or no AMENT_PREFIX_PATH at all
             pass
     except ImportError:
         pass
-    folders.append(Path(__file__).resolve().parents[2] / 'config' / 'scenes')
+    folders.append(Path(__file__).resolve().parents[2] / 'config' / kind)
     return [f for f in folders if f.is_dir()]
 
 
-def resolve_scene(name_or_path: str) -> Path:
-    """A scene file from a path, or from a name (with or without .yaml) in the scene folders."""
+def config_names(kind: str) -> list[str]:
+    return sorted({p.stem for folder in config_directories(kind) for p in folder.glob('*.yaml')})
+
+
+def resolve_config(kind: str, name_or_path: str) -> Path:
+    """A file from a path, or from a name (with or without .yaml) in the installed config/<kind>/ folders."""
     path = Path(name_or_path).expanduser()
     if path.is_file():
         return path
-    stem = name_or_path[:-5] if name_or_path.endswith('.yaml') else name_or_path
-    for folder in scene_directories():
+    stem = name_or_path.removesuffix('.yaml')
+    for folder in config_directories(kind):
         if (folder / f'{stem}.yaml').is_file():
             return folder / f'{stem}.yaml'
-    names = sorted({p.stem for folder in scene_directories() for p in folder.glob('*.yaml')})
-    raise FileNotFoundError(f"scene '{name_or_path}': no such file, and not one of the installed scenes "
-                            f"({', '.join(names)})")
+    raise FileNotFoundError(f"{kind[:-1]} '{name_or_path}': no such file, and not one of the installed {kind} "
+                            f"({', '.join(config_names(kind))})")
+
+
+def resolve_scene(name_or_path: str) -> Path:
+    return resolve_config('scenes', name_or_path)
 
 
 class SimulatorNode(Node):
@@ -74,65 +102,89 @@ class SimulatorNode(Node):
         keep_freed_memory()
         self.declare_parameter('scene', 'fountain', ParameterDescriptor(
             description='scene file path, or name in share/particle_sim/config/scenes/', read_only=True))
-        self.declare_parameter('frame_id', 'world', ParameterDescriptor(description='header.frame_id of markers'))
-        self.declare_parameter('color_scale', 2.0, ParameterDescriptor(
-            description='speed drawn as full red [m/s]'))
+        self.declare_parameter('instance', f'{os.getpid()}-{time.time_ns()}', ParameterDescriptor(
+            description='this run of the simulator (changes on every start: clients re-send their values)',
+            read_only=True))
         scene_path = resolve_scene(self.get_parameter('scene').value)
         started = time.perf_counter()
         scene = Scene.from_yaml(scene_path)
         World(scene).step(1)  # compiles (or loads) the kernels this scene uses before the first frame
         self.world = World(scene)
-        self._declare_scene_parameters()
+        self.pending: dict[str, object] = {}
+        self.spawns: list[dict] = []
+        self.reverting = False
+        self._declare_parameters()
         self._log_start(scene_path, time.perf_counter() - started)
 
-        self.pending: dict[str, object] = {}
+        self.paused = False
         self.publisher = self.create_publisher(MarkerArray, 'particles', PARTICLES_QOS)
+        self.clock_publisher = self.create_publisher(ClockMessage, '/clock', CLOCK_QOS)
         self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        for verb in ('pause', 'resume', 'step', 'reset', 'clear'):
+            self.create_service(Trigger, f'~/{verb}', getattr(self, f'{verb}_callback'))
+        self.create_subscription(PointCloud2, '~/spawn', self.spawn_callback, 10)
         self.frame_seconds = []
-        self.window_start = (time.perf_counter(), self.world.time, self.world.stats['pp_collisions'])
-        self.timer = self.create_timer(self.world.scene.dt, self.frame_callback)
-        self.diagnostics_timer = self.create_timer(1.0, self.diagnostics_callback)
+        self._start_window()
+        wall = Clock(clock_type=ClockType.STEADY_TIME)  # never the ROS clock: under use_sim_time it is ours
+        self.timer = self.create_timer(self.world.scene.dt, self.frame_callback, clock=wall)
+        self._pace()
+        self.diagnostics_timer = self.create_timer(1.0, self.diagnostics_callback, clock=wall)
 
     # -- parameters ------------------------------------------------------------------------------------------
 
-    def _declare_scene_parameters(self):
+    def _declare_parameters(self):
         self.by_ros_name = {p.ros_name: p for p in runtime_params(self.world.scene)}
-        self.declared_types = {name: ROS_TYPES[p.kind] for name, p in self.by_ros_name.items()}
+        self.declared_types = {name: ROS_TYPES[p.kind] for name, p in {**self.by_ros_name, **NODE_PARAMS}.items()}
         self.add_pre_set_parameters_callback(lambda params: widen(params, self.declared_types))
+        for name, param in NODE_PARAMS.items():
+            value = self.declare_parameter(name, param.default, descriptor(param)).value
+            self._check_start_value(name, param, value)
         start_values = {}
         for name, param in self.by_ros_name.items():
             value = self.declare_parameter(name, to_ros(param, self.world.scene.get(param.path)),
                                            descriptor(param)).value
-            try:  # the value may come from a params file: check it like the scene
-                start_values[param.path] = coerce(param, from_ros(param, value))
-            except ValueError as error:
-                raise ValueError(f'parameter {name}: {error}') from None
+            start_values[param.path] = self._check_start_value(name, param, from_ros(param, value))
         self.world.set_many(start_values)  # together, as one file: the effects are configured once
-        self.add_on_set_parameters_callback(self.parameters_callback)
+        self.add_on_set_parameters_callback(self.validate_callback)
+        self.add_post_set_parameters_callback(self.queue_callback)
 
-    def parameters_callback(self, parameters) -> SetParametersResult:
-        """Validate the request against the scene with the changes already waiting; they apply next frame."""
+    @staticmethod
+    def _check_start_value(name: str, param, value):
+        """A value from a params file, checked like the scene; ValueError names the parameter."""
+        try:
+            return coerce(param, value)
+        except ValueError as error:
+            raise ValueError(f'parameter {name}: {error}') from None
+
+    def validate_callback(self, parameters) -> SetParametersResult:
+        """Only validates: against the scene with the changes already waiting, as one file would be."""
         scene = self.world.scene.with_values(self.pending)
-        accepted = {}
         for p in parameters:
-            param = self.by_ros_name.get(p.name)
-            if param is None:
-                continue  # node parameters (frame_id, color_scale)
             try:
-                value = from_ros(param, p.value)
-                scene = scene.with_value(param.path, value)
+                if p.name in NODE_PARAMS:
+                    coerce(NODE_PARAMS[p.name], p.value)
+                elif p.name in self.by_ros_name:
+                    param = self.by_ros_name[p.name]
+                    scene = scene.with_value(param.path, from_ros(param, p.value))
             except ValueError as error:
                 reason = str(error).removeprefix(f'{scene.source}: ')
                 return SetParametersResult(successful=False, reason=f'{p.name}: {reason}')
-            accepted[param.path] = value
-        self.pending.update(accepted)
         return SetParametersResult(successful=True)
 
-    # -- frames ----------------------------------------------------------------------------------------------
+    def queue_callback(self, parameters):
+        """After a successful set: scene changes wait for the next frame; the pace changes now."""
+        for p in parameters:
+            if p.name in self.by_ros_name and not self.reverting:
+                param = self.by_ros_name[p.name]
+                self.pending[param.path] = from_ros(param, p.value)
+            elif p.name == 'real_time_factor':
+                self._pace()
 
-    def frame_callback(self):
-        started = time.perf_counter()
+    def _apply_pending(self) -> dict:
+        """Apply the waiting parameter changes and spawn clouds; returns the old values of what changed."""
+        old = {}
         if self.pending:
+            old = {path: self.world.scene.get(path) for path in self.pending}
             self.world.set_many(self.pending)
             scalars = [f'{path} = {value}' for path, value in self.pending.items() if path not in POINT_PATHS]
             if scalars:
@@ -141,11 +193,115 @@ class SimulatorNode(Node):
                 # The controller animates the curve several times a second: say so once in 10 s.
                 self.get_logger().info('applied a new field curve', throttle_duration_sec=10.0)
             self.pending.clear()
-        self.world.step(1)
-        specs = markers.describe(self.world, self.get_parameter('color_scale').value)
-        stamp = self.get_clock().now().seconds_nanoseconds()
-        self.publisher.publish(markers.to_cdr(specs, self.get_parameter('frame_id').value, *stamp))
+        for cloud in self.spawns:
+            try:
+                ids = self.world.add_particles(cloud['positions'], cloud['velocities'], cloud.get('radii'),
+                                               cloud.get('masses'))
+                self.get_logger().info(f'spawned {len(ids)} particles (ids {ids[0]}..{ids[-1]})' if len(ids)
+                                       else 'spawn: an empty cloud')
+            except ValueError as error:
+                self.get_logger().warn(f'spawn refused, nothing added: {error}')
+        self.spawns.clear()
+        return old
+
+    def _roll_back(self, old: dict, error: UnstableStep):
+        """Undo the changes that made a frame unstable, in the world and in the ROS parameters."""
+        self.world.set_many(old)
+        by_path = {p.path: name for name, p in self.by_ros_name.items()}
+        self.reverting = True
+        try:
+            self.set_parameters([Parameter(by_path[path], value=to_ros(self.by_ros_name[by_path[path]], value))
+                                 for path, value in old.items()])
+        finally:
+            self.reverting = False
+        names = ', '.join(by_path[path] for path in old)
+        self.get_logger().warn(f'rolled back {names}: {error}; the old values are back')
+
+    # -- time and control ------------------------------------------------------------------------------------
+
+    def _pace(self):
+        """Frame period on the wall clock: dt / real_time_factor, as fast as possible at 0, slow when paused."""
+        factor = self.get_parameter('real_time_factor').value
+        period = PAUSED_PERIOD if self.paused else (self.world.scene.dt / factor if factor > 0 else 0.0)
+        self.timer.timer_period_ns = int(period * 1e9)
+        self.timer.reset()
+
+    def frame_callback(self):
+        if self.paused:
+            self._apply_pending()
+            self.publish_frame()
+        else:
+            self.advance()
+
+    def advance(self):
+        """One frame: waiting changes, the physics, then /clock and the markers."""
+        started = time.perf_counter()
+        old = self._apply_pending()
+        try:
+            self.world.step(1)
+        except UnstableStep as error:
+            if old:
+                self._roll_back(old, error)
+            else:
+                self.get_logger().warn(f'{error}; the simulation holds its last good state (change a parameter '
+                                       'or call ~/reset)', throttle_duration_sec=5.0)
+        self.publish_frame()
         self.frame_seconds.append(time.perf_counter() - started)
+
+    def publish_frame(self):
+        stamp = Time(nanoseconds=round(self.world.time * 1e9)).to_msg()
+        self.clock_publisher.publish(ClockMessage(clock=stamp))
+        specs = markers.describe(self.world, self.get_parameter('color_scale').value)
+        self.publisher.publish(markers.to_cdr(specs, self.get_parameter('frame_id').value, stamp.sec,
+                                              stamp.nanosec))
+
+    def pause_callback(self, request, response):
+        response.success, response.message = True, 'already paused' if self.paused else 'paused'
+        self.paused = True
+        self._pace()
+        return response
+
+    def resume_callback(self, request, response):
+        response.success, response.message = True, 'resumed' if self.paused else 'already running'
+        self.paused = False
+        self._start_window()
+        self._pace()
+        return response
+
+    def step_callback(self, request, response):
+        if not self.paused:
+            response.success, response.message = False, 'running: call ~/pause first; ~/step advances a paused one'
+            return response
+        self.advance()
+        response.success, response.message = True, f'frame {self.world.frame}, t = {self.world.time:.6f} s'
+        return response
+
+    def reset_callback(self, request, response):
+        self.world = World(self.world.scene)  # the scene as it is now: the current parameter values
+        self._start_window()
+        self.publish_frame()
+        response.success = True
+        response.message = f'reset to t = 0 with {self.world.count_alive} particles'
+        self.get_logger().info(response.message)
+        return response
+
+    def clear_callback(self, request, response):
+        removed = self.world.clear()
+        self.publish_frame()
+        response.success, response.message = True, f'removed {removed} particles'
+        self.get_logger().info(response.message)
+        return response
+
+    def spawn_callback(self, cloud: PointCloud2):
+        try:
+            self.spawns.append(read_spawn_cloud(cloud))
+        except ValueError as error:
+            self.get_logger().warn(f'spawn refused, nothing added: {error}')
+
+    # -- diagnostics -----------------------------------------------------------------------------------------
+
+    def _start_window(self):
+        self.window_start = (time.perf_counter(), self.world.time, self.world.stats['pp_collisions'])
 
     def diagnostics_callback(self):
         now = time.perf_counter()
@@ -154,21 +310,24 @@ class SimulatorNode(Node):
         wall = max(now - wall0, 1e-9)
         rtf = (self.world.time - sim0) / wall
         collisions = stats['pp_collisions']
-        self.window_start = (now, self.world.time, collisions)
+        self._start_window()
         frame_ms = 1e3 * sum(self.frame_seconds) / max(len(self.frame_seconds), 1)
         self.frame_seconds = []
-        values = {'particles': self.world.count_alive, 'frame_ms': round(frame_ms, 3),
-                  'real_time_factor': round(rtf, 3), 'collisions_per_s': round((collisions - collisions0) / wall, 1),
+        wanted = self.get_parameter('real_time_factor').value
+        values = {'particles': self.world.count_alive, 'frame': self.world.frame, 'frame_ms': round(frame_ms, 3),
+                  'real_time_factor': round(rtf, 3), 'real_time_factor_wanted': wanted, 'paused': self.paused,
+                  'collisions_per_s': round((collisions - collisions0) / wall, 1),
                   'budget_hits': stats['budget_hits'], 'simulated_s': round(self.world.time, 3)}
         values.update({f'{k}_ms': round(1e3 * v, 3) for k, v in stats.items() if k.startswith('time.')})
-        slow = rtf < 0.9
+        slow = not self.paused and wanted > 0 and rtf < 0.9 * wanted
+        message = 'paused' if self.paused else f'real-time factor {rtf:.2f}' + (
+            f' of {wanted:g} wanted (frames take longer than the period)' if slow else '')
         status = DiagnosticStatus(
-            level=DiagnosticStatus.WARN if slow else DiagnosticStatus.OK, name='particle_sim: simulator',
-            hardware_id='particle_sim',
-            message=f'real-time factor {rtf:.2f}' + (' (frames take longer than the period)' if slow else ''),
+            level=DiagnosticStatus.WARN if slow else DiagnosticStatus.OK,
+            name=f'particle_sim: {self.get_fully_qualified_name()}', hardware_id='particle_sim', message=message,
             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
         msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp = Time(nanoseconds=round(self.world.time * 1e9)).to_msg()
         self.diagnostics.publish(msg)
 
     def _log_start(self, scene_path: Path, seconds: float):

@@ -1,4 +1,4 @@
-# The demo's schedule for the fountain scene: stronger and weaker gravity, more and less field pull,
+# The fountain's schedule (the demo): stronger and weaker gravity, more and less field pull,
 # and the field curve turning about the vertical axis through the obstacle.
 loop: true
 period: 12.0

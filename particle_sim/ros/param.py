@@ -1,0 +1,194 @@
+"""`param`: ros2 param set/get/list/describe/dump/load through the parameter services, for machines without ros2cli.
+
+Values are typed from the command line with YAML exactly as `ros2 param set` types them: `5` is an
+INTEGER, `5.0` a DOUBLE, `[0, 0, 0, 1, 0, 0]` an INTEGER_ARRAY, `1e-3` a STRING.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import yaml
+
+USAGE_EXAMPLES = """examples:
+  ros2 run particle_sim param set /simulator k 5        (.venv/bin/param set /simulator k 5 without ROS installed)
+  ros2 run particle_sim param get /simulator blend
+  ros2 run particle_sim param list /simulator
+  ros2 run particle_sim param describe /simulator field_curve
+  ros2 run particle_sim param dump /simulator > my_params.yaml
+  ros2 run particle_sim param load /simulator my_params.yaml
+
+exit status: 0 on success; 1 when a node does not answer or a parameter could not be set or read."""
+
+TYPE_NAMES = {1: 'boolean', 2: 'integer', 3: 'double', 4: 'string', 5: 'byte array', 6: 'boolean array',
+              7: 'integer array', 8: 'double array', 9: 'string array'}
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='param', description=__doc__, epilog=USAGE_EXAMPLES,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument('--timeout', type=float, default=10.0, help='seconds to wait for the node (default 10)')
+    verbs = p.add_subparsers(dest='verb', required=True)
+    for verb, text in (('set', 'set one parameter'), ('get', 'print parameter values'),
+                       ('list', 'list the parameter names'), ('describe', 'print type, range and description'),
+                       ('dump', 'print all parameters as a --params-file YAML'),
+                       ('load', 'set every parameter of a --params-file YAML')):
+        sub = verbs.add_parser(verb, help=text, description=text)
+        sub.add_argument('node', help='the node, e.g. /simulator')
+        if verb == 'set':
+            sub.add_argument('name')
+            sub.add_argument('value', help='typed by YAML, as ros2 param set does')
+        elif verb in ('get', 'describe'):
+            sub.add_argument('names', nargs='+')
+        elif verb == 'load':
+            sub.add_argument('file')
+    return p
+
+
+class ParameterCalls:
+    """Blocking calls of one node's parameter services."""
+
+    def __init__(self, node, target: str, timeout: float):
+        self.node, self.target, self.timeout = node, target.rstrip('/') or '/', timeout
+
+    def call(self, srv_type, service: str, request):
+        import rclpy
+
+        client = self.node.create_client(srv_type, f'{self.target}/{service}')
+        if not client.wait_for_service(timeout_sec=self.timeout):
+            raise LookupError(f'{self.target}/{service}: service not available (is the node running?)')
+        future = client.call_async(request)
+        rclpy.spin_until_future_complete(self.node, future, timeout_sec=self.timeout)
+        if not future.done():
+            raise LookupError(f'{self.target}/{service}: no answer within {self.timeout:g} s')
+        return future.result()
+
+    def set(self, parameters) -> list:
+        from rcl_interfaces.srv import SetParameters
+
+        return self.call(SetParameters, 'set_parameters', SetParameters.Request(parameters=parameters)).results
+
+    def get(self, names: list[str]) -> list:
+        from rcl_interfaces.srv import GetParameters
+
+        return self.call(GetParameters, 'get_parameters', GetParameters.Request(names=names)).values
+
+    def names(self) -> list[str]:
+        from rcl_interfaces.srv import ListParameters
+
+        return sorted(self.call(ListParameters, 'list_parameters', ListParameters.Request()).result.names)
+
+    def describe(self, names: list[str]) -> list:
+        from rcl_interfaces.srv import DescribeParameters
+
+        request = DescribeParameters.Request(names=names)
+        return self.call(DescribeParameters, 'describe_parameters', request).descriptors
+
+
+def typed_parameter(name: str, text: str):
+    """The rcl_interfaces Parameter that `ros2 param set NAME TEXT` sends."""
+    from rcl_interfaces.msg import Parameter
+    from rclpy.parameter import get_parameter_value
+
+    return Parameter(name=name, value=get_parameter_value(string_value=text))
+
+
+def plain(value):
+    """A parameter value as plain Python (arrays as lists) for printing and YAML."""
+    from rclpy.parameter import parameter_value_to_python
+
+    value = parameter_value_to_python(value)
+    return list(value) if not isinstance(value, (str, bytes)) and hasattr(value, '__len__') else value
+
+
+def describe_text(d) -> str:
+    lines = [f'Parameter name: {d.name}', f'  Type: {TYPE_NAMES.get(d.type, "not set")}']
+    if d.description:
+        lines.append(f'  Description: {d.description}')
+    if d.additional_constraints:
+        lines.append(f'  Constraints: {d.additional_constraints}')
+    for r in list(d.floating_point_range) + list(d.integer_range):
+        lines += [f'  Min value: {r.from_value}', f'  Max value: {r.to_value}']
+    if d.read_only:
+        lines.append('  Read only: true')
+    return '\n'.join(lines)
+
+
+def params_file_values(path: str, node: str) -> dict:
+    """The ros__parameters that a params file gives ``node`` (its own section and '/**', as ROS reads them)."""
+    with open(path) as handle:
+        data = yaml.safe_load(handle) or {}
+    if not isinstance(data, dict):
+        raise ValueError(f'{path}: expected a mapping of node names')
+    values = {}
+    for key in ('/**', node.lstrip('/'), '/' + node.lstrip('/')):
+        section = data.get(key)
+        if isinstance(section, dict):
+            values.update(section.get('ros__parameters') or {})
+    if not values:
+        raise ValueError(f'{path}: no ros__parameters for {node} (sections: {", ".join(map(str, data))})')
+    return values
+
+
+def run(args, calls: ParameterCalls) -> int:
+    if args.verb == 'set':
+        result = calls.set([typed_parameter(args.name, args.value)])[0]
+        print('Set parameter successful' if result.successful else f'Setting parameter failed: {result.reason}')
+        return 0 if result.successful else 1
+    if args.verb == 'get':
+        status = 0
+        for name, value in zip(args.names, calls.get(args.names)):
+            if value.type == 0:
+                print(f'Parameter not set: {name}')
+                status = 1
+            else:
+                print(f'{name}: {plain(value)!r}')
+        return status
+    if args.verb == 'list':
+        print('\n'.join(calls.names()))
+        return 0
+    if args.verb == 'describe':
+        print('\n'.join(describe_text(d) for d in calls.describe(args.names)))
+        return 0
+    if args.verb == 'dump':
+        names = calls.names()
+        values = {name: plain(v) for name, v in zip(names, calls.get(names))}
+        values.pop('instance', None)  # the simulator's run id: new on every start, never set
+        print(yaml.safe_dump({calls.target.lstrip('/'): {'ros__parameters': values}}, sort_keys=True), end='')
+        return 0
+    from rclpy.parameter import Parameter
+
+    values = params_file_values(args.file, calls.target)
+    read_only = {d.name for d in calls.describe(list(values)) if d.read_only}
+    status = 0
+    for name, value in values.items():
+        if name in read_only:
+            print(f'Set parameter {name} skipped: read-only (give it at start with --params-file)')
+            continue
+        result = calls.set([Parameter(name, value=value).to_parameter_msg()])[0]
+        print(f'Set parameter {name} successful' if result.successful
+              else f'Set parameter {name} failed: {result.reason}')
+        status |= 0 if result.successful else 1
+    return status
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
+    import rclpy
+
+    rclpy.init()
+    node = rclpy.create_node('particle_sim_param')
+    try:
+        return run(args, ParameterCalls(node, args.node, args.timeout))
+    except (LookupError, ValueError, OSError) as error:
+        print(f'error: {error}', file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,244 @@
+"""The simulator as ROS tools drive it: /clock, real-time factor, pause/resume/step/reset/clear, spawn, rollback."""
+import signal
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import PointCloud2
+from std_srvs.srv import Trigger
+from support import call, interrupt, ros2_param_set, spin_until, start_node
+from visualization_msgs.msg import MarkerArray
+
+from particle_sim import Scene, World
+from particle_sim.ros.cloud import spawn_cloud
+from particle_sim.ros.simulator import PARTICLES_QOS, SimulatorNode
+
+GAS = """
+rate: 30.0
+seed: 3
+particles: {radius: 0.05, max_count: 30, initial: 20, initial_speed: 1.0}
+effects:
+  collisions: {particles: true, obstacle: false}
+  bounds: {min: [-1.0, -1.0, -1.0], max: [1.0, 1.0, 1.0], mode: reflect}
+"""
+
+
+class Harness:
+    """A simulator and a probe node in one private context, spun by one executor."""
+
+    def __init__(self, context, scene_text, tmp_path, *overrides):
+        scene = tmp_path / 'scene.yaml'
+        scene.write_text(scene_text)
+        self.simulator = SimulatorNode(context=context, parameter_overrides=[
+            Parameter('scene', value=str(scene)), *overrides])
+        self.probe = rclpy.create_node('probe', context=context)
+        self.markers, self.clocks, self.diagnostics = [], [], []
+        self.probe.create_subscription(MarkerArray, 'particles', self.markers.append, PARTICLES_QOS)
+        self.probe.create_subscription(Clock, '/clock', self.clocks.append, 10)
+        self.probe.create_subscription(DiagnosticArray, '/diagnostics', self.diagnostics.append, 10)
+        self.spawn = self.probe.create_publisher(PointCloud2, '/simulator/spawn', 10)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.simulator)
+        self.executor.add_node(self.probe)
+        self.clients = {}
+
+    def trigger(self, verb):
+        client = self.clients.get(verb) or self.probe.create_client(Trigger, f'/simulator/{verb}')
+        self.clients[verb] = client
+        spin_until(self.executor, client.service_is_ready)
+        future = client.call_async(Trigger.Request())
+        spin_until(self.executor, future.done)
+        return future.result()
+
+    def spin(self, condition, timeout=20.0):
+        spin_until(self.executor, condition, timeout)
+
+    def close(self):
+        self.executor.shutdown()
+        self.simulator.destroy_node()
+        self.probe.destroy_node()
+
+
+@pytest.fixture
+def harness(ros_context, tmp_path):
+    made = []
+
+    def make(scene_text=GAS, *overrides):
+        made.append(Harness(ros_context, scene_text, tmp_path, *overrides))
+        return made[-1]
+
+    yield make
+    for h in made:
+        h.close()
+
+
+def stamp_seconds(stamp):
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def particle_points(message):
+    return np.array([[p.x, p.y, p.z] for m in message.markers if m.ns == 'particles' for p in m.points])
+
+
+def test_clock_and_stamps_carry_the_simulated_time(harness):
+    h = harness()
+    h.spin(lambda: len(h.markers) >= 5 and len(h.clocks) >= 5)
+    frame = h.simulator.world.frame
+    assert stamp_seconds(h.clocks[-1].clock) == pytest.approx(frame / 30.0, abs=1e-9)
+    assert stamp_seconds(h.markers[-1].markers[0].header.stamp) == pytest.approx(frame / 30.0, abs=1e-9)
+    clock_times = [stamp_seconds(c.clock) for c in h.clocks]
+    np.testing.assert_allclose(np.diff(clock_times), 1 / 30.0, atol=1e-9)  # one /clock per frame
+
+
+def test_pause_step_resume(harness):
+    h = harness()
+    h.spin(lambda: h.simulator.world.frame >= 2)
+    refused = h.trigger('step')
+    assert not refused.success and 'pause' in refused.message
+    assert h.trigger('pause').success
+    frame = h.simulator.world.frame
+    h.markers.clear()
+    started = time.monotonic()
+    h.spin(lambda: len(h.markers) >= 2, timeout=5.0)  # a paused simulator still shows its frame, slowly
+    assert h.simulator.world.frame == frame
+    assert time.monotonic() - started > 0.4
+    np.testing.assert_array_equal(particle_points(h.markers[-1]), h.simulator.world.positions)
+    stepped = h.trigger('step')
+    assert stepped.success and h.simulator.world.frame == frame + 1 and f'frame {frame + 1}' in stepped.message
+    assert h.trigger('pause').message == 'already paused'
+    assert h.trigger('resume').success
+    h.spin(lambda: h.simulator.world.frame >= frame + 5)
+
+
+def test_reset_restores_the_initial_state_with_the_current_parameters(harness):
+    h = harness()
+    initial = World(Scene.from_yaml(h.simulator.get_parameter('scene').value)).positions
+    future = AsyncParameterClient(h.probe, 'simulator').set_parameters([Parameter('restitution', value=0.5)])
+    h.spin(future.done)
+    h.spin(lambda: h.simulator.world.frame >= 10)
+    answer = h.trigger('reset')
+    assert answer.success and '20 particles' in answer.message
+    assert h.simulator.world.frame == 0
+    np.testing.assert_array_equal(h.simulator.world.positions, initial)  # same seed, same start
+    assert h.simulator.world.scene.get('effects.collisions.restitution') == 0.5
+
+
+def test_clear_removes_every_particle(harness):
+    h = harness()
+    answer = h.trigger('clear')
+    assert answer.success and answer.message == 'removed 20 particles'
+    h.markers.clear()
+    h.spin(lambda: len(h.markers) >= 2)
+    assert h.simulator.world.count_alive == 0 and len(particle_points(h.markers[-1])) == 0
+
+
+def test_spawn_adds_a_valid_cloud_and_refuses_a_bad_one_whole(harness):
+    h = harness(GAS.replace('initial: 20', 'initial: 0'))
+    h.spin(lambda: h.spawn.get_subscription_count() > 0)
+    h.spawn.publish(spawn_cloud([[0.5, 0, 0], [-0.5, 0, 0]], [[-1, 0, 0], [1, 0, 0]], radii=[0.05, 0.1]))
+    h.spin(lambda: h.simulator.world.count_alive == 2)
+    np.testing.assert_allclose(sorted(h.simulator.world.radii), [0.05, 0.1], rtol=1e-6)
+    # Overlapping its own second point, outside the box, too many: each refused whole, the world unchanged.
+    bad_clouds = [spawn_cloud([[0.0, 0.5, 0], [0.0, 0.55, 0]], np.zeros((2, 3))),
+                  spawn_cloud([[0.0, -0.5, 0], [5.0, 0, 0]], np.zeros((2, 3))),
+                  spawn_cloud(np.column_stack([np.linspace(-0.9, 0.9, 29), np.full(29, 0.8), np.zeros(29)]),
+                              np.zeros((29, 3)))]
+    for cloud in bad_clouds:
+        h.spawn.publish(cloud)
+    bad_fields = spawn_cloud([[0.0, 0.0, 0.5]], [[0, 0, 0]])
+    bad_fields.fields = bad_fields.fields[:3]
+    bad_fields.point_step, bad_fields.row_step = 12, 12
+    h.spawn.publish(bad_fields)
+    frame = h.simulator.world.frame
+    h.spin(lambda: h.simulator.world.frame >= frame + 10)
+    assert h.simulator.world.count_alive == 2
+
+
+def test_real_time_factor_zero_runs_as_fast_as_it_can_and_diagnostics_say_so(harness):
+    h = harness()
+    future = AsyncParameterClient(h.probe, 'simulator').set_parameters([Parameter('real_time_factor', value=0)])
+    h.spin(future.done)
+    assert future.result().results[0].successful
+    h.diagnostics.clear()
+    h.spin(lambda: len(h.diagnostics) >= 2)
+    values = {kv.key: kv.value for kv in h.diagnostics[-1].status[0].values}
+    assert float(values['real_time_factor']) > 3.0, values  # 20 particles: far above 1x real time
+    assert h.diagnostics[-1].status[0].name == 'particle_sim: /simulator'
+
+
+def test_a_change_that_makes_the_state_unstable_is_rolled_back(harness):
+    h = harness("""
+rate: 30.0
+effects:
+  field: {curve: [[-5.0, 0.0, 0.0], [5.0, 0.0, 0.0]], speed: 1.0, influence: 1.0, blend: 1.0}
+""")
+    h.simulator.world.add_particles([[0.0, 0.0, 0.0]], [[0.0, 0.0, 0.0]])
+    h.simulator.world.speed_limit = 50.0  # a low limit stands in for an absurd speed
+    client = AsyncParameterClient(h.probe, 'simulator')
+    future = client.set_parameters([Parameter('field_speed', value=100.0)])
+    h.spin(future.done)
+    assert future.result().results[0].successful  # in range: only the physics can tell
+    frame = h.simulator.world.frame
+    h.spin(lambda: h.simulator.world.frame >= frame + 3)
+    assert h.simulator.get_parameter('field_speed').value == 1.0
+    assert h.simulator.world.scene.get('effects.field.speed') == 1.0
+    assert np.all(np.isfinite(h.simulator.world.velocities))
+    assert np.abs(h.simulator.world.velocities).max() <= 1.0 + 1e-9
+
+
+@pytest.mark.slow
+def test_sim_time_recording_at_full_speed_follows_the_clock(client_node, tmp_path):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    bag = tmp_path / 'bag'
+    simulator = start_node('simulator', '-p', 'scene:=gas', '-p', 'use_sim_time:=true', '-p', 'real_time_factor:=0.0')
+    recorder = start_node('recorder', '-p', f'output:={bag}', '-p', 'use_sim_time:=true',
+                          '-p', "topics:=['/clock', 'particles']")
+    try:
+        deadline = time.monotonic() + 60
+        while not (bag / 'metadata.yaml').exists() and not list(bag.glob('*.mcap')):
+            assert time.monotonic() < deadline
+            time.sleep(0.2)
+        time.sleep(4.0)
+    finally:
+        sim_code, sim_output = interrupt(simulator)
+        code, output = interrupt(recorder, signal.SIGTERM)
+    assert sim_code == 0 and code == 0, sim_output + output
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        clocks = [(t, reader.deserialize(raw, c.msgtype).clock) for c, t, raw in reader.messages()
+                  if c.topic == '/clock']
+        wall = reader.duration * 1e-9
+    received, sim = np.array([t for t, _ in clocks]) * 1e-9, np.array([stamp_seconds(s) for _, s in clocks])
+    # At least 3x real time for the 4 s recorded: far more frames per wall second than the 30 Hz rate.
+    assert sim[-1] - sim[0] > 12.0, sim[-1] - sim[0]
+    # Receive stamps are simulated time: they follow /clock (to the frames a batch of queued callbacks takes
+    # at the start), not the wall clock, which moved only about 4 s.
+    lag = np.abs(received - sim)
+    assert np.median(lag) < 0.5 and lag.max() < 0.05 * (sim[-1] - sim[0]), (np.median(lag), lag.max())
+    assert abs(wall - (sim[-1] - sim[0])) < 0.5
+
+
+@pytest.mark.slow
+def test_every_verb_across_processes(client_node):
+    simulator = start_node('simulator', '-p', 'scene:=gas')
+    try:
+        verbs = ('step', 'pause', 'step', 'clear', 'reset', 'resume', 'step')
+        answers = [call(client_node, Trigger, f'/simulator/{verb}', Trigger.Request()) for verb in verbs]
+        assert [a.success for a in answers] == [False, True, True, True, True, True, False]
+        assert answers[2].message.startswith('frame ') and answers[3].message == 'removed 1000 particles'
+        assert answers[4].message == 'reset to t = 0 with 1000 particles'
+        result = ros2_param_set(client_node, '/simulator', 'real_time_factor', '2')
+        assert result.successful, result.reason
+        result = ros2_param_set(client_node, '/simulator', 'real_time_factor', '-1.0')
+        assert not result.successful
+    finally:
+        code, output = interrupt(simulator)
+    assert code == 0, output
+    assert 'removed 1000 particles' in output and 'Traceback' not in output
