@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.numba_cache
 
-.PHONY: venv demo test lint report bench clean
+.PHONY: venv demo test test-fast lint report bench soak clean
 
 $(STAMP): requirements-ros.txt requirements-dev.txt setup.py
 	@$(PYTHON) -c 'import sys; assert (3, 10) <= sys.version_info[:2] <= (3, 13), "Python 3.10-3.13 needed"'
@@ -24,6 +24,9 @@ lint: $(STAMP)
 
 test: lint
 	$(PY) -m pytest -q test
+
+soak: $(STAMP)
+	$(PY) -m particle_sim.soak --minutes $(or $(MINUTES),10)
 
 report: $(STAMP)
 	$(PY) -m particle_sim.bench.report

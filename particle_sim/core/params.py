@@ -37,6 +37,7 @@ class Param:
     runtime: bool = False
     ros_name: str | None = None
     meaningless_with: str | None = None  # a section whose presence makes this key do nothing: then refused
+    zero_or_from: float | None = None  # 0 is allowed (it means something special), else at least this
 
     @property
     def section(self) -> str:
@@ -61,6 +62,8 @@ class Param:
         return self._interval()
 
     def _interval(self) -> str:
+        if self.zero_or_from is not None:
+            return f'0, or [{self.zero_or_from:g}, {self.high:g}]'
         if self.low is None and self.high is None:
             return 'any finite number'
         low = '-inf' if self.low is None else f'{self.low:g}'
@@ -158,7 +161,7 @@ NODE_TABLE: tuple[Param, ...] = (
     P('color_scale', 'float', 2.0, 'speed drawn as full red', 'm/s', 0.0, MAX_SPEED, low_open=True,
       runtime=True, ros_name='color_scale'),
     P('real_time_factor', 'float', 1.0, 'simulated seconds per wall second (0: as fast as the machine allows)',
-      '', 0.0, 1000.0, runtime=True, ros_name='real_time_factor'),
+      '', 0.0, 1000.0, runtime=True, ros_name='real_time_factor', zero_or_from=0.01),
 )
 del P
 
@@ -219,6 +222,8 @@ def coerce(param: Param, value):
 
 
 def _bounded(param: Param, number, what: str):
+    if param.zero_or_from is not None and 0 < number < param.zero_or_from:
+        raise ValueError(f'{what}: {number:g} is outside {param._interval()}')
     if param.low is not None and (number < param.low or (param.low_open and number == param.low)):
         raise ValueError(f'{what}: {number:g} is outside {param._interval()}')
     if param.high is not None and number > param.high:
