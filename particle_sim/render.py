@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-SPHERE, LINE_STRIP, SPHERE_LIST = 2, 4, 7
+from .ros.markers import ADD, LINE_STRIP, SPHERE, SPHERE_LIST
 
 
 def last_frame(bag: Path, topic: str = '/particles'):
@@ -47,6 +47,8 @@ def render(markers, out: Path, title: str = ''):
     count = 0
     for ax, (a, b), label in zip(axes, ((0, 1), (0, 2)), ('front (x, y)', 'top (x, z)')):
         for m in markers:
+            if m.action != ADD:  # the DELETEALL that opens every frame
+                continue
             if m.type == SPHERE_LIST and len(m.points):
                 pts = np.array([[p.x, p.y, p.z] for p in m.points])
                 colors = np.array([[c.r, c.g, c.b, c.a] for c in m.colors])

@@ -38,7 +38,27 @@ def test_one_sphere_list_per_radius_with_diameter_scale_and_speed_colours():
     assert sorted(s.scale[0] for s in lists) == [0.06, 0.1]
     assert sum(len(s.points) for s in lists) == 500
     assert all(np.all(s.colors[:, 3] == 1.0) for s in lists)
-    assert {s.ns for s in describe(world)} == {'particles', 'obstacle', 'generator', 'field_curve'}
+    assert {s.ns for s in describe(world)} == {'', 'particles', 'obstacle', 'generator', 'field_curve'}
+
+
+def test_every_frame_starts_with_deleteall_and_markers_expire():
+    from visualization_msgs.msg import Marker
+
+    message = deserialize_message(to_cdr(describe(fountain_with(10), lifetime=1.5), 'world', 0, 0), MarkerArray)
+    assert message.markers[0].action == Marker.DELETEALL
+    rest = message.markers[1:]
+    assert rest and all(m.action == Marker.ADD for m in rest)
+    assert all((m.lifetime.sec, m.lifetime.nanosec) == (1, 500_000_000) for m in rest)
+
+
+def test_a_long_curve_is_drawn_through_at_most_2000_points():
+    from particle_sim.ros.markers import MAX_CURVE_MARKER_POINTS
+
+    world = World(Scene.from_dict({'effects': {'field': {
+        'curve': np.column_stack([np.linspace(-5, 5, 9000), np.zeros(9000), np.zeros(9000)]).tolist()}}}))
+    curve = next(s for s in describe(world) if s.ns == 'field_curve')
+    assert len(curve.points) <= MAX_CURVE_MARKER_POINTS + 1
+    np.testing.assert_array_equal(curve.points[[0, -1]], world.effect('field').vertices[[0, -1]])
 
 
 def test_the_simulator_keeps_freed_memory_on_glibc():

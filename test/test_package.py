@@ -45,3 +45,45 @@ def test_colcon_build_installs_an_ament_python_package_that_ros2_run_finds(tmp_p
     result = subprocess.run(['sh', '-c', f'. install/setup.sh && {param} --help'], cwd=workspace, env=env,
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 0 and 'ros2 run particle_sim param set /simulator k 5' in result.stdout, result
+
+
+# Imports whose rosdep key is not the module's own name.
+ROSDEP_KEYS = {'numpy': 'python3-numpy', 'numba': 'python3-numba', 'yaml': 'python3-yaml',
+               'matplotlib': 'python3-matplotlib', 'rosbags': 'python3-rosbags-pip', 'pytest': 'python3-pytest',
+               'hypothesis': 'python3-hypothesis', 'mcap_ros2': 'python3-mcap-ros2-support-pip',
+               'mcap': 'python3-mcap-pip', 'launch': 'ros2launch'}
+
+
+def imported_keys(folder: Path) -> set:
+    """The rosdep keys of every third-party module imported under ``folder``."""
+    import ast
+
+    ours = {'particle_sim', 'support'} | {p.stem for p in (ROOT / 'test').glob('*.py')}
+    keys = set()
+    for path in folder.rglob('*.py'):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                names = [node.module]
+            else:
+                continue
+            for name in names:
+                top = name.split('.')[0]
+                if top not in sys.stdlib_module_names and top not in ours:
+                    keys.add(ROSDEP_KEYS.get(top, top))
+    return keys
+
+
+def test_package_xml_declares_every_import_as_a_rosdep_key():
+    import xml.etree.ElementTree as ElementTree
+
+    manifest = ElementTree.parse(ROOT / 'package.xml').getroot()
+    declared = {tag: {e.text for e in manifest.findall(tag)} for tag in ('depend', 'exec_depend', 'test_depend')}
+    runtime = declared['depend'] | declared['exec_depend']
+    missing_runtime = (imported_keys(ROOT / 'particle_sim') | imported_keys(ROOT / 'launch')) - runtime
+    assert not missing_runtime, sorted(missing_runtime)
+    missing_test = imported_keys(ROOT / 'test') - runtime - declared['test_depend']
+    assert not missing_test, sorted(missing_test)
+    assert manifest.find('license').text == 'Apache-2.0'
+    assert 'Apache License' in (ROOT / 'LICENSE').read_text() and 'Version 2.0' in (ROOT / 'LICENSE').read_text()

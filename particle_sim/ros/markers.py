@@ -12,12 +12,14 @@ import struct
 from dataclasses import dataclass, field
 
 import numpy as np
+from visualization_msgs.msg import Marker
 
 from ..core.jit import kernel
 
-SPHERE, LINE_STRIP, SPHERE_LIST = 2, 4, 7
-ADD = 0
+SPHERE, LINE_STRIP, SPHERE_LIST = Marker.SPHERE, Marker.LINE_STRIP, Marker.SPHERE_LIST
+ADD, DELETEALL = Marker.ADD, Marker.DELETEALL
 CURVE_WIDTH = 0.02
+MAX_CURVE_MARKER_POINTS = 2000  # a long curve is drawn through every k-th vertex: its marker stays small
 
 
 @dataclass
@@ -30,6 +32,8 @@ class MarkerSpec:
     position: tuple = (0.0, 0.0, 0.0)
     points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     colors: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))
+    action: int = ADD
+    lifetime: tuple = (0, 0)  # (sec, nanosec); 0: forever
 
 
 @kernel
@@ -47,12 +51,15 @@ def speed_colors(velocities, full_scale):
     return colors
 
 
-def describe(world, color_scale: float = 2.0) -> list[MarkerSpec]:
-    """Marker specs: one SPHERE_LIST per particle radius, then obstacle, generator and curve if present."""
+def describe(world, color_scale: float = 2.0, lifetime: float = 1.0) -> list[MarkerSpec]:
+    """Marker specs: DELETEALL first (a radius that left leaves no SPHERE_LIST behind), one SPHERE_LIST per
+    particle radius, then obstacle, generator and curve if present; each lives ``lifetime`` seconds, so a
+    simulator that died does not stay on screen."""
     n = world.particles.n
     pos, vel, radius = world.particles.pos[:n], world.particles.vel[:n], world.particles.radius[:n]
     colors = speed_colors(vel, color_scale)
-    specs = []
+    life = (int(lifetime), int(round((lifetime - int(lifetime)) * 1e9)))
+    specs = [MarkerSpec('', 0, SPHERE, (1.0, 1.0, 1.0), (0.0, 0.0, 0.0, 0.0), action=DELETEALL)]
     if n == 0 or radius.min() == radius.max():  # one radius: no sort, no copies
         r = radius[0] if n else world.scene.get('particles.radius')
         groups = [(r, pos, colors)]
@@ -60,18 +67,22 @@ def describe(world, color_scale: float = 2.0) -> list[MarkerSpec]:
         groups = [(r, pos[radius == r], colors[radius == r]) for r in np.unique(radius)]
     for index, (r, points, point_colors) in enumerate(groups):
         specs.append(MarkerSpec('particles', index, SPHERE_LIST, (2 * float(r),) * 3, (1.0, 1.0, 1.0, 1.0),
-                                points=points, colors=point_colors))
+                                points=points, colors=point_colors, lifetime=life))
     obstacle = world.scene.obstacle()
     if obstacle is not None:
         specs.append(MarkerSpec('obstacle', 0, SPHERE, (2 * obstacle[1],) * 3, (0.6, 0.6, 0.65, 1.0),
-                                position=tuple(obstacle[0])))
-    for part in world.effects:
-        if part.name == 'generator':
-            specs.append(MarkerSpec('generator', 0, SPHERE, (2 * part.radius,) * 3, (1.0, 0.8, 0.2, 0.3),
-                                    position=tuple(part.center)))
-        elif part.name == 'field':
-            specs.append(MarkerSpec('field_curve', 0, LINE_STRIP, (CURVE_WIDTH, 0.0, 0.0), (0.2, 0.9, 1.0, 1.0),
-                                    points=part.vertices))
+                                position=tuple(obstacle[0]), lifetime=life))
+    generator, field_effect = world.effect('generator'), world.effect('field')
+    if generator is not None:
+        specs.append(MarkerSpec('generator', 0, SPHERE, (2 * generator.radius,) * 3, (1.0, 0.8, 0.2, 0.3),
+                                position=tuple(generator.center), lifetime=life))
+    if field_effect is not None:
+        vertices = field_effect.vertices
+        if len(vertices) > MAX_CURVE_MARKER_POINTS:
+            step = -(-len(vertices) // MAX_CURVE_MARKER_POINTS)
+            vertices = np.vstack([vertices[::step], vertices[-1:]])
+        specs.append(MarkerSpec('field_curve', 0, LINE_STRIP, (CURVE_WIDTH, 0.0, 0.0), (0.2, 0.9, 1.0, 1.0),
+                                points=vertices, lifetime=life))
     return specs
 
 
@@ -143,11 +154,11 @@ def to_cdr(specs: list[MarkerSpec], frame_id: str, sec: int, nanosec: int) -> by
     for s in specs:
         w.header(sec, nanosec, frame_id)
         w.string(s.ns)
-        w.pack('iii', s.id, s.type, ADD, alignment=4)
+        w.pack('iii', s.id, s.type, s.action, alignment=4)
         w.pack('7d', *s.position, 0.0, 0.0, 0.0, 1.0, alignment=8)
         w.pack('3d', *s.scale, alignment=8)
         w.pack('4f', *s.color, alignment=4)
-        w.pack('iI?', 0, 0, False, alignment=4)  # lifetime, frame_locked
+        w.pack('iI?', *s.lifetime, False, alignment=4)  # lifetime, frame_locked
         w.array(np.asarray(s.points, '<f8'), 8)
         w.array(np.asarray(s.colors, '<f4'), 4)
         w.string('')  # texture_resource
@@ -165,17 +176,18 @@ def to_cdr(specs: list[MarkerSpec], frame_id: str, sec: int, nanosec: int) -> by
 
 def to_message(specs: list[MarkerSpec], frame_id: str, sec: int, nanosec: int):
     """The same MarkerArray built from rclpy message objects (slow; the reference for ``to_cdr``)."""
-    from builtin_interfaces.msg import Time
+    from builtin_interfaces.msg import Duration, Time
     from geometry_msgs.msg import Point
     from std_msgs.msg import ColorRGBA
-    from visualization_msgs.msg import Marker, MarkerArray
+    from visualization_msgs.msg import MarkerArray
 
     array = MarkerArray()
     for s in specs:
         m = Marker()
         m.header.stamp = Time(sec=sec, nanosec=nanosec)
         m.header.frame_id = frame_id
-        m.ns, m.id, m.type, m.action = s.ns, int(s.id), s.type, ADD
+        m.ns, m.id, m.type, m.action = s.ns, int(s.id), s.type, s.action
+        m.lifetime = Duration(sec=s.lifetime[0], nanosec=s.lifetime[1])
         m.pose.position.x, m.pose.position.y, m.pose.position.z = map(float, s.position)
         m.pose.orientation.w = 1.0
         m.scale.x, m.scale.y, m.scale.z = map(float, s.scale)

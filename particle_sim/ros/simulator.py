@@ -251,7 +251,9 @@ class SimulatorNode(Node):
     def publish_frame(self):
         stamp = Time(nanoseconds=round(self.world.time * 1e9)).to_msg()
         self.clock_publisher.publish(ClockMessage(clock=stamp))
-        specs = markers.describe(self.world, self.get_parameter('color_scale').value)
+        # Markers outlive three frame periods (at least 1 s), so they vanish soon after the simulator dies.
+        lifetime = max(1.0, 3e-9 * self.timer.timer_period_ns)
+        specs = markers.describe(self.world, self.get_parameter('color_scale').value, lifetime)
         self.publisher.publish(markers.to_cdr(specs, self.get_parameter('frame_id').value, stamp.sec,
                                               stamp.nanosec))
 
