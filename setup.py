@@ -28,7 +28,8 @@ setup(
     ],
     # Only non-ROS dependencies: rclpy and the messages come from the ROS install
     # (or from requirements-ros.txt on a machine without ROS).
-    install_requires=['numpy', 'numba', 'pyyaml', 'rosbags>=0.10.11', 'matplotlib'],
+    # mcap writes the bags (zstandard, lz4: its chunk compressions); rosbags reads them.
+    install_requires=['numpy', 'numba', 'pyyaml', 'rosbags>=0.10.11', 'mcap>=1.2', 'zstandard', 'lz4', 'matplotlib'],
     zip_safe=True,
     maintainer='particle_sim maintainers',
     maintainer_email='maintainers@particle-sim.dev',
@@ -42,6 +43,7 @@ setup(
             'recorder = particle_sim.ros.recorder:main',
             'render = particle_sim.render:main',
             'param = particle_sim.ros.param:main',
+            'reindex = particle_sim.bag:main',
         ],
     },
 )

@@ -81,3 +81,6 @@ def test_rviz_config_shows_the_published_topic_in_the_default_frame():
     assert marker_displays and marker_displays[0]['Topic']['Value'] == '/particles'
     assert marker_displays[0]['Topic']['Reliability Policy'] == 'Reliable'
     assert marker_displays[0]['Topic']['Depth'] == PARTICLES_QOS.depth
+    cloud = next(d for d in manager['Displays'] if d['Class'] == 'rviz_default_plugins/PointCloud2')
+    assert cloud['Topic']['Value'] == '/particles_cloud' and cloud['Style'] == 'Spheres'
+    assert cloud['Color Transformer'] == 'RGB8' and cloud['Size (m)'] == 0.1  # the fountain's diameter

@@ -258,9 +258,9 @@ def test_recorder_bag_round_trip(client_node, tmp_path):
         qos = reader.connections[0].ext.offered_qos_profiles
     assert len(messages) == len(sent)
     for message, positions in zip(messages, sent):
-        points = message.markers[0].points
+        points = next(m for m in message.markers if m.ns == 'particles').points
         np.testing.assert_array_equal([[p.x, p.y, p.z] for p in points], positions)
-    assert qos and qos[0].depth == 100
+    assert qos and qos[0].reliability.name == 'RELIABLE'  # what the publisher offers, from the graph
     mcap_file = next(bag.glob('*.mcap'))
     assert sum(1 for _ in read_ros2_messages(str(mcap_file))) == len(sent)
 

@@ -129,6 +129,23 @@ def test_reset_restores_the_initial_state_with_the_current_parameters(harness):
     assert h.simulator.world.scene.get('effects.collisions.restitution') == 0.5
 
 
+def test_cloud_output_carries_the_particles_and_markers_keep_the_rest(harness):
+    h = harness(GAS + 'obstacle: {center: [0.0, 0.0, 0.0], radius: 0.2}\n')
+    clouds = []
+    h.probe.create_subscription(PointCloud2, 'particles_cloud', clouds.append, PARTICLES_QOS)
+    h.spin(lambda: len(clouds) >= 2)
+    assert clouds[-1].width == h.simulator.world.count_alive or clouds[-2].width == h.simulator.world.count_alive
+    future = AsyncParameterClient(h.probe, 'simulator').set_parameters([Parameter('outputs', value=['cloud'])])
+    h.spin(future.done)
+    assert future.result().results[0].successful
+    h.markers.clear()
+    h.spin(lambda: len(h.markers) >= 2)
+    assert {m.ns for m in h.markers[-1].markers} == {'', 'obstacle'}
+    future = AsyncParameterClient(h.probe, 'simulator').set_parameters([Parameter('outputs', value=['cloud', 'x'])])
+    h.spin(future.done)
+    assert not future.result().results[0].successful and 'outputs' in future.result().results[0].reason
+
+
 def test_clear_removes_every_particle(harness):
     h = harness()
     answer = h.trigger('clear')
@@ -222,7 +239,7 @@ def test_sim_time_recording_at_full_speed_follows_the_clock(client_node, tmp_pat
     # at the start), not the wall clock, which moved only about 4 s.
     lag = np.abs(received - sim)
     assert np.median(lag) < 0.5 and lag.max() < 0.05 * (sim[-1] - sim[0]), (np.median(lag), lag.max())
-    assert abs(wall - (sim[-1] - sim[0])) < 0.5
+    assert abs(wall - (sim[-1] - sim[0])) < 0.05 * (sim[-1] - sim[0])  # the bag spans simulated time
 
 
 @pytest.mark.slow

@@ -26,7 +26,7 @@ class Param:
     """One scene parameter: where it lives, what it may hold, and what it means."""
 
     path: str
-    kind: str  # float | int | bool | choice | string | vec3 | points (vec3/points: low, high bound each coordinate)
+    kind: str  # float | int | bool | choice | choices | string | vec3 | points (vec3/points: low, high per coordinate)
     default: object
     description: str
     unit: str = ''
@@ -51,6 +51,8 @@ class Param:
         """The allowed values in words, for error messages and docs."""
         if self.kind == 'choice':
             return 'one of ' + ', '.join(self.choices)
+        if self.kind == 'choices':
+            return 'one or more of ' + ', '.join(self.choices)
         if self.kind == 'bool':
             return 'true or false'
         if self.kind == 'string':
@@ -162,6 +164,11 @@ NODE_TABLE: tuple[Param, ...] = (
       runtime=True, ros_name='color_scale'),
     P('real_time_factor', 'float', 1.0, 'simulated seconds per wall second (0: as fast as the machine allows)',
       '', 0.0, 1000.0, runtime=True, ros_name='real_time_factor', zero_or_from=0.01),
+    P('outputs', 'choices', ('markers', 'cloud'), 'what carries the particles: markers (MarkerArray on '
+      '`particles`), cloud (PointCloud2 on `particles_cloud`); obstacle, generator and curve are always markers',
+      choices=('markers', 'cloud'), runtime=True, ros_name='outputs'),
+    P('particles_depth', 'int', 5, 'queue depth of `particles` and `particles_cloud` (more: fewer frames lost by a '
+      'slow subscriber, more memory); set at start', '', 1, 1000, ros_name='particles_depth'),
 )
 del P
 
@@ -192,6 +199,11 @@ def coerce(param: Param, value):
         if value not in param.choices:
             raise ValueError(f'{what}: {value!r} is not {param.range_text()}')
         return value
+    if param.kind == 'choices':
+        if not isinstance(value, (list, tuple)) or not value or len(set(value)) < len(value) or \
+                any(item not in param.choices for item in value):
+            raise ValueError(f'{what}: {_short(value)} is not {param.range_text()} (each once)')
+        return tuple(value)
     if param.kind == 'string':
         if not isinstance(value, str) or not value:
             raise ValueError(f'{what}: expected {param.range_text()}, got {value!r}')

@@ -1,8 +1,19 @@
-"""sensor_msgs/PointCloud2 for particles: the spawn cloud other nodes send, read into numpy arrays."""
+"""sensor_msgs/PointCloud2 for particles: the simulator's output cloud as CDR bytes, and the spawn cloud
+other nodes send, read into numpy arrays."""
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from sensor_msgs.msg import PointCloud2, PointField
+
+from ..core.jit import kernel
+from .markers import _Cdr
+
+# The output cloud: x y z, rgb packed as RViz reads it (0x00RRGGBB in a float32's bits), speed, id.
+CLOUD_FIELDS = (('x', 0, PointField.FLOAT32), ('y', 4, PointField.FLOAT32), ('z', 8, PointField.FLOAT32),
+                ('rgb', 12, PointField.FLOAT32), ('speed', 16, PointField.FLOAT32), ('id', 20, PointField.UINT32))
+CLOUD_POINT_STEP = 24
 
 SPAWN_FIELDS = ('x', 'y', 'z', 'vx', 'vy', 'vz')
 OPTIONAL_FIELDS = ('radius', 'mass')
@@ -55,3 +66,42 @@ def read_spawn_cloud(cloud: PointCloud2) -> dict:
         if name in fields:
             table[key] = points[name].astype(float)
     return table
+
+
+@kernel
+def fill_cloud(pos, vel, ids, full_scale, words, floats):
+    """Write each particle's 24-byte point into ``words`` (uint32, (n, 6)) and its float32 view ``floats``."""
+    for i in range(pos.shape[0]):
+        speed = math.sqrt(vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1] + vel[i, 2] * vel[i, 2])
+        s = min(speed / full_scale, 1.0)  # blue (slow) through green to red, as the markers
+        red = int(255.0 * min(max(2.0 * s - 1.0, 0.0), 1.0) + 0.5)
+        green = int(255.0 * (1.0 - abs(2.0 * s - 1.0)) + 0.5)
+        blue = int(255.0 * min(max(1.0 - 2.0 * s, 0.0), 1.0) + 0.5)
+        floats[i, 0] = pos[i, 0]
+        floats[i, 1] = pos[i, 1]
+        floats[i, 2] = pos[i, 2]
+        words[i, 3] = (red << 16) | (green << 8) | blue
+        floats[i, 4] = speed
+        words[i, 5] = ids[i] & 0xFFFFFFFF
+
+
+def cloud_cdr(world, frame_id: str, sec: int, nanosec: int, color_scale: float = 2.0) -> bytes:
+    """The particles as the CDR bytes of a sensor_msgs/PointCloud2 (height 1, one 24-byte point each)."""
+    n = world.particles.n
+    words = np.empty((n, 6), np.uint32)
+    fill_cloud(world.particles.pos[:n], world.particles.vel[:n], world.particles.ids[:n], color_scale, words,
+               words.view(np.float32))
+    w = _Cdr()
+    w.header(sec, nanosec, frame_id)
+    w.pack('II', 1, n, alignment=4)  # height, width
+    w.pack('I', len(CLOUD_FIELDS), alignment=4)
+    for name, offset, datatype in CLOUD_FIELDS:
+        w.string(name)
+        w.pack('I', offset, alignment=4)
+        w.pack('B', datatype, alignment=1)
+        w.pack('I', 1, alignment=4)  # count
+    w.pack('?', False, alignment=1)  # is_bigendian
+    w.pack('II', CLOUD_POINT_STEP, CLOUD_POINT_STEP * n, alignment=4)
+    w.array(words.view(np.uint8).reshape(-1), 1)
+    w.pack('?', True, alignment=1)  # is_dense
+    return w.bytes()

@@ -51,16 +51,19 @@ def speed_colors(velocities, full_scale):
     return colors
 
 
-def describe(world, color_scale: float = 2.0, lifetime: float = 1.0) -> list[MarkerSpec]:
+def describe(world, color_scale: float = 2.0, lifetime: float = 1.0, particles: bool = True) -> list[MarkerSpec]:
     """Marker specs: DELETEALL first (a radius that left leaves no SPHERE_LIST behind), one SPHERE_LIST per
-    particle radius, then obstacle, generator and curve if present; each lives ``lifetime`` seconds, so a
-    simulator that died does not stay on screen."""
+    particle radius (unless ``particles`` is False: a PointCloud2 carries them), then obstacle, generator and
+    curve if present; each lives ``lifetime`` seconds, so a simulator that died does not stay on screen."""
     n = world.particles.n
     pos, vel, radius = world.particles.pos[:n], world.particles.vel[:n], world.particles.radius[:n]
-    colors = speed_colors(vel, color_scale)
+    colors = speed_colors(vel, color_scale) if particles else None
     life = (int(lifetime), int(round((lifetime - int(lifetime)) * 1e9)))
-    specs = [MarkerSpec('', 0, SPHERE, (1.0, 1.0, 1.0), (0.0, 0.0, 0.0, 0.0), action=DELETEALL)]
-    if n == 0 or radius.min() == radius.max():  # one radius: no sort, no copies
+    # The DELETEALL marker's id carries the frame number, so a recorder can tell a gap (see ``frame_of``).
+    specs = [MarkerSpec('', world.frame % 2**31, SPHERE, (1.0, 1.0, 1.0), (0.0, 0.0, 0.0, 0.0), action=DELETEALL)]
+    if not particles:
+        groups = []
+    elif n == 0 or radius.min() == radius.max():  # one radius: no sort, no copies
         r = radius[0] if n else world.scene.get('particles.radius')
         groups = [(r, pos, colors)]
     else:
@@ -172,6 +175,17 @@ def to_cdr(specs: list[MarkerSpec], frame_id: str, sec: int, nanosec: int) -> by
         w.array(np.zeros(0, np.uint8), 1)  # mesh_file.data
         w.pack('?', False, alignment=1)  # mesh_use_embedded_materials
     return w.bytes()
+
+
+def frame_of(data: bytes) -> int | None:
+    """The frame number in the CDR bytes of a MarkerArray from ``to_cdr`` (its first marker's id), or None."""
+    if len(data) < 24 or struct.unpack_from('<I', data, 4)[0] == 0:
+        return None
+    position = 16  # after the encapsulation header, the marker count and header.stamp
+    for _ in range(2):  # header.frame_id, then ns: a uint32 length and the bytes, aligned to 4 after
+        position += 4 + struct.unpack_from('<I', data, position)[0]
+        position += -(position - 4) % 4
+    return struct.unpack_from('<i', data, position)[0]
 
 
 def to_message(specs: list[MarkerSpec], frame_id: str, sec: int, nanosec: int):

@@ -11,7 +11,8 @@ from rclpy.parameter import Parameter
 from ..core.params import TABLE, Param
 
 ROS_TYPES = {'float': Parameter.Type.DOUBLE, 'int': Parameter.Type.INTEGER, 'bool': Parameter.Type.BOOL,
-             'choice': Parameter.Type.STRING, 'string': Parameter.Type.STRING, 'vec3': Parameter.Type.DOUBLE_ARRAY,
+             'choice': Parameter.Type.STRING, 'choices': Parameter.Type.STRING_ARRAY, 'string': Parameter.Type.STRING,
+             'vec3': Parameter.Type.DOUBLE_ARRAY,
              'points': Parameter.Type.DOUBLE_ARRAY}
 
 
@@ -26,13 +27,14 @@ def descriptor(param: Param) -> ParameterDescriptor:
     text = f'{param.description}{unit}; allowed: {param.range_text()}'
     if param.kind == 'points':
         text += ' (flat x, y, z triples)'
-    d = ParameterDescriptor(name=param.ros_name, type=ROS_TYPES[param.kind].value, description=text)
+    d = ParameterDescriptor(name=param.ros_name, type=ROS_TYPES[param.kind].value, description=text,
+                            read_only=not param.runtime)
     # Only finite ranges: rqt_reconfigure divides by (max - min). Every float and int row has both bounds.
     if param.kind == 'float' and param.low is not None and param.high is not None:
         d.floating_point_range = [FloatingPointRange(from_value=float(param.low), to_value=float(param.high))]
     if param.kind == 'int' and param.low is not None and param.high is not None:
         d.integer_range = [IntegerRange(from_value=int(param.low), to_value=int(param.high), step=1)]
-    if param.kind == 'choice':
+    if param.kind in ('choice', 'choices'):
         d.additional_constraints = 'one of: ' + ', '.join(param.choices)
     return d
 
@@ -43,6 +45,8 @@ def to_ros(param: Param, value):
         return [float(c) for point in value for c in point]
     if param.kind == 'vec3':
         return [float(c) for c in value]
+    if param.kind == 'choices':
+        return list(value)
     return value
 
 
@@ -56,6 +60,8 @@ def from_ros(param: Param, value):
         return [flat[i:i + 3] for i in range(0, len(flat), 3)]
     if param.kind == 'vec3':
         return [float(c) for c in value]
+    if param.kind == 'choices':
+        return list(value)
     return value
 
 

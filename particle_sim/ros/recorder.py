@@ -2,40 +2,60 @@
 from __future__ import annotations
 
 import importlib
+import sys
 import time
 from pathlib import Path
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
-from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
 
+from ..bag import COMPRESSIONS, BagWriter
+from .markers import frame_of
 from .memory import keep_freed_memory
 from .run import node_logger, run_node
 
-RECORD_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100)
-
-USAGE = """usage: ros2 run particle_sim recorder [--ros-args -p output:=PATH -p topics:="['/particles']"]
+USAGE = """usage: ros2 run particle_sim recorder [--ros-args -p output:=PATH -p topics:="['particles']" ...]
+       ros2 run particle_sim recorder --reindex BAG      (repair a bag cut short; also: .venv/bin/reindex BAG)
+       .venv/bin/recorder [...]                          (a machine with ROS from PyPI, after `make venv`)
 
 Records topics into a rosbag2 bag (MCAP storage, metadata version 9) from raw subscriptions; topics
-that appear later are picked up when they do. Ctrl-C or SIGTERM closes the bag with every message.
-Messages are stamped with the node clock's receive time: with use_sim_time:=true, simulated time.
+that appear later are picked up when they do. Each topic is recorded with the QoS its publishers offer
+(reliability, durability), and that QoS is what the bag stores. Chunks go to disk at least once a
+second, so a crash loses at most about 1 s; `--reindex` makes such a bag readable again. Ctrl-C or
+SIGTERM closes the bag with every message. Messages are stamped with the node clock's receive time:
+with use_sim_time:=true, simulated time. A gap in the simulator's frame numbers (a stalled recorder, a
+lossy link) is logged with its length.
 
 Parameters:
-  topics   topics to record (default ['/particles', '/diagnostics'])
-  output   bag folder to create; refuses to overwrite (default bags/particle_sim_<date>_<time>)"""
+  topics       topics to record; relative names follow the node's namespace
+               (default ['particles', '/diagnostics'])
+  output       bag folder to create; refuses to overwrite (default bags/particle_sim_<date>_<time>)
+  compression  chunk compression: none, zstd or lz4 (default zstd)"""
 
 
 def bag_qos(profile: QoSProfile) -> Qos:
-    """The rosbags form of the QoS we subscribed with, for the bag's metadata."""
-    zero = QosTime(sec=0, nsec=0)
+    """The rosbags form of a QoS profile, for the bag's metadata."""
+    def duration(d) -> QosTime:
+        sec, nsec = divmod(d.nanoseconds, 10**9)
+        return QosTime(sec=sec, nsec=nsec)
+
     return Qos(history=QosHistory(profile.history.value), depth=profile.depth,
                reliability=QosReliability(profile.reliability.value),
-               durability=QosDurability(profile.durability.value), deadline=zero, lifespan=zero,
-               liveliness=QosLiveliness(profile.liveliness.value), liveliness_lease_duration=zero,
-               avoid_ros_namespace_conventions=False)
+               durability=QosDurability(profile.durability.value), deadline=duration(profile.deadline),
+               lifespan=duration(profile.lifespan), liveliness=QosLiveliness(profile.liveliness.value),
+               liveliness_lease_duration=duration(profile.liveliness_lease_duration),
+               avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions)
+
+
+def subscription_qos(offered: list[QoSProfile]) -> QoSProfile:
+    """What `ros2 bag record` subscribes with: reliable / transient local only if every publisher offers it."""
+    reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in offered)
+    latched = bool(offered) and all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
 def message_class(type_name: str):
@@ -48,55 +68,96 @@ class RecorderNode(Node):
     def __init__(self, **kwargs):
         super().__init__('recorder', **kwargs)
         keep_freed_memory()
-        self.declare_parameter('topics', ['/particles', '/diagnostics'],
+        self.declare_parameter('topics', ['particles', '/diagnostics'],
                                ParameterDescriptor(description='topics to record', read_only=True))
         default_output = time.strftime('bags/particle_sim_%Y%m%d_%H%M%S')
         self.declare_parameter('output', default_output,
                                ParameterDescriptor(description='bag folder to create', read_only=True))
+        self.declare_parameter('compression', 'zstd', ParameterDescriptor(
+            description='chunk compression: none, zstd or lz4', read_only=True))
+        compression = self.get_parameter('compression').value
+        if compression not in COMPRESSIONS:
+            raise ValueError(f'parameter compression: {compression!r} is not one of {", ".join(COMPRESSIONS)}')
         self.output = Path(self.get_parameter('output').value)
         if self.output.exists():
             raise FileExistsError(f'output {self.output}: already exists; the recorder never overwrites a bag')
-        self.output.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self.output.parent.mkdir(parents=True, exist_ok=True)
+            self.writer = BagWriter(self.output, compression)
+        except OSError as error:
+            raise OSError(f'output {self.output}: cannot create the bag: {error.strerror}') from None
         self.topics = [self.resolve_topic_name(t) for t in self.get_parameter('topics').value]
-        self.typestore = get_typestore(Stores.ROS2_JAZZY)
-        self.writer = Writer(self.output, version=9, storage_plugin=StoragePlugin.MCAP)
-        self.writer.open()
-        self.connections = {}
+        self.channels = {}
         self.subscriptions_by_topic = {}
         self.counts = {}
+        self.frames = {}  # topic -> last frame number seen (MarkerArray from the simulator)
         self.discover_callback()
         self.discovery_timer = self.create_timer(0.5, self.discover_callback)
-        self.get_logger().info(f'recording {", ".join(self.topics)} into {self.output}')
+        self.get_logger().info(f'recording {", ".join(self.topics)} into {self.output} ({compression})')
 
     def discover_callback(self):
-        """Subscribe to each wanted topic once its type is known from the graph."""
+        """Subscribe to each wanted topic once its type and publishers are known from the graph."""
         known = dict(self.get_topic_names_and_types())
         for topic in self.topics:
             if topic in self.subscriptions_by_topic or topic not in known:
                 continue
+            offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
+            if not offered:
+                continue
             type_name = known[topic][0]
-            self.connections[topic] = self.writer.add_connection(
-                topic, type_name, typestore=self.typestore, offered_qos_profiles=[bag_qos(RECORD_QOS)])
+            self.channels[topic] = self.writer.add_topic(topic, type_name, [bag_qos(p) for p in offered])
             self.counts[topic] = 0
             self.subscriptions_by_topic[topic] = self.create_subscription(
-                message_class(type_name), topic, lambda data, t=topic: self.message_callback(t, data), RECORD_QOS,
-                raw=True)
+                message_class(type_name), topic, lambda data, t=topic: self.message_callback(t, data),
+                subscription_qos(offered), raw=True)
+            if type_name == 'visualization_msgs/msg/MarkerArray':
+                self.frames[topic] = None
             self.get_logger().info(f'subscribed to {topic} [{type_name}]')
 
     def message_callback(self, topic: str, data: bytes):
         # Receive time on the node clock: simulated time under use_sim_time, as `ros2 bag record --use-sim-time`.
-        self.writer.write(self.connections[topic], self.get_clock().now().nanoseconds, data)
+        try:
+            self.writer.write(self.channels[topic], self.get_clock().now().nanoseconds, data)
+        except OSError as error:  # a full disk, a file-size limit: stop, keeping what is on disk
+            self.writer = None
+            raise OSError(f'bag {self.output}: cannot write ({error.strerror}); what was written is kept: '
+                          f'ros2 run particle_sim recorder --reindex {self.output}') from None
         self.counts[topic] += 1
+        if topic in self.frames:
+            self._check_gap(topic, frame_of(data))
+
+    def _check_gap(self, topic: str, frame: int | None):
+        last = self.frames[topic]
+        if frame is not None and last is not None:
+            if frame > last + 1:
+                self.get_logger().warn(f'{topic}: {frame - last - 1} frames missing ({last + 1} to {frame - 1}); '
+                                       'the recorder fell behind or the link lost them')
+            elif frame <= last and frame <= 1:
+                self.get_logger().info(f'{topic}: frame numbers start again at {frame} (simulator reset or restart)')
+        if frame is not None:
+            self.frames[topic] = frame
 
     def close(self):
         """Finish the bag: every message received so far is in it."""
-        self.writer.close()
         summary = ', '.join(f'{t}: {n}' for t, n in self.counts.items()) or 'no messages'
+        if self.writer is None:  # writing failed: the error said so already
+            return
+        try:
+            self.writer.close()
+        except OSError as error:
+            node_logger(self).error(f'bag {self.output} not finished ({error.strerror}); what was written is '
+                                    f'kept: ros2 run particle_sim recorder --reindex {self.output}')
+            return
         node_logger(self).info(f'closed bag {self.output} ({summary})')
 
 
 def main(args=None):
-    raise SystemExit(run_node(RecorderNode, USAGE, args))
+    argv = sys.argv[1:] if args is None else list(args)
+    if argv[:1] == ['--reindex']:
+        from ..bag import main as reindex_main
+
+        raise SystemExit(reindex_main(argv[1:]))
+    raise SystemExit(run_node(RecorderNode, USAGE, argv))
 
 
 if __name__ == '__main__':

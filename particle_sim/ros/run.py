@@ -27,7 +27,7 @@ def run_node(node_factory, usage: str, args=None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (SceneError, ValueError, FileNotFoundError, FileExistsError, ParameterException) as error:
+    except (SceneError, ValueError, OSError, ParameterException) as error:  # OSError: e.g. a full disk
         print(f'error: {error}', file=sys.stderr)
         return 1
     except Exception:

@@ -21,21 +21,29 @@ from ..core import Scene, UnstableStep, World
 from ..core.jit import cache_location, compile_counts
 from ..core.params import NODE_TABLE, TABLE, coerce
 from . import markers
-from .cloud import read_spawn_cloud
+from .cloud import cloud_cdr, read_spawn_cloud
 from .memory import keep_freed_memory
 from .parameters import ROS_TYPES, descriptor, from_ros, runtime_params, to_ros, widen
 from .run import node_logger, run_node
 
 POINT_PATHS = {p.path for p in TABLE if p.kind == 'points'}
 NODE_PARAMS = {p.ros_name: p for p in NODE_TABLE}
-PARTICLES_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=5)
+
+
+def particles_qos(depth: int) -> QoSProfile:
+    """Reliable, keep the last ``depth`` frames: a viewer that falls behind gets the newest ones."""
+    return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=depth)
+
+
+PARTICLES_QOS = particles_qos(NODE_PARAMS['particles_depth'].default)
 CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 PAUSED_PERIOD = 0.5  # [s]: while paused the current frame is published again this often, for late viewers
 
 USAGE = """usage: ros2 run particle_sim simulator [--ros-args -p scene:=NAME_OR_PATH ...]
        .venv/bin/simulator [--ros-args ...]        (a machine with ROS from PyPI, after `make venv`)
 
-Runs a particle_sim scene and publishes it as visualization_msgs/MarkerArray on `particles`, the
+Runs a particle_sim scene and publishes it as visualization_msgs/MarkerArray on `particles` and
+sensor_msgs/PointCloud2 on `particles_cloud` (parameter outputs), the
 simulated time on /clock (rosgraph_msgs/Clock; run other nodes with use_sim_time:=true), and
 diagnostics on /diagnostics about once a second. Frames are paced by wall time, so the simulator runs
 the same with use_sim_time true or false.
@@ -50,6 +58,8 @@ Node parameters:
   frame_id          header.frame_id of everything published (default world)
   color_scale       speed shown as full red [m/s] (default 2.0)
   real_time_factor  simulated seconds per wall second; 0: as fast as the machine allows (default 1.0)
+  outputs           ['markers', 'cloud'] (default both): cloud only leaves obstacle, generator, curve as markers
+  particles_depth   queue depth of particles and particles_cloud, set at start (default 5)
 
 Runtime parameters come from the scene's effects (only those present are declared), e.g.
   blend, field_curve, field_speed   (effects.field)
@@ -117,7 +127,9 @@ class SimulatorNode(Node):
         self._log_start(scene_path, time.perf_counter() - started)
 
         self.paused = False
-        self.publisher = self.create_publisher(MarkerArray, 'particles', PARTICLES_QOS)
+        qos = particles_qos(self.get_parameter('particles_depth').value)
+        self.publisher = self.create_publisher(MarkerArray, 'particles', qos)
+        self.cloud_publisher = self.create_publisher(PointCloud2, 'particles_cloud', qos)
         self.clock_publisher = self.create_publisher(ClockMessage, '/clock', CLOCK_QOS)
         self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         for verb in ('pause', 'resume', 'step', 'reset', 'clear'):
@@ -253,9 +265,12 @@ class SimulatorNode(Node):
         self.clock_publisher.publish(ClockMessage(clock=stamp))
         # Markers outlive three frame periods (at least 1 s), so they vanish soon after the simulator dies.
         lifetime = max(1.0, 3e-9 * self.timer.timer_period_ns)
-        specs = markers.describe(self.world, self.get_parameter('color_scale').value, lifetime)
-        self.publisher.publish(markers.to_cdr(specs, self.get_parameter('frame_id').value, stamp.sec,
-                                              stamp.nanosec))
+        outputs, frame_id = self.get_parameter('outputs').value, self.get_parameter('frame_id').value
+        color_scale = self.get_parameter('color_scale').value
+        specs = markers.describe(self.world, color_scale, lifetime, particles='markers' in outputs)
+        self.publisher.publish(markers.to_cdr(specs, frame_id, stamp.sec, stamp.nanosec))
+        if 'cloud' in outputs:
+            self.cloud_publisher.publish(cloud_cdr(self.world, frame_id, stamp.sec, stamp.nanosec, color_scale))
 
     def pause_callback(self, request, response):
         response.success, response.message = True, 'already paused' if self.paused else 'paused'

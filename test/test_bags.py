@@ -1,0 +1,178 @@
+"""Bags as rosbag2 users meet them: compression, crashes, full disks, stalls and namespaces."""
+import random
+import resource
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.serialization import serialize_message
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+from rosgraph_msgs.msg import Clock
+from support import interrupt, start_node
+from visualization_msgs.msg import MarkerArray
+
+from particle_sim.bag import BagWriter, reindex
+from particle_sim.ros.markers import frame_of
+from particle_sim.ros.simulator import PARTICLES_QOS
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def clock_at(seconds: int) -> Clock:
+    message = Clock()
+    message.clock.sec = seconds
+    return message
+
+
+def bag_messages(bag: Path) -> list:
+    with AnyReader([bag], default_typestore=TYPESTORE) as reader:
+        return [(c.topic, t, raw) for c, t, raw in reader.messages()]
+
+
+def wait_for_subscription(process, bag: Path, topic: str, timeout=60.0):
+    deadline = time.monotonic() + timeout
+    while not list(bag.glob('*.mcap')):
+        assert time.monotonic() < deadline and process.poll() is None, 'recorder did not start'
+        time.sleep(0.1)
+    time.sleep(1.5)  # discovery and the first frames
+
+
+@pytest.mark.parametrize('compression', ['none', 'zstd', 'lz4'])
+def test_each_compression_is_read_back_by_rosbags_and_by_mcap(tmp_path, compression):
+    from mcap.reader import make_reader
+
+    writer = BagWriter(tmp_path / 'bag', compression)
+    channel = writer.add_topic('/clock', 'rosgraph_msgs/msg/Clock', [])
+    for i in range(500):
+        writer.write(channel, i, serialize_message(clock_at(i)))
+    writer.close()
+    assert [TYPESTORE.deserialize_cdr(raw, 'rosgraph_msgs/msg/Clock').clock.sec
+            for _, _, raw in bag_messages(tmp_path / 'bag')] == list(range(500))
+    with next((tmp_path / 'bag').glob('*.mcap')).open('rb') as stream:
+        reader = make_reader(stream)
+        assert sum(1 for _ in reader.iter_messages()) == 500
+        chunks = reader.get_summary().chunk_indexes
+    assert {c.compression for c in chunks} == {'' if compression == 'none' else compression}
+
+
+def test_reindex_keeps_every_complete_chunk_of_a_cut_file(tmp_path):
+    writer = BagWriter(tmp_path / 'bag', 'zstd', flush_seconds=0.0)  # a chunk per message
+    channel = writer.add_topic('/clock', 'rosgraph_msgs/msg/Clock', [])
+    for i in range(200):
+        writer.write(channel, i, serialize_message(clock_at(i)))
+    path = next((tmp_path / 'bag').glob('*.mcap'))
+    data = path.read_bytes()
+    path.write_bytes(data[:len(data) - 50])  # the end of the last chunk is gone, and there is no summary
+    with pytest.raises(Exception, match='metadata'):  # rosbags refuses a folder without metadata.yaml
+        bag_messages(tmp_path / 'bag')
+    assert reindex(tmp_path / 'bag') == {'/clock': 199}
+    assert len(bag_messages(tmp_path / 'bag')) == 199
+
+
+@pytest.mark.slow
+def test_a_recorder_killed_at_a_random_moment_loses_at_most_about_a_second(client_node, tmp_path):
+    bag = tmp_path / 'bag'
+    frames_seen = []
+    client_node.create_subscription(MarkerArray, '/particles', lambda data: frames_seen.append(frame_of(data)),
+                                    PARTICLES_QOS, raw=True)
+    executor = SingleThreadedExecutor(context=client_node.context)
+    executor.add_node(client_node)
+    simulator = start_node('simulator', '-p', 'scene:=gas')
+    recorder = start_node('recorder', '-p', f'output:={bag}', '-p', "topics:=['/particles']")
+    try:
+        wait_for_subscription(recorder, bag, '/particles')
+        deadline = time.monotonic() + 2.0 + 2.0 * random.Random().random()
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+        recorder.kill()
+        recorder.wait()
+        last_seen = frames_seen[-1]
+    finally:
+        interrupt(simulator)
+        executor.remove_node(client_node)
+    result = subprocess.run([str(Path(sys.executable).with_name('reindex')), str(bag)], capture_output=True,
+                            text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    frames = [frame_of(raw) for _, _, raw in bag_messages(bag)]
+    assert frames == sorted(frames) and len(frames) > 30
+    lost = last_seen - frames[-1]
+    assert lost <= 45, f'{lost} frames lost at the end (30 Hz: flushes once a second)'
+
+
+@pytest.mark.slow
+def test_a_full_disk_ends_the_recorder_with_one_line_and_the_bag_stays_recoverable(tmp_path):
+    bag = tmp_path / 'bag'
+    limit = 2_500_000  # RLIMIT_FSIZE stands in for a full disk: writes past it fail with EFBIG
+
+    def limited():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    simulator = start_node('simulator', '-p', 'scene:=gas')
+    recorder = subprocess.Popen([str(Path(sys.executable).with_name('recorder')), '--ros-args', '-p',
+                                 f'output:={bag}', '-p', 'compression:=none', '-p', "topics:=['/particles']"],
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=limited)
+    try:
+        output, _ = recorder.communicate(timeout=90)
+    finally:
+        interrupt(simulator)
+    assert recorder.returncode == 1, output
+    assert 'Traceback' not in output
+    errors = [line for line in output.splitlines() if line.startswith('error:')]
+    assert len(errors) == 1 and 'cannot write' in errors[0] and '--reindex' in errors[0], output
+    reindex(bag)
+    assert len(bag_messages(bag)) > 0
+
+
+def test_an_unwritable_output_is_one_clear_line(tmp_path):
+    recorder = start_node('recorder', '-p', 'output:=/proc/particle_sim/bag')
+    output, _ = recorder.communicate(timeout=60)
+    assert recorder.returncode == 1 and 'Traceback' not in output, output
+    assert output.strip().splitlines()[-1].startswith('error: output /proc/particle_sim/bag'), output
+
+
+@pytest.mark.slow
+def test_a_stalled_recorder_reports_the_gap(tmp_path):
+    bag = tmp_path / 'bag'
+    simulator = start_node('simulator', '-p', 'scene:=gas')
+    recorder = start_node('recorder', '-p', f'output:={bag}', '-p', "topics:=['/particles']")
+    try:
+        wait_for_subscription(recorder, bag, '/particles')
+        recorder.send_signal(signal.SIGSTOP)
+        time.sleep(3.0)
+        recorder.send_signal(signal.SIGCONT)
+        time.sleep(2.0)
+    finally:
+        code, output = interrupt(recorder)
+        interrupt(simulator)
+    assert code == 0, output
+    assert 'frames missing' in output, output
+    frames = np.array([frame_of(raw) for _, _, raw in bag_messages(bag)])
+    assert np.any(np.diff(frames) > 1)  # the bag has the gap the log named
+
+
+@pytest.mark.slow
+def test_two_simulators_in_namespaces_record_apart(client_node, tmp_path):
+    processes = []
+    for ns in ('a', 'b'):
+        processes.append(start_node('simulator', '-r', f'__ns:=/{ns}', '-p', 'scene:=gas'))
+        processes.append(start_node('recorder', '-r', f'__ns:=/{ns}', '-p', f'output:={tmp_path / ns}'))
+    try:
+        for ns in ('a', 'b'):
+            wait_for_subscription(processes[1], tmp_path / ns, 'particles')
+        time.sleep(2.0)
+    finally:
+        results = [interrupt(p) for p in processes[1::2]] + [interrupt(p) for p in processes[0::2]]
+    assert all(code == 0 for code, _ in results), results
+    for ns in ('a', 'b'):
+        topics = {topic for topic, _, _ in bag_messages(tmp_path / ns)}
+        assert f'/{ns}/particles' in topics and '/diagnostics' in topics, topics
+        with AnyReader([tmp_path / ns], default_typestore=TYPESTORE) as reader:
+            names = {status.name for c, _, raw in reader.messages() if c.topic == '/diagnostics'
+                     for status in reader.deserialize(raw, c.msgtype).status}
+        assert {'particle_sim: /a/simulator', 'particle_sim: /b/simulator'} <= names  # told apart

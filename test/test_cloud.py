@@ -1,0 +1,63 @@
+"""The output PointCloud2: hand-built CDR bytes against the message built field by field with numpy."""
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import PointCloud2, PointField
+
+from particle_sim import Scene, World
+from particle_sim.ros.cloud import cloud_cdr, read_spawn_cloud, spawn_cloud
+
+
+def gas(count):
+    world = World(Scene.from_dict({'particles': {'max_count': 1000},
+                                   'effects': {'bounds': {'min': [-2, -2, -2], 'max': [2, 2, 2]}}}))
+    if count:
+        g = np.arange(10) * 0.2 - 1.0
+        grid = np.stack(np.meshgrid(g, g, g, indexing='ij'), -1).reshape(-1, 3)[:count]
+        world.add_particles(grid, np.random.default_rng(1).normal(size=(count, 3)))
+    return world
+
+
+def reference_cloud(world, color_scale):
+    """The same cloud packed the sensor_msgs_py way: a structured array, fields named by offset."""
+    dtype = np.dtype({'names': ['x', 'y', 'z', 'rgb', 'speed', 'id'],
+                      'formats': ['<f4', '<f4', '<f4', '<u4', '<f4', '<u4'], 'offsets': [0, 4, 8, 12, 16, 20],
+                      'itemsize': 24})
+    speed = np.linalg.norm(world.velocities, axis=1)
+    s = np.minimum(speed / color_scale, 1.0)
+    channels = [np.clip(2 * s - 1, 0, 1), 1 - np.abs(2 * s - 1), np.clip(1 - 2 * s, 0, 1)]
+    red, green, blue = [np.floor(255 * c + 0.5).astype(np.uint32) for c in channels]
+    points = np.zeros(len(speed), dtype)
+    for axis, name in enumerate('xyz'):
+        points[name] = world.positions[:, axis]
+    points['rgb'] = (red << 16) | (green << 8) | blue
+    points['speed'], points['id'] = speed, world.ids
+    cloud = PointCloud2(height=1, width=len(points), is_bigendian=False, point_step=24, row_step=24 * len(points),
+                        is_dense=True, data=points.tobytes())
+    cloud.header.frame_id, cloud.header.stamp.sec, cloud.header.stamp.nanosec = 'world', 7, 8
+    kinds = [PointField.FLOAT32] * 3 + [PointField.FLOAT32, PointField.FLOAT32, PointField.UINT32]
+    cloud.fields = [PointField(name=n, offset=4 * i, datatype=k, count=1)
+                    for i, (n, k) in enumerate(zip(dtype.names, kinds))]
+    return cloud
+
+
+@pytest.mark.parametrize('count', [0, 1, 500])
+def test_cloud_bytes_deserialize_to_the_reference_cloud(count):
+    world = gas(count)
+    assert deserialize_message(cloud_cdr(world, 'world', 7, 8, 2.0), PointCloud2) == reference_cloud(world, 2.0)
+
+
+def test_spawn_cloud_round_trip_with_float64_fields_and_rows():
+    cloud = spawn_cloud([[1, 2, 3], [4, 5, 6]], [[0, 0, 1], [0, 1, 0]], masses=[2.0, 3.0])
+    table = read_spawn_cloud(cloud)
+    np.testing.assert_array_equal(table['positions'], [[1, 2, 3], [4, 5, 6]])
+    np.testing.assert_array_equal(table['masses'], [2.0, 3.0])
+    assert 'radii' not in table
+    points = np.array([[1.5, 0, 0, 0, 0, 1]] * 4, '<f8')  # float64 fields, two rows of two points
+    wide = PointCloud2(height=2, width=2, point_step=48, row_step=96, data=points.tobytes(),
+                       fields=[PointField(name=n, offset=8 * i, datatype=PointField.FLOAT64, count=1)
+                               for i, n in enumerate(['x', 'y', 'z', 'vx', 'vy', 'vz'])])
+    assert read_spawn_cloud(wide)['velocities'].shape == (4, 3)
+    wide.data = wide.data[:100]
+    with pytest.raises(ValueError, match='too few'):
+        read_spawn_cloud(wide)
