@@ -25,6 +25,10 @@ lint: $(STAMP)
 test: lint
 	$(PY) -m pytest -q test
 
+test-fast: lint  # the edit-run loop: everything but the process, colcon and long tests
+	$(PY) -m pytest -q -m "not slow" test
+
+
 soak: $(STAMP)
 	$(PY) -m particle_sim.soak --minutes $(or $(MINUTES),10)
 

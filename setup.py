@@ -29,7 +29,9 @@ setup(
     # Only non-ROS dependencies: rclpy and the messages come from the ROS install
     # (or from requirements-ros.txt on a machine without ROS).
     # mcap writes the bags (zstandard, lz4: its chunk compressions); rosbags reads them.
-    install_requires=['numpy', 'numba', 'pyyaml', 'rosbags>=0.10.11', 'mcap>=1.2', 'zstandard', 'lz4', 'matplotlib'],
+    # imageio-ffmpeg: the ffmpeg binary for `render --video x.mp4`; foxglove-sdk: the live view.
+    install_requires=['numpy', 'numba', 'pyyaml', 'rosbags>=0.10.11', 'mcap>=1.2', 'zstandard', 'lz4',
+                      'matplotlib>=3.9', 'imageio-ffmpeg', 'foxglove-sdk'],
     zip_safe=True,
     maintainer='particle_sim maintainers',
     maintainer_email='maintainers@particle-sim.dev',

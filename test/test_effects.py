@@ -15,8 +15,10 @@ from particle_sim.core.effects.gravity import acceleration
 SCENES = Path(__file__).resolve().parents[1] / 'config' / 'scenes'
 
 
-def field_world(blend=1.0, substeps=1, curve=((-10, 0, 0), (10, 0, 0)), closed=False, influence=1.0, speed=2.0):
-    return World(Scene.from_dict({'rate': 10.0, 'substeps': substeps, 'effects': {'field': {
+def field_world(blend=1.0, substeps=1, curve=((-10, 0, 0), (10, 0, 0)), closed=False, influence=1.0, speed=2.0,
+                integrator='first_order'):
+    """One kick a frame by default (first_order), so the closed form of one kick applies."""
+    return World(Scene.from_dict({'rate': 10.0, 'substeps': substeps, 'integrator': integrator, 'effects': {'field': {
         'curve': [list(p) for p in curve], 'closed': closed, 'influence': influence, 'speed': speed,
         'blend': blend}}}))
 
@@ -60,10 +62,11 @@ def test_tangent_on_a_closed_square_turns_around_it():
     np.testing.assert_allclose(directions, [[0, 1, 0], [-1, 0, 0], [0, -1, 0], [1, 0, 0]], atol=1e-14)
 
 
-def test_field_kick_does_not_depend_on_substeps_for_a_particle_held_on_the_curve():
+@pytest.mark.parametrize('integrator', ['first_order', 'strang'])
+def test_field_kick_does_not_depend_on_substeps_for_a_particle_held_on_the_curve(integrator):
     results = []
     for substeps in (1, 4, 16):
-        world = field_world(blend=0.4, substeps=substeps, speed=2.0)
+        world = field_world(blend=0.4, substeps=substeps, speed=2.0, integrator=integrator)
         world.add_particles([[0.0, 0.0, 0.0]], [[1.0, 0.0, 0.0]])  # moves along the curve: d stays 0
         world.step(1)
         results.append(world.velocities[0, 0])
@@ -149,18 +152,75 @@ def test_gravity_at_the_centre_is_finite():
     assert np.isfinite(world.positions).all() and np.isfinite(world.velocities).all()
 
 
-def orbit_radius_error(substeps):
-    world = World(Scene.from_dict({'rate': 10.0, 'substeps': substeps,
+def orbit_radius_error(substeps, integrator='strang'):
+    world = World(Scene.from_dict({'rate': 10.0, 'substeps': substeps, 'integrator': integrator,
                                    'effects': {'gravity': {'k': 1.0, 'softening': 0.0}}}))
     world.add_particles([[1.0, 0, 0]], [[0, 1.0, 0]])
     world.step(int(round(2 * np.pi * 10)))
     return abs(np.linalg.norm(world.positions[0]) - 1.0)
 
 
-def test_circular_orbit_keeps_its_radius_better_as_substeps_grow():
-    errors = [orbit_radius_error(s) for s in (1, 4, 16, 64)]
+@pytest.mark.parametrize('integrator', ['first_order', 'strang'])
+def test_circular_orbit_keeps_its_radius_better_as_substeps_grow(integrator):
+    errors = [orbit_radius_error(s, integrator) for s in (1, 4, 16, 64)]
     assert all(later < earlier for earlier, later in zip(errors, errors[1:]))
     assert errors[-1] < 1e-3
+
+
+def fitted_order(errors, factor=4.0):
+    """The convergence order from errors at substeps growing by ``factor``: the slope of log error."""
+    return -np.polyfit(np.log(factor) * np.arange(len(errors)), np.log(errors), 1)[0]
+
+
+def test_strang_is_second_order_and_first_order_is_first():
+    strang = [orbit_radius_error(s, 'strang') for s in (4, 16, 64)]
+    first = [orbit_radius_error(s, 'first_order') for s in (4, 16, 64)]
+    assert 1.8 < fitted_order(strang) < 2.2, strang
+    assert 0.8 < fitted_order(first) < 1.2, first
+
+
+def kepler_world(substeps, integrator, eccentricity, k=1.0, a=1.0):
+    """A particle at pericentre of an orbit of semi-major axis a: r = a (1 - e), v = sqrt(k (1 + e) / r)."""
+    world = World(Scene.from_dict({'rate': 20.0, 'substeps': substeps, 'integrator': integrator,
+                                   'effects': {'gravity': {'k': k, 'softening': 0.0}}}))
+    r = a * (1 - eccentricity)
+    world.add_particles([[r, 0, 0]], [[0, np.sqrt(k * (1 + eccentricity) / r), 0]])
+    return world
+
+
+def orbit_energy(world, k=1.0):
+    return 0.5 * (world.velocities[0] ** 2).sum() - k / np.linalg.norm(world.positions[0])
+
+
+def test_eccentric_orbit_energy_stays_bounded_and_the_period_is_keplers():
+    k = (2 * np.pi / 5.0) ** 2  # Kepler: period 2 pi sqrt(a^3 / k) = 5 s = 100 frames at 20 Hz
+    world = kepler_world(8, 'strang', 0.5, k=k)
+    e0 = orbit_energy(world, k)
+    assert e0 == pytest.approx(-k / 2)
+    errors = []
+    for frame in range(50 * 100):  # 50 periods, every frame
+        world.step(1)
+        errors.append(abs(orbit_energy(world, k) - e0) / abs(e0))
+        if frame == 99:
+            assert np.linalg.norm(world.positions[0] - [0.5, 0, 0]) < 0.005  # one period: back at pericentre
+    first, last = max(errors[:1000]), max(errors[-1000:])  # the band over the first and the last 10 periods
+    assert last < 1e-3 and last < 1.5 * first, (first, last)  # bounded: no secular drift
+    # After 50 periods the phase lags by a few hundredths of a second: within 0.05 % of Kepler's period.
+    assert np.linalg.norm(world.positions[0] - [0.5, 0, 0]) < 0.25
+
+
+def test_strang_energy_band_shrinks_16x_for_4x_the_substeps():
+    def band(substeps, integrator):
+        world = kepler_world(substeps, integrator, 0.5)
+        e0, worst = orbit_energy(world), 0.0
+        for _ in range(3 * 126):  # 3 periods of 2 pi s, sampled every 1/20 s
+            world.step(1)
+            worst = max(worst, abs(orbit_energy(world) - e0))
+        return worst
+
+    strang = band(4, 'strang') / band(16, 'strang')
+    first = band(4, 'first_order') / band(16, 'first_order')
+    assert strang > 10 and 2.5 < first < 6, (strang, first)
 
 
 # -- gating: an absent effect's code is never entered -------------------------------------------------------
@@ -207,9 +267,9 @@ def test_runtime_set_validates_and_keeps_the_old_value():
         world.set('effects.field.curve', [[0, 0, 0]])
     with pytest.raises(ValueError, match='fixed when the scene is loaded'):
         world.set('obstacle.radius', 2.0)
-    assert world.scene.get('effects.field.blend') == 0.2
+    assert world.scene.get('effects.field.blend') == 0.7  # the scene file's value
     world.set('effects.field.curve', [[0, 0, 0], [1, 0, 0]])
-    assert len(world.effects[1].vertices) == 2
+    assert len(world.effect('field').vertices) == 2
 
 
 def test_changes_checked_together_apply_together():

@@ -51,7 +51,8 @@ def test_colcon_build_installs_an_ament_python_package_that_ros2_run_finds(tmp_p
 ROSDEP_KEYS = {'numpy': 'python3-numpy', 'numba': 'python3-numba', 'yaml': 'python3-yaml',
                'matplotlib': 'python3-matplotlib', 'rosbags': 'python3-rosbags-pip', 'pytest': 'python3-pytest',
                'hypothesis': 'python3-hypothesis', 'mcap_ros2': 'python3-mcap-ros2-support-pip',
-               'mcap': 'python3-mcap-pip', 'launch': 'ros2launch'}
+               'mcap': 'python3-mcap-pip', 'launch': 'ros2launch', 'imageio_ffmpeg': 'python3-imageio-ffmpeg-pip',
+               'foxglove': 'python3-foxglove-sdk-pip', 'websockets': 'python3-websockets'}
 
 
 def imported_keys(folder: Path) -> set:

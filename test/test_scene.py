@@ -34,6 +34,11 @@ BAD = [
     ({'effects': {'bounds': {'min': [0, 0, 0], 'max': [1, 0, 1]}}}, r'effects.bounds: min .* must be below max'),
     ({'effects': {'collisions': {'engine': 'magic'}}}, r"effects.collisions.engine: 'magic' is not one of"),
     ({'substeps': 2.5}, r'substeps: expected an integer'),
+    ({'effects': {'collisions': {'substeps': 2}}},
+     r'effects.collisions.substeps: renamed to effects.collisions.discrete_steps'),
+    ({'obstacle': {}, 'effects': {'gravity': {'center': [1, 0, 0]}}},
+     r'effects.gravity.center: refused in a scene with obstacle'),
+    ({'effts': {}}, r'effts: unknown key \(known here: effects, integrator, obstacle, particles, '),
 ]
 
 

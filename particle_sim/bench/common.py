@@ -10,7 +10,7 @@ def gas_box_side(n: int, packing: float, radius: float) -> float:
 
 
 def gas_world(n: int, packing: float, engine: str = 'fast', mode: str = 'wrap', radius: float = 0.05,
-              seed: int = 0, rate: float = 30.0, discrete_substeps: int = 1, budget: int = 10**9) -> World:
+              seed: int = 0, rate: float = 30.0, discrete_steps: int = 1, budget: int = 10**9) -> World:
     """A hard-sphere gas on a shuffled lattice in a box, Gaussian velocities with zero total momentum."""
     side = gas_box_side(n, packing, radius)
     per_axis = int(np.ceil(n ** (1.0 / 3.0)))
@@ -22,7 +22,7 @@ def gas_world(n: int, packing: float, engine: str = 'fast', mode: str = 'wrap', 
     velocities -= velocities.mean(axis=0)
     scene = Scene.from_dict({
         'rate': rate, 'seed': seed, 'particles': {'radius': radius, 'max_count': n},
-        'effects': {'collisions': {'engine': engine, 'substeps': discrete_substeps,
+        'effects': {'collisions': {'engine': engine, 'discrete_steps': discrete_steps,
                                    'max_events_per_frame': budget},
                     'bounds': {'min': [0.0, 0.0, 0.0], 'max': [side] * 3, 'mode': mode}}})
     world = World(scene)

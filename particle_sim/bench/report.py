@@ -49,7 +49,7 @@ def engine_rows() -> list[dict]:
                 row[f'ms_{n}'] = 1e3 * per_event * exact_counts[n]['events_per_frame']
                 row[f'estimated_{n}'] = True
                 continue
-            world = gas_world(n, PACKING, engine=engine, mode='reflect', discrete_substeps=substeps)
+            world = gas_world(n, PACKING, engine=engine, mode='reflect', discrete_steps=substeps)
             world.step(1)
             energy = kinetic_energy(world)
             before = world.stats
@@ -74,7 +74,7 @@ def pair_differences(n: int, engine: str, substeps: int, frames: int = 4) -> tup
     exact.step(1)
     missed = invented = total = 0
     for _ in range(frames):
-        trial = gas_world(n, PACKING, engine=engine, mode='reflect', discrete_substeps=substeps)
+        trial = gas_world(n, PACKING, engine=engine, mode='reflect', discrete_steps=substeps)
         trial.particles.pos[:n], trial.particles.vel[:n] = exact.positions, exact.velocities
         trial.flight.invalidate()
         for world in (exact, trial):
@@ -123,7 +123,8 @@ def tunnelled_fraction(engine: str, substeps: int) -> float:
     """Particles at 30 m/s (one metre per frame) aimed at the obstacle that pass through it untouched."""
     scene = Scene.from_dict({'rate': 30.0, 'obstacle': {'center': [0, 0, 0], 'radius': 0.3},
                              'particles': {'radius': 0.05, 'max_count': 200},
-                             'effects': {'collisions': {'engine': engine, 'substeps': substeps, 'particles': False}}})
+                             'effects': {'collisions': {'engine': engine, 'discrete_steps': substeps,
+                                                        'particles': False}}})
     world = World(scene)
     rng = np.random.default_rng(7)
     offsets = rng.uniform(-0.2, 0.2, (200, 2))
@@ -133,29 +134,70 @@ def tunnelled_fraction(engine: str, substeps: int) -> float:
     return float(np.mean(np.all(world.velocities == [30.0, 0.0, 0.0], axis=1)))
 
 
+INTEGRATORS = ('first_order', 'strang')
+
+
 def orbit_rows() -> list[dict]:
-    """Radius error of a circular orbit after one period, and kick cost per frame at 10 000 particles."""
+    """Radius error of a circular orbit after one period, and kick cost per frame at 10 000 particles, for
+    each integrator."""
     rows = []
-    for substeps in (1, 2, 4, 16, 64):
-        world = World(Scene.from_dict({'rate': 30.0, 'substeps': substeps,
-                                       'effects': {'gravity': {'k': 1.0, 'softening': 0.0}}}))
-        world.add_particles([[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-        world.step(int(round(2 * np.pi * 30)))
-        error = abs(np.linalg.norm(world.positions[0]) - 1.0)
-        big = World(Scene.from_dict({'rate': 30.0, 'substeps': substeps, 'particles': {'max_count': 10000},
-                                     'effects': {'gravity': {'k': 1.0}}}))
-        g = np.linspace(1.0, 4.0, 22)  # 0.14 m apart: no overlaps
-        big.add_particles(np.stack(np.meshgrid(g, g, g, indexing='ij'), -1).reshape(-1, 3)[:10000],
-                          np.zeros((10000, 3)))
-        big.step(1)
-        rows.append({'setting': f'substeps {substeps}', 'orbit_error': error, 'ms_10000': ms_per_frame(big, 10),
-                     'field_error': field_error(substeps)})
+    for integrator in INTEGRATORS:
+        for substeps in (1, 2, 4, 16, 64):
+            world = World(Scene.from_dict({'rate': 30.0, 'substeps': substeps, 'integrator': integrator,
+                                           'effects': {'gravity': {'k': 1.0, 'softening': 0.0}}}))
+            world.add_particles([[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+            world.step(int(round(2 * np.pi * 30)))
+            error = abs(np.linalg.norm(world.positions[0]) - 1.0)
+            big = World(Scene.from_dict({'rate': 30.0, 'substeps': substeps, 'integrator': integrator,
+                                         'particles': {'max_count': 10000}, 'effects': {'gravity': {'k': 1.0}}}))
+            g = np.linspace(1.0, 4.0, 22)  # 0.14 m apart: no overlaps
+            big.add_particles(np.stack(np.meshgrid(g, g, g, indexing='ij'), -1).reshape(-1, 3)[:10000],
+                              np.zeros((10000, 3)))
+            big.step(1)
+            rows.append({'integrator': integrator, 'substeps': substeps, 'orbit_error': error,
+                         'ms_10000': ms_per_frame(big, 10), 'field_error': field_error(substeps, integrator)})
     return rows
 
 
-def field_error(substeps: int) -> float:
+def fitted_order(rows: list[dict], integrator: str) -> float:
+    """Slope of log(orbit error) against log(substeps), from 4 substeps on (below that the error saturates)."""
+    chosen = [r for r in rows if r['integrator'] == integrator and r['substeps'] >= 4]
+    return float(-np.polyfit(np.log([r['substeps'] for r in chosen]), np.log([r['orbit_error'] for r in chosen]),
+                             1)[0])
+
+
+ENERGY_PERIODS = 1000
+ENERGY_SUBSTEPS = (2, 8, 32)
+
+
+def energy_runs() -> dict:
+    """|dE/E| of an eccentric orbit (e = 0.5, period 1 s, 30 Hz frames) over 1 000 periods: the largest
+    error in each period, for each integrator and number of substeps."""
+    k, a, e = (2 * np.pi) ** 2, 1.0, 0.5  # period 2 pi sqrt(a^3 / k) = 1 s
+    runs = {}
+    for integrator in INTEGRATORS:
+        for substeps in ENERGY_SUBSTEPS:
+            world = World(Scene.from_dict({'rate': 30.0, 'substeps': substeps, 'integrator': integrator,
+                                           'effects': {'gravity': {'k': k, 'softening': 0.0}}}))
+            r = a * (1 - e)
+            world.add_particles([[r, 0, 0]], [[0, np.sqrt(k * (1 + e) / r), 0]])
+            e0, band = -k / (2 * a), np.zeros(ENERGY_PERIODS)
+            particles = world.particles
+            for period in range(ENERGY_PERIODS):
+                worst = 0.0
+                for _ in range(30):
+                    world.step(1)
+                    energy = 0.5 * float(particles.vel[0] @ particles.vel[0]) - k / float(
+                        np.linalg.norm(particles.pos[0]))
+                    worst = max(worst, abs(energy / e0 - 1.0))
+                band[period] = worst
+            runs[(integrator, substeps)] = band
+    return runs
+
+
+def field_error(substeps: int, integrator: str) -> float:
     """Velocity of a particle moving along a straight curve against v_n = U + (v0 - U)(1 - f)^n."""
-    world = World(Scene.from_dict({'rate': 30.0, 'substeps': substeps, 'effects': {'field': {
+    world = World(Scene.from_dict({'rate': 30.0, 'substeps': substeps, 'integrator': integrator, 'effects': {'field': {
         'curve': [[-100, 0, 0], [100, 0, 0]], 'speed': 2.0, 'influence': 1.0, 'blend': 0.3}}}))
     world.add_particles([[0.0, 0.0, 0.0]], [[0.5, 0.0, 0.0]])
     world.step(30)
@@ -182,7 +224,15 @@ def fmt(value, digits=3):
     return f'{value:.{digits}g}'
 
 
-def write_markdown(engines, orbits, budgets, agreement, seconds) -> str:
+def ms_at(orbits, integrator: str, substeps: int) -> float:
+    return next(r['ms_10000'] for r in orbits if r['integrator'] == integrator and r['substeps'] == substeps)
+
+
+def band_ratio(energy: dict, integrator: str, fewer: int, more: int) -> float:
+    return float(energy[(integrator, fewer)].max() / energy[(integrator, more)].max())
+
+
+def write_markdown(engines, orbits, energy, budgets, agreement, seconds) -> str:
     fast = next(r for r in engines if r['setting'] == 'fast')
     d8 = next(r for r in engines if r['setting'] == 'discrete x8')
     lines = [
@@ -199,10 +249,14 @@ def write_markdown(engines, orbits, budgets, agreement, seconds) -> str:
         f'leaves overlaps of '
         f'{100 * d8["overlap_10000"]:.0f}% of a diameter and lets {100 * d8["tunnelled"]:.0f}% of particles at 30 m/s '
         f'pass through the obstacle.',
-        f'- Kick substeps buy orbit accuracy at first order: 4 times the substeps cut the orbit radius error '
-        f'{orbits[0]["orbit_error"] / orbits[2]["orbit_error"]:.1f} times (1 -> 4) and '
-        f'{orbits[3]["orbit_error"] / orbits[4]["orbit_error"]:.1f} times (16 -> 64), at a cost linear in substeps '
-        f'({orbits[0]["ms_10000"]:.2f} -> {orbits[4]["ms_10000"]:.1f} ms per frame for 10 000 particles). '
+        f'- Kick substeps buy accuracy at second order with the default `strang` integrator (half kick, exact '
+        f'flight, half kick): fitted order {fitted_order(orbits, "strang"):.2f} for the orbit radius error, against '
+        f'{fitted_order(orbits, "first_order"):.2f} for `first_order`, at the same cost '
+        f'({ms_at(orbits, "strang", 4):.2f} against {ms_at(orbits, "first_order", 4):.2f} ms per frame for 10 000 '
+        f'particles at 4 substeps). The energy error of an eccentric orbit stays bounded over {ENERGY_PERIODS} '
+        f'periods with both; 4 times the substeps shrink its band {band_ratio(energy, "strang", 2, 8):.0f}x and '
+        f'{band_ratio(energy, "strang", 8, 32):.0f}x with strang, {band_ratio(energy, "first_order", 2, 8):.1f}x '
+        f'and {band_ratio(energy, "first_order", 8, 32):.1f}x with first_order. '
         'The field kick matches its closed form at any substeps.',
         '- The event budget bounds the work of a frame; when it is hit, flight stops for the rest of that frame '
         '(no overlap is ever created), and the table shows how much simulated time that loses.', '',
@@ -227,14 +281,22 @@ def write_markdown(engines, orbits, budgets, agreement, seconds) -> str:
         lines.append(f'| {r["setting"]} | {ms1} | {ms2} | {fmt(r["missed_1000"])} | {fmt(r["invented_1000"])} | '
                      f'{fmt(r["missed_10000"])} | {fmt(r["invented_10000"])} | {fmt(r["overlap_10000"])} | '
                      f'{fmt(r["energy_10000"])} | {fmt(r["tunnelled"])} |')
-    lines += ['', '## Kick substeps', '',
+    lines += ['', '## Kick substeps and the integrator', '',
               'Orbit: one particle on a circular orbit (k = 1, r = 1) for one period; error = |r - 1|. Field: a '
               'particle moving along a straight curve for 30 frames against the closed form; relative error. '
-              'Cost: gravity kick + flight for 10 000 particles per frame.', '',
-              '| substeps | orbit radius error | field velocity error | ms/frame N=10000 |', '|---|---|---|---|']
+              'Cost: gravity kick + flight for 10 000 particles per frame. Fitted order (4 to 64 substeps): '
+              f'strang {fitted_order(orbits, "strang"):.2f}, first_order {fitted_order(orbits, "first_order"):.2f}.',
+              '', '| integrator | substeps | orbit radius error | field velocity error | ms/frame N=10000 |',
+              '|---|---|---|---|---|']
     for r in orbits:
-        lines.append(f'| {r["setting"][9:]} | {fmt(r["orbit_error"])} | {fmt(r["field_error"])} | '
+        lines.append(f'| {r["integrator"]} | {r["substeps"]} | {fmt(r["orbit_error"])} | {fmt(r["field_error"])} | '
                      f'{fmt(r["ms_10000"])} |')
+    lines += ['', f'Energy of an eccentric orbit (e = 0.5, period 1 s, 30 Hz frames) over {ENERGY_PERIODS} periods: '
+              'the largest |dE/E| in the first and in the last 100 periods (bounded: no drift).', '',
+              '| integrator | substeps | first 100 periods | last 100 periods |', '|---|---|---|---|']
+    for (integrator, substeps), band in energy.items():
+        lines.append(f'| {integrator} | {substeps} | {fmt(band[:100].max())} | {fmt(band[-100:].max())} |')
+    lines += ['', '![energy error over 1000 periods](energy.png)']
     lines += ['', '## Event budget (gas of 10 000 at packing 0.4, 30 Hz)', '',
               '| max_events_per_frame | flight time lost | ms/frame |', '|---|---|---|']
     for r in budgets:
@@ -255,8 +317,10 @@ def plot(engines, orbits, budgets, path: Path):
             label='collision engine: discrete x1..x16 (colliding pairs missed)')
     fast = next(r for r in engines if r['setting'] == 'fast')
     ax.plot([fast['ms_10000']], [floor], 's', ms=9, label='collision engine: fast (exact: 0, drawn at 1e-16)')
-    ax.plot([r['ms_10000'] for r in orbits], [max(r['orbit_error'], floor) for r in orbits], '^-',
-            label='kick substeps 1..64 (orbit radius error)')
+    for integrator in INTEGRATORS:
+        chosen = [r for r in orbits if r['integrator'] == integrator]
+        ax.plot([r['ms_10000'] for r in chosen], [max(r['orbit_error'], floor) for r in chosen], '^-',
+                label=f'kick substeps 1..64, {integrator} (orbit radius error)')
     ax.plot([r['ms_10000'] for r in budgets], [max(r['cut'], floor) for r in budgets], 'd-',
             label='event budget (fraction of flight lost)')
     ax.set_xscale('log')
@@ -271,16 +335,38 @@ def plot(engines, orbits, budgets, path: Path):
     plt.close(fig)
 
 
+def plot_energy(energy: dict, path: Path):
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for (integrator, substeps), band in energy.items():
+        ax.plot(np.arange(1, len(band) + 1), band, '-' if integrator == 'strang' else '--', lw=1,
+                label=f'{integrator}, {substeps} substeps')
+    ax.set_yscale('log')
+    ax.set_xlabel('period')
+    ax.set_ylabel('largest |dE / E| in the period')
+    ax.set_title('eccentric orbit (e = 0.5): energy error stays bounded; strang shrinks it 16x per 4x substeps')
+    ax.grid(True, which='both', alpha=0.3)
+    ax.legend(fontsize=8, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main():
     started = time.perf_counter()
     engines = engine_rows()
     orbits = orbit_rows()
+    energy = energy_runs()
     budgets = budget_rows()
     agreement = reference_agreement()
     seconds = time.perf_counter() - started
     DOCS.mkdir(exist_ok=True)
-    (DOCS / 'accuracy.md').write_text(write_markdown(engines, orbits, budgets, agreement, seconds))
+    (DOCS / 'accuracy.md').write_text(write_markdown(engines, orbits, energy, budgets, agreement, seconds))
     plot(engines, orbits, budgets, DOCS / 'accuracy.png')
+    plot_energy(energy, DOCS / 'energy.png')
     print((DOCS / 'accuracy.md').read_text())
     print(f'wrote {DOCS / "accuracy.md"} and {DOCS / "accuracy.png"} in {seconds:.0f} s')
 

@@ -43,7 +43,7 @@ class Flight:
             self.restitution = scene.get('effects.collisions.restitution')
             self.elastic_below = scene.get('effects.collisions.elastic_below')
             self.budget = scene.get('effects.collisions.max_events_per_frame')
-            self.discrete_steps = scene.get('effects.collisions.substeps')
+            self.discrete_steps = scene.get('effects.collisions.discrete_steps')
         else:
             self.restitution, self.elastic_below, self.budget, self.discrete_steps = 1.0, 0.0, 10**12, 1
 

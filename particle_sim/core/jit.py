@@ -2,17 +2,18 @@
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
+import time
 from pathlib import Path
 
 
 def _choose_cache_dir() -> str | None:
-    """NUMBA_CACHE_DIR as set, else None when the package folder is writable, else a user cache."""
+    """NUMBA_CACHE_DIR as set, else a per-user cache ($XDG_CACHE_HOME or ~/.cache, /particle_sim/numba), so
+    every script of the user shares one compiled copy; else (no writable home) the temporary folder; else
+    None, numba's own choice beside the package."""
     if os.environ.get('NUMBA_CACHE_DIR'):
         return os.environ['NUMBA_CACHE_DIR']
-    package_dir = Path(__file__).resolve().parent
-    if os.access(package_dir, os.W_OK):
-        return None
     home_cache = Path(os.environ.get('XDG_CACHE_HOME', Path.home() / '.cache'))
     for base in (home_cache, Path(tempfile.gettempdir())):
         candidate = base / 'particle_sim' / 'numba'
@@ -28,7 +29,7 @@ def _choose_cache_dir() -> str | None:
 
 CACHE_DIR = _choose_cache_dir()
 
-from numba import njit  # noqa: E402  (NUMBA_CACHE_DIR must be set before numba is imported)
+from numba import njit, prange  # noqa: E402, F401  (prange: for parallel kernels)  (NUMBA_CACHE_DIR must be set before numba is imported)
 
 KERNELS = []
 
@@ -36,6 +37,14 @@ KERNELS = []
 def kernel(function):
     """Compile a serial kernel with the project's flags (cached, no fastmath: results stay exact)."""
     dispatcher = njit(cache=True, fastmath=False, nogil=True, error_model='numpy')(function)
+    KERNELS.append(dispatcher)
+    return dispatcher
+
+
+def parallel_kernel(function):
+    """A kernel whose ``prange`` loop runs on all cores; only for loops where each iteration writes its own
+    rows, so the result does not depend on the number of threads."""
+    dispatcher = njit(cache=True, fastmath=False, nogil=True, error_model='numpy', parallel=True)(function)
     KERNELS.append(dispatcher)
     return dispatcher
 
@@ -54,3 +63,20 @@ def compile_counts() -> tuple[int, int]:
 
 def cache_location() -> str:
     return CACHE_DIR or str(Path(__file__).resolve().parent / '__pycache__')
+
+
+
+class CompileNotice:
+    """Writes one line on stderr when kernels compiled inside the ``with`` block, so a first run's pause is
+    explained (numba compiles each kernel once; later runs load it from the cache)."""
+
+    def __enter__(self):
+        self.misses, self.started = compile_counts()[0], time.perf_counter()
+        return self
+
+    def __exit__(self, *exc):
+        compiled = compile_counts()[0] - self.misses
+        if compiled:
+            sys.stderr.write(f'particle_sim: compiled {compiled} numba kernels in '
+                             f'{time.perf_counter() - self.started:.1f} s (once: later runs load them from '
+                             f'{cache_location()})\n')

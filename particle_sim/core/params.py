@@ -78,6 +78,9 @@ TABLE: tuple[Param, ...] = (
     P('rate', 'float', 30.0, 'frames per second; dt = 1/rate', 'Hz', 0.0, 10000.0, low_open=True),
     P('substeps', 'int', 1, 'equal parts per frame; each part emits, kicks, then flies and collides',
       '', 1, 4096),
+    P('integrator', 'choice', 'strang',
+      'strang: half kick, exact flight, half kick in each part (second order); first_order: kick, then flight',
+      choices=('strang', 'first_order')),
     P('seed', 'int', 0, 'seed of the random generator (emission directions)', '', 0, 2**63 - 1),
     P('particles.radius', 'float', 0.05, 'radius of particles added without one', 'm', 0.0, 100.0,
       low_open=True),
@@ -107,8 +110,8 @@ TABLE: tuple[Param, ...] = (
     P('effects.collisions.max_events_per_frame', 'int', 1000000,
       'event budget per frame; when hit, flight stops for the rest of the frame (no overlap)', '',
       1, 10**12, runtime=True, ros_name='max_events_per_frame'),
-    P('effects.collisions.substeps', 'int', 1, 'discrete engine only: move-then-resolve steps per part',
-      '', 1, 1024, runtime=True, ros_name='discrete_substeps'),
+    P('effects.collisions.discrete_steps', 'int', 1, 'discrete engine only: move-then-resolve steps per part '
+      '(not the kick substeps)', '', 1, 1024, runtime=True, ros_name='discrete_steps'),
     P('effects.bounds.min', 'vec3', (-5.0, -5.0, -5.0), 'lower corner of the box', 'm', -MAX_COORDINATE,
       MAX_COORDINATE),
     P('effects.bounds.max', 'vec3', (5.0, 5.0, 5.0), 'upper corner of the box', 'm', -MAX_COORDINATE,
@@ -173,6 +176,8 @@ NODE_TABLE: tuple[Param, ...] = (
 del P
 
 BY_PATH: dict[str, Param] = {p.path: p for p in TABLE}
+# Keys that were renamed: a scene that still uses one is refused with the new name.
+RENAMED = {'effects.collisions.substeps': 'effects.collisions.discrete_steps'}
 BY_ROS_NAME: dict[str, Param] = {p.ros_name: p for p in TABLE if p.ros_name}
 SECTION_KEYS: dict[str, set] = {}
 for _p in TABLE:

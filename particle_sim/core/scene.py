@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .params import BY_PATH, MAX_CURVE_VERTICES, OPTIONAL_SECTIONS, SECTION_KEYS, TABLE, coerce
+from .params import BY_PATH, MAX_CURVE_VERTICES, OPTIONAL_SECTIONS, RENAMED, SECTION_KEYS, TABLE, coerce
 
 ALWAYS_SECTIONS = ('', 'particles')
 
@@ -20,7 +20,12 @@ class SceneError(ValueError):
 
 
 class Scene:
-    """Parameter values by key path, for the top level, ``particles`` and the sections present."""
+    """Parameter values by key path, for the top level, ``particles`` and the sections present.
+
+    Top-level keys: rate, substeps, integrator, seed, particles, obstacle, effects (collisions, bounds,
+    field, generator, gravity); docs/parameters.md lists every key with its type, range, default and unit.
+    Make one with ``Scene.from_yaml(path)`` or ``Scene.from_dict({...})``.
+    """
 
     def __init__(self, values: dict, sections: frozenset, source: str = '<dict>'):
         self._values = dict(values)
@@ -29,6 +34,7 @@ class Scene:
 
     @classmethod
     def from_yaml(cls, path) -> Scene:
+        """A scene from a YAML file (the layout of ``from_dict``); errors name the file."""
         path = Path(path)
         try:
             text = path.read_text()
@@ -42,6 +48,8 @@ class Scene:
 
     @classmethod
     def from_dict(cls, data: dict, source: str = '<dict>') -> Scene:
+        """A scene from nested mappings, e.g. ``{'rate': 30, 'effects': {'gravity': {'k': 2.0}}}``; missing keys
+        take their defaults; SceneError names the key and the reason. Keys: see ``help(Scene)``."""
         if not isinstance(data, dict):
             raise SceneError(f'{source}: a scene is a mapping of keys, got {type(data).__name__}')
         flat: dict[str, object] = {}
@@ -146,6 +154,9 @@ def _flatten(data: dict, prefix: str, flat: dict, present: set, source: str):
         if path in BY_PATH:
             flat[path] = value
             continue
+        if path in RENAMED:
+            raise SceneError(f'{source}: {path}: renamed to {RENAMED[path]} (the kick substeps are the top-level '
+                             'substeps)')
         is_section = path in OPTIONAL_SECTIONS or path in ('particles', 'effects')
         if not is_section:
             known = sorted(SECTION_KEYS.get(prefix, set()) | {

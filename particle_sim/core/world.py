@@ -9,6 +9,7 @@ from .contact import BOUNDS_NONE, BOUNDS_REFLECT, BOUNDS_WRAP, COUNTER_NAMES
 from .effects import REGISTRY
 from .engine_fast import plan_grid
 from .flight import Flight
+from .jit import CompileNotice
 from .neighbours import deepest_overlap
 from .params import BY_PATH
 from .scene import Scene, SceneError
@@ -26,7 +27,9 @@ class UnstableStep(ValueError):
 
 
 class World:
-    """Steps a scene frame by frame: each of ``substeps`` parts emits, kicks, then flies and collides.
+    """Steps a scene frame by frame. Each of ``substeps`` parts emits, then (``integrator: strang``) kicks
+    for half the part, flies and collides exactly for the whole part, and kicks for the other half; with
+    ``first_order`` it kicks for the whole part before the flight.
 
     After every kick and every flight the state is checked: a non-finite value or a speed above
     ``speed_limit`` refuses the frame (``UnstableStep``) and puts the state back as it was before it.
@@ -41,6 +44,8 @@ class World:
         self.flight = Flight(scene)
         self.effects = [part(scene, self.particles) for section, part in REGISTRY.items()
                         if scene.has(section)]
+        self.emitters = [effect for effect in self.effects if not effect.kicks]
+        self.kickers = [effect for effect in self.effects if effect.kicks]
         self.frame = 0
         self.time_now = 0.0
         self._stats = {name: 0 for name in COUNTER_NAMES}
@@ -58,26 +63,32 @@ class World:
 
     @property
     def positions(self) -> np.ndarray:
-        return self.particles.pos[:self.particles.n].copy()
+        """(n, 3) [m] centres of the alive particles: a read-only copy (use ``add_particles`` to change them)."""
+        return _read_only(self.particles.pos[:self.particles.n])
 
     @property
     def velocities(self) -> np.ndarray:
-        return self.particles.vel[:self.particles.n].copy()
+        """(n, 3) [m/s] velocities of the alive particles: a read-only copy."""
+        return _read_only(self.particles.vel[:self.particles.n])
 
     @property
     def radii(self) -> np.ndarray:
-        return self.particles.radius[:self.particles.n].copy()
+        """(n,) [m] radii: a read-only copy."""
+        return _read_only(self.particles.radius[:self.particles.n])
 
     @property
     def masses(self) -> np.ndarray:
-        return self.particles.mass[:self.particles.n].copy()
+        """(n,) [kg] masses: a read-only copy."""
+        return _read_only(self.particles.mass[:self.particles.n])
 
     @property
     def ids(self) -> np.ndarray:
-        return self.particles.ids[:self.particles.n].copy()
+        """(n,) ids, unique for the life of the world, in the order of the other arrays: a read-only copy."""
+        return _read_only(self.particles.ids[:self.particles.n])
 
     @property
     def count_alive(self) -> int:
+        """How many particles are alive now."""
         return self.particles.n
 
     @property
@@ -105,6 +116,7 @@ class World:
         return np.sort(self.particles.ids[rows], axis=1)
 
     def count(self, name: str, amount: int):
+        """Add ``amount`` to the counter ``name`` of ``stats`` (effects report spawns, skips, expiries)."""
         self._stats[name] += amount
 
     def add_particles(self, positions, velocities, radii=None, masses=None) -> np.ndarray:
@@ -136,6 +148,11 @@ class World:
         """
         if seconds is not None:
             frames = int(round(seconds / self.scene.dt))
+        with CompileNotice():
+            self._step(frames)
+        self.time_now = self.time
+
+    def _step(self, frames: int):
         for _ in range(frames):
             saved = (self.particles.snapshot(), self.flight.counters.copy(), dict(self._stats),
                      self.rng.bit_generator.state)
@@ -151,23 +168,22 @@ class World:
                 self.time_now = self.time
                 raise
             self.frame += 1
-        self.time_now = self.time
 
     def _frame(self):
         substeps = self.scene.get('substeps')
         h = self.scene.dt / substeps
+        strang = self.scene.get('integrator') == 'strang'
         timings = {f'time.{effect.name}': 0.0 for effect in self.effects}
         if self.flight.timing_key:
             timings[self.flight.timing_key] = 0.0
         events_before = int(self.flight.counters[COUNTER_NAMES.index('events')])
+        # Leapfrog: the closing half kick of a part and the opening half kick of the next are one kick of h,
+        # so strang costs one kick a frame more than first_order. A particle emitted at a part boundary gets
+        # that whole kick (half a part too much, once); the frame ends on the synchronised state.
+        self.time_now = self.time
+        self._apply(self.emitters, h, timings)
+        self._apply(self.kickers, h / 2 if strang else h, timings)
         for part_index in range(substeps):
-            self.time_now = self.time + part_index * h
-            for effect in self.effects:
-                started = clock.perf_counter()
-                if effect.apply(self, h):
-                    self.flight.invalidate()
-                    self._check(effect.section, 'made a velocity')
-                timings[f'time.{effect.name}'] += clock.perf_counter() - started
             started = clock.perf_counter()
             used = int(self.flight.counters[COUNTER_NAMES.index('events')]) - events_before
             flown, alive = self.flight.fly(self.particles, h, max(self.flight.budget - used, 0))
@@ -178,7 +194,21 @@ class World:
             self._check('effects.collisions' if self.flight.has_collisions else 'flight', 'made a state')
             if self.flight.timing_key:
                 timings[self.flight.timing_key] += clock.perf_counter() - started
+            self.time_now = self.time + (part_index + 1) * h
+            if part_index < substeps - 1:
+                self._apply(self.emitters, h, timings)
+                self._apply(self.kickers, h, timings)
+            elif strang:
+                self._apply(self.kickers, h / 2, timings)
         self._timings = timings
+
+    def _apply(self, effects: list, h: float, timings: dict):
+        for effect in effects:
+            started = clock.perf_counter()
+            if effect.apply(self, h):
+                self.flight.invalidate()
+                self._check(effect.section, 'made a velocity')
+            timings[f'time.{effect.name}'] += clock.perf_counter() - started
 
     def _check(self, section: str, what: str):
         n = self.particles.n
@@ -284,6 +314,12 @@ def initial_particles(scene: Scene, rng) -> tuple[np.ndarray, np.ndarray]:
     directions = rng.standard_normal((count, 3))
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
     return positions, scene.get('particles.initial_speed') * directions
+
+
+def _read_only(rows: np.ndarray) -> np.ndarray:
+    copy = rows.copy()
+    copy.flags.writeable = False
+    return copy
 
 
 def _rows(values, what: str) -> np.ndarray:

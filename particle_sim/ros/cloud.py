@@ -7,8 +7,8 @@ import math
 import numpy as np
 from sensor_msgs.msg import PointCloud2, PointField
 
-from ..core.jit import kernel
-from .markers import _Cdr
+from ..core.jit import parallel_kernel, prange
+from .markers import _Cdr, new_bytes
 
 # The output cloud: x y z, rgb packed as RViz reads it (0x00RRGGBB in a float32's bits), speed, id.
 CLOUD_FIELDS = (('x', 0, PointField.FLOAT32), ('y', 4, PointField.FLOAT32), ('z', 8, PointField.FLOAT32),
@@ -68,10 +68,10 @@ def read_spawn_cloud(cloud: PointCloud2) -> dict:
     return table
 
 
-@kernel
+@parallel_kernel
 def fill_cloud(pos, vel, ids, full_scale, words, floats):
     """Write each particle's 24-byte point into ``words`` (uint32, (n, 6)) and its float32 view ``floats``."""
-    for i in range(pos.shape[0]):
+    for i in prange(pos.shape[0]):
         speed = math.sqrt(vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1] + vel[i, 2] * vel[i, 2])
         s = min(speed / full_scale, 1.0)  # blue (slow) through green to red, as the markers
         red = int(255.0 * min(max(2.0 * s - 1.0, 0.0), 1.0) + 0.5)
@@ -86,11 +86,12 @@ def fill_cloud(pos, vel, ids, full_scale, words, floats):
 
 
 def cloud_cdr(world, frame_id: str, sec: int, nanosec: int, color_scale: float = 2.0) -> bytes:
-    """The particles as the CDR bytes of a sensor_msgs/PointCloud2 (height 1, one 24-byte point each)."""
+    """The particles as the CDR bytes of a sensor_msgs/PointCloud2 (height 1, one 24-byte point each).
+
+    The kernel writes the points straight into the message's bytes: 100 000 points are 2.4 MB, and every
+    copy of them costs a few hundred microseconds.
+    """
     n = world.particles.n
-    words = np.empty((n, 6), np.uint32)
-    fill_cloud(world.particles.pos[:n], world.particles.vel[:n], world.particles.ids[:n], color_scale, words,
-               words.view(np.float32))
     w = _Cdr()
     w.header(sec, nanosec, frame_id)
     w.pack('II', 1, n, alignment=4)  # height, width
@@ -102,6 +103,12 @@ def cloud_cdr(world, frame_id: str, sec: int, nanosec: int, color_scale: float =
         w.pack('I', 1, alignment=4)  # count
     w.pack('?', False, alignment=1)  # is_bigendian
     w.pack('II', CLOUD_POINT_STEP, CLOUD_POINT_STEP * n, alignment=4)
-    w.array(words.view(np.uint8).reshape(-1), 1)
-    w.pack('?', True, alignment=1)  # is_dense
-    return w.bytes()
+    w.pack('I', CLOUD_POINT_STEP * n, alignment=4)  # data: a uint8 sequence, its points follow at once
+    head = w.bytes()  # 4-byte aligned here: the points can be written as uint32 words in place
+    out, view = new_bytes(len(head) + CLOUD_POINT_STEP * n + 1)
+    view[:len(head)] = np.frombuffer(head, np.uint8)
+    words = view[len(head):len(head) + CLOUD_POINT_STEP * n].view(np.uint32).reshape(n, 6)
+    fill_cloud(world.particles.pos[:n], world.particles.vel[:n], world.particles.ids[:n], color_scale, words,
+               words.view(np.float32))
+    view[-1] = 1  # is_dense
+    return out

@@ -7,14 +7,13 @@ MarkerArray with numpy (the fast path, published as bytes); ``to_message`` build
 from __future__ import annotations
 
 import ctypes
-import math
 import struct
 from dataclasses import dataclass, field
 
 import numpy as np
 from visualization_msgs.msg import Marker
 
-from ..core.jit import kernel
+from ..colors import speed_colors
 
 SPHERE, LINE_STRIP, SPHERE_LIST = Marker.SPHERE, Marker.LINE_STRIP, Marker.SPHERE_LIST
 ADD, DELETEALL = Marker.ADD, Marker.DELETEALL
@@ -34,21 +33,6 @@ class MarkerSpec:
     colors: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))
     action: int = ADD
     lifetime: tuple = (0, 0)  # (sec, nanosec); 0: forever
-
-
-@kernel
-def speed_colors(velocities, full_scale):
-    """RGBA per particle from speed: blue (slow) through green to red (at ``full_scale`` and above)."""
-    n = velocities.shape[0]
-    colors = np.empty((n, 4), np.float32)
-    for i in range(n):
-        v = velocities[i]
-        s = min(math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) / full_scale, 1.0)
-        colors[i, 0] = min(max(2.0 * s - 1.0, 0.0), 1.0)
-        colors[i, 1] = 1.0 - abs(2.0 * s - 1.0)
-        colors[i, 2] = min(max(1.0 - 2.0 * s, 0.0), 1.0)
-        colors[i, 3] = 1.0
-    return colors
 
 
 def describe(world, color_scale: float = 2.0, lifetime: float = 1.0, particles: bool = True) -> list[MarkerSpec]:
@@ -99,6 +83,12 @@ _bytes_contents.restype = ctypes.c_void_p
 _bytes_contents.argtypes = (ctypes.py_object,)
 
 
+def new_bytes(size: int) -> tuple[bytes, np.ndarray]:
+    """A new bytes object of ``size`` and a writable uint8 view of its contents, to fill in place."""
+    out = _new_bytes(None, size)
+    return out, np.frombuffer((ctypes.c_char * size).from_address(_bytes_contents(out)), np.uint8)
+
+
 class _Cdr:
     """Little-endian CDR (XCDR1) writer; alignment counts from after the 4-byte encapsulation header."""
 
@@ -140,9 +130,7 @@ class _Cdr:
 
     def bytes(self) -> bytes:
         """Every part written once, straight into a new bytes object (no intermediate copies)."""
-        size = sum(len(part) for part in self.parts)
-        out = _new_bytes(None, size)
-        target = np.frombuffer((ctypes.c_char * size).from_address(_bytes_contents(out)), np.uint8)
+        out, target = new_bytes(sum(len(part) for part in self.parts))
         offset = 0
         for part in filter(len, self.parts):
             target[offset:offset + len(part)] = np.frombuffer(part, np.uint8) if isinstance(part, bytearray) else part

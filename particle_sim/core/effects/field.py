@@ -2,8 +2,9 @@
 
 For a particle at distance d from the closest point q of the curve (exact, over the segments of the
 polyline), with unit tangent t at q: w(d) = cos^2(pi d / 2L) for d < L, else 0, and per frame
-v <- v + f (speed t - v) with f = blend w(d). A part of 1/substeps of a frame uses
-1 - (1 - f)^(1/substeps), so a frame's total pull does not depend on the number of substeps.
+v <- v + f (speed t - v) with f = blend w(d). A kick of a fraction h/dt of a frame uses
+1 - (1 - f)^(h/dt) (1/substeps per part, half that for each half kick of the strang integrator), so a
+frame's total pull does not depend on the number of substeps or on the integrator.
 
 The seed's cos^2(pi d / L) is 1 at d = 0, 0 at L/2 and 1 again at L: it is not a decay, so w uses
 pi d / 2L, which falls monotonically from 1 at the curve to 0 at L and stays continuous there.
@@ -103,7 +104,7 @@ class SegmentGrid:
 
 @kernel
 def field_kick(pos, vel, seg_start, seg_dir, seg_inv_len2, glo, gw, gdim, offsets, items, speed, influence,
-               blend, substeps):
+               blend, exponent):
     """Blend each particle's velocity toward speed * tangent of its closest curve point, weighted by w(d)."""
     for i in range(pos.shape[0]):
         c = 0
@@ -136,8 +137,8 @@ def field_kick(pos, vel, seg_start, seg_dir, seg_inv_len2, glo, gw, gdim, offset
             continue
         weight = math.cos(math.pi * math.sqrt(best_d2) / (2.0 * influence)) ** 2
         f = blend * weight
-        if substeps > 1:
-            f = 1.0 - (1.0 - f) ** (1.0 / substeps)
+        if exponent != 1.0:
+            f = 1.0 - (1.0 - f) ** exponent
         scale = speed * math.sqrt(seg_inv_len2[best])
         for axis in range(3):
             vel[i, axis] += f * (scale * seg_dir[best, axis] - vel[i, axis])
@@ -148,6 +149,7 @@ class Field:
 
     name = 'field'
     section = 'effects.field'
+    kicks = True  # a velocity kick of duration h: the integrator may split it around the flight
 
     def __init__(self, scene, particles):
         self.geometry = None
@@ -157,7 +159,7 @@ class Field:
         self.speed = scene.get('effects.field.speed')
         self.blend = scene.get('effects.field.blend')
         self.influence = scene.get('effects.field.influence')
-        self.substeps = scene.get('substeps')
+        self.dt = scene.dt
         geometry = tuple(scene.get(f'effects.field.{key}') for key in ('curve', 'closed', 'smooth', 'influence'))
         if geometry != self.geometry:  # the segment grid is rebuilt only when the curve or L changed
             self.geometry = geometry
@@ -171,5 +173,5 @@ class Field:
         g = self.grid
         field_kick(particles.pos[:particles.n], particles.vel[:particles.n], g.start, g.direction, g.inv_len2,
                    g.low, g.width, g.dims, g.offsets, g.items, self.speed, self.influence, self.blend,
-                   self.substeps)
+                   h / self.dt)
         return True

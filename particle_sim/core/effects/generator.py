@@ -82,6 +82,7 @@ class Generator:
 
     name = 'generator'
     section = 'effects.generator'
+    kicks = False  # emits once at the start of each part
     RETRIES = 8
 
     def __init__(self, scene, particles):

@@ -34,6 +34,7 @@ class Gravity:
 
     name = 'gravity'
     section = 'effects.gravity'
+    kicks = True  # a velocity kick of duration h: the integrator may split it around the flight
 
     def __init__(self, scene, particles):
         self.configure(scene)
