@@ -1,5 +1,5 @@
 """`make demo`: simulator, controller and recorder as separate processes on the default scene for about
-10 s, stopped cleanly, then a picture of the last recorded frame and a short summary."""
+10 s, stopped cleanly, then a picture of the last recorded frame, a video of the run and a short summary."""
 from __future__ import annotations
 
 import argparse
@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from .core import Scene, World
-from .render import last_frame, render
+from .render import read_bag, render, render_video
 from .ros.simulator import resolve_scene
 
 NODES = ('simulator', 'controller', 'recorder')
@@ -60,16 +60,19 @@ def main(argv=None) -> int:
         if code != 0:
             print(f'demo: {name} exited with {code}; see {run_dir}/{name}.log', file=sys.stderr)
             return 1
-    markers, frames, diagnostics = last_frame(bag)
-    picture = run_dir / 'last_frame.png'
-    particles = render(markers, picture)
-    print(f'frames recorded:  {frames}')
+    frames, last, count, diagnostics, rate = read_bag(bag, every=2)
+    scene, scale = diagnostics.get('scene', args.scene), float(diagnostics.get('color_scale', 2.0))
+    picture, video = run_dir / 'last_frame.png', run_dir / 'demo.mp4'
+    particles = render(last, picture, scene, scale)
+    render_video(frames, video, rate / 2, scene, scale)
+    print(f'frames recorded:  {count}')
     print(f'particles:        {particles} in the last frame')
     print(f'collisions/s:     {diagnostics.get("collisions_per_s", "?")} (last diagnostics)')
     print(f'mean frame time:  {diagnostics.get("frame_ms", "?")} ms, real-time factor '
           f'{diagnostics.get("real_time_factor", "?")}')
     print(f'bag:              {bag}')
     print(f'picture:          {picture}')
+    print(f'video:            {video} (every other frame, {rate / 2:.0f} fps)')
     return 0
 
 

@@ -67,8 +67,8 @@ def marker_frame(markers, seconds: float) -> Frame:
 
 
 def read_bag(bag: Path, topic: str = '/particles', every: int = 1):
-    """(every ``every``-th frame on ``topic``, frames on it, last diagnostics of the simulator, frames per
-    second as recorded)."""
+    """(every ``every``-th frame on ``topic``, the last frame, the count of frames on it, the simulator's
+    last diagnostics, frames per second as recorded)."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
@@ -79,23 +79,22 @@ def read_bag(bag: Path, topic: str = '/particles', every: int = 1):
         raw_frames = [(t, raw, c.msgtype) for c, t, raw in reader.messages(connections=connections)]
         if not raw_frames:
             raise ValueError(f'{bag}: {topic} has no messages')
-        chosen = raw_frames[::every]
-        if chosen[-1] is not raw_frames[-1]:
-            chosen.append(raw_frames[-1])
-        frames = []
-        for _, raw, msgtype in chosen:
+        def frame(raw, msgtype):
             markers = reader.deserialize(raw, msgtype).markers
             stamp = markers[0].header.stamp if markers else None
-            frames.append(marker_frame(markers, stamp.sec + stamp.nanosec * 1e-9 if stamp else 0.0))
+            return marker_frame(markers, stamp.sec + stamp.nanosec * 1e-9 if stamp else 0.0)
+
+        frames = [frame(raw, msgtype) for _, raw, msgtype in raw_frames[::every]]
+        last = frame(*raw_frames[-1][1:])
         diagnostics = {}
         diag = [c for c in reader.connections if c.topic == '/diagnostics']
-        for connection, _, raw in reader.messages(connections=diag):
+        for connection, _, raw in reader.messages(connections=diag) if diag else ():  # [] would mean all
             for status in reader.deserialize(raw, connection.msgtype).status:
                 if status.name.endswith('simulator'):
                     diagnostics = {kv.key: kv.value for kv in status.values}
     times = np.array([t for t, _, _ in raw_frames]) * 1e-9
     rate = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 and times[-1] > times[0] else 30.0
-    return frames, len(raw_frames), diagnostics, rate
+    return frames, last, len(raw_frames), diagnostics, rate
 
 
 class Picture:
@@ -173,7 +172,7 @@ class Picture:
 
 
 def view_limits(frames: list[Frame]) -> np.ndarray:
-    """(3, 2) axis limits that hold the scene's parts and nearly all particles of every frame."""
+    """(3, 2) axis limits of a cube that holds the scene's parts and nearly all particles of every frame."""
     points = [f.positions for f in frames if len(f.positions)]
     low, high = np.full(3, np.inf), np.full(3, -np.inf)
     if points:
@@ -186,8 +185,9 @@ def view_limits(frames: list[Frame]) -> np.ndarray:
         low, high = np.minimum(low, frames[0].curve.min(axis=0)), np.maximum(high, frames[0].curve.max(axis=0))
     if not np.all(np.isfinite(low)):
         low, high = np.full(3, -1.0), np.full(3, 1.0)
-    margin = 0.05 * (high - low).max() + 0.1
-    return np.stack([low - margin, high + margin], axis=1)
+    half = 0.55 * (high - low).max() + 0.1  # one cube for all axes: both views square, on one scale
+    centre = 0.5 * (low + high)
+    return np.stack([centre - half, centre + half], axis=1)
 
 
 def render(frame: Frame, out: Path, scene: str = 'particle_sim', color_scale: float = 2.0) -> int:
@@ -212,7 +212,9 @@ def render_video(frames: list[Frame], out: Path, fps: float, scene: str = 'parti
         import imageio_ffmpeg
 
         matplotlib.rcParams['animation.ffmpeg_path'] = imageio_ffmpeg.get_ffmpeg_exe()
-        writer = FFMpegWriter(fps=fps, codec='libx264', extra_args=['-pix_fmt', 'yuv420p'])
+        # H.264 in yuv420p wants even sides: pad by a pixel where the figure's size is odd.
+        writer = FFMpegWriter(fps=fps, codec='libx264',
+                              extra_args=['-vf', 'pad=ceil(iw/2)*2:ceil(ih/2)*2', '-pix_fmt', 'yuv420p'])
     else:
         raise ValueError(f'{out}: a video is .mp4 or .gif')
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -246,13 +248,14 @@ def main(argv=None) -> int:
     parser.add_argument('--topic', default='/particles')
     args = parser.parse_args(argv)
     try:
-        frames, count, diagnostics, rate = read_bag(args.bag, args.topic, args.every if args.video else 10**9)
+        frames, last, count, diagnostics, rate = read_bag(args.bag, args.topic,
+                                                          args.every if args.video else 10**9)
     except (ValueError, FileNotFoundError) as error:
         print(f'error: {error}', file=sys.stderr)
         return 1
     scene, scale = diagnostics.get('scene', 'particle_sim'), float(diagnostics.get('color_scale', 2.0))
     out = args.out or args.bag / 'last_frame.png'
-    particles = render(frames[-1], out, scene, scale)
+    particles = render(last, out, scene, scale)
     print(f'{out}: last of {count} frames, {particles} particles')
     if args.video:
         try:

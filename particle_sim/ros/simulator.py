@@ -116,6 +116,7 @@ class SimulatorNode(Node):
             description='this run of the simulator (changes on every start: clients re-send their values)',
             read_only=True))
         scene_path = resolve_scene(self.get_parameter('scene').value)
+        self.scene_name = scene_path.stem
         started = time.perf_counter()
         scene = Scene.from_yaml(scene_path)
         World(scene).step(1)  # compiles (or loads) the kernels this scene uses before the first frame
@@ -334,7 +335,8 @@ class SimulatorNode(Node):
         values = {'particles': self.world.count_alive, 'frame': self.world.frame, 'frame_ms': round(frame_ms, 3),
                   'real_time_factor': round(rtf, 3), 'real_time_factor_wanted': wanted, 'paused': self.paused,
                   'collisions_per_s': round((collisions - collisions0) / wall, 1),
-                  'budget_hits': stats['budget_hits'], 'simulated_s': round(self.world.time, 3)}
+                  'budget_hits': stats['budget_hits'], 'simulated_s': round(self.world.time, 3),
+                  'scene': self.scene_name, 'color_scale': self.get_parameter('color_scale').value}
         values.update({f'{k}_ms': round(1e3 * v, 3) for k, v in stats.items() if k.startswith('time.')})
         slow = not self.paused and wanted > 0 and rtf < 0.9 * wanted
         message = 'paused' if self.paused else f'real-time factor {rtf:.2f}' + (

@@ -1,0 +1,81 @@
+"""Pictures and videos: from a live World and from a bag, with the frame counts a viewer would see."""
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+import particle_sim
+from particle_sim import Scene, World
+from particle_sim.bag import BagWriter
+from particle_sim.render import render_video, world_frame
+from particle_sim.ros.markers import describe, to_cdr
+
+FOUNTAIN = Path(__file__).resolve().parents[1] / 'config' / 'scenes' / 'fountain.yaml'
+
+
+def fountain(frames=60):
+    world = World(Scene.from_yaml(FOUNTAIN))
+    world.step(frames)
+    return world
+
+
+def test_plot_draws_a_live_world_to_a_png(tmp_path):
+    world = fountain()
+    path = particle_sim.plot(world, tmp_path / 'frame.png')
+    with Image.open(path) as image:
+        assert image.format == 'PNG' and image.size[0] > 1000 and image.size[1] > 500
+        pixels = np.asarray(image.convert('RGB'), float)
+    assert pixels.std() > 10  # something was drawn, not a blank canvas
+
+
+@pytest.mark.parametrize('suffix', ['.gif', '.mp4'])
+def test_a_video_has_one_frame_per_frame_given(tmp_path, suffix):
+    world = World(Scene.from_yaml(FOUNTAIN))
+    frames = []
+    for _ in range(12):
+        world.step(3)
+        frames.append(world_frame(world, 2.0))
+    out = tmp_path / f'run{suffix}'
+    assert render_video(frames, out, fps=10.0, scene='fountain', width=6) == 12
+    if suffix == '.gif':
+        with Image.open(out) as image:
+            assert image.n_frames == 12
+    else:
+        import imageio_ffmpeg
+
+        count, seconds = imageio_ffmpeg.count_frames_and_secs(str(out))
+        assert count == 12 and seconds == pytest.approx(1.2, abs=0.15)
+
+
+def test_render_command_writes_the_picture_and_the_video_of_a_bag(tmp_path):
+    world = World(Scene.from_yaml(FOUNTAIN))
+    writer = BagWriter(tmp_path / 'bag', 'zstd')
+    channel = writer.add_topic('/particles', 'visualization_msgs/msg/MarkerArray', [])
+    for frame in range(20):
+        world.step(1)
+        writer.write(channel, frame * 33_333_333, to_cdr(describe(world), 'world', 0, frame * 33_333_333))
+    writer.close()
+    render = str(Path(sys.executable).with_name('render'))
+    result = subprocess.run([render, str(tmp_path / 'bag'), '--video', str(tmp_path / 'v.gif'), '--every', '2',
+                             '--width', '6'], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert 'v.gif: 10 frames at 15.0 fps' in result.stdout, result.stdout
+    assert (tmp_path / 'bag' / 'last_frame.png').is_file()
+    with Image.open(tmp_path / 'v.gif') as image:
+        assert image.n_frames == 10
+    bad = subprocess.run([render, str(tmp_path / 'bag'), '--video', str(tmp_path / 'v.avi')], capture_output=True,
+                         text=True, timeout=120)
+    assert bad.returncode == 1 and 'a video is .mp4 or .gif' in bad.stderr
+
+
+def test_world_arrays_are_read_only_copies():
+    world = fountain(30)
+    positions = world.positions
+    with pytest.raises(ValueError, match='read-only'):
+        positions[0, 0] = 1.0
+    with pytest.raises(ValueError, match='read-only'):
+        world.velocities[:] = 0.0
+    assert not np.shares_memory(positions, world.particles.pos)
