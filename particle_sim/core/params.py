@@ -170,6 +170,10 @@ NODE_TABLE: tuple[Param, ...] = (
     P('outputs', 'choices', ('markers', 'cloud'), 'what carries the particles: markers (MarkerArray on '
       '`particles`), cloud (PointCloud2 on `particles_cloud`); obstacle, generator and curve are always markers',
       choices=('markers', 'cloud'), runtime=True, ros_name='outputs'),
+    P('foxglove_port', 'int', 0, 'port of the Foxglove live view (WebSocket; 0: off); set at start', '', 0,
+      65535, ros_name='foxglove_port'),
+    P('foxglove_host', 'string', '127.0.0.1', 'address the live view listens on (0.0.0.0: every interface); '
+      'set at start', ros_name='foxglove_host'),
     P('particles_depth', 'int', 5, 'queue depth of `particles` and `particles_cloud` (more: fewer frames lost by a '
       'slow subscriber, more memory); set at start', '', 1, 1000, ros_name='particles_depth'),
 )

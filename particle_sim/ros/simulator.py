@@ -11,6 +11,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import PointCloud2
@@ -22,6 +23,7 @@ from ..core.jit import cache_location, compile_counts
 from ..core.params import NODE_TABLE, TABLE, coerce
 from . import markers
 from .cloud import cloud_cdr, read_spawn_cloud
+from .live_view import LiveView
 from .memory import keep_freed_memory
 from .parameters import ROS_TYPES, descriptor, from_ros, runtime_params, to_ros, widen
 from .run import node_logger, run_node
@@ -60,6 +62,7 @@ Node parameters:
   real_time_factor  simulated seconds per wall second; 0: as fast as the machine allows (default 1.0)
   outputs           ['markers', 'cloud'] (default both): cloud only leaves obstacle, generator, curve as markers
   particles_depth   queue depth of particles and particles_cloud, set at start (default 5)
+  foxglove_port     Foxglove live view (WebSocket) on this port, 0: off (default 0); foxglove_host 127.0.0.1
 
 Runtime parameters come from the scene's effects (only those present are declared), e.g.
   blend, field_curve, field_speed   (effects.field)
@@ -142,6 +145,12 @@ class SimulatorNode(Node):
         self.timer = self.create_timer(self.world.scene.dt, self.frame_callback, clock=wall)
         self._pace()
         self.diagnostics_timer = self.create_timer(1.0, self.diagnostics_callback, clock=wall)
+        self.live_view = None
+        if self.get_parameter('foxglove_port').value:
+            self.live_view = LiveView(self.get_parameter('foxglove_host').value,
+                                      self.get_parameter('foxglove_port').value, self.get_namespace())
+            self.get_logger().info(f'Foxglove live view on ws://{self.get_parameter("foxglove_host").value}:'
+                                   f'{self.live_view.port} (open a connection to it in the Foxglove app)')
 
     # -- parameters ------------------------------------------------------------------------------------------
 
@@ -262,16 +271,26 @@ class SimulatorNode(Node):
         self.frame_seconds.append(time.perf_counter() - started)
 
     def publish_frame(self):
-        stamp = Time(nanoseconds=round(self.world.time * 1e9)).to_msg()
-        self.clock_publisher.publish(ClockMessage(clock=stamp))
+        stamp_ns = round(self.world.time * 1e9)
+        stamp = Time(nanoseconds=stamp_ns).to_msg()
+        clock = ClockMessage(clock=stamp)
+        self.clock_publisher.publish(clock)
         # Markers outlive three frame periods (at least 1 s), so they vanish soon after the simulator dies.
         lifetime = max(1.0, 3e-9 * self.timer.timer_period_ns)
         outputs, frame_id = self.get_parameter('outputs').value, self.get_parameter('frame_id').value
         color_scale = self.get_parameter('color_scale').value
         specs = markers.describe(self.world, color_scale, lifetime, particles='markers' in outputs)
-        self.publisher.publish(markers.to_cdr(specs, frame_id, stamp.sec, stamp.nanosec))
-        if 'cloud' in outputs:
-            self.cloud_publisher.publish(cloud_cdr(self.world, frame_id, stamp.sec, stamp.nanosec, color_scale))
+        marker_bytes = markers.to_cdr(specs, frame_id, stamp.sec, stamp.nanosec)
+        self.publisher.publish(marker_bytes)
+        cloud_bytes = cloud_cdr(self.world, frame_id, stamp.sec, stamp.nanosec, color_scale) \
+            if 'cloud' in outputs else None
+        if cloud_bytes is not None:
+            self.cloud_publisher.publish(cloud_bytes)
+        if self.live_view is not None:
+            self.live_view.log('particles', marker_bytes, stamp_ns)
+            if cloud_bytes is not None:
+                self.live_view.log('particles_cloud', cloud_bytes, stamp_ns)
+            self.live_view.log('clock', serialize_message(clock), stamp_ns)
 
     def pause_callback(self, request, response):
         response.success, response.message = True, 'already paused' if self.paused else 'paused'
@@ -362,6 +381,8 @@ class SimulatorNode(Node):
                                f'parameters: {", ".join(sorted(self.by_ros_name)) or "none"}')
 
     def close(self):
+        if self.live_view is not None:
+            self.live_view.close()
         node_logger(self).info(f'stopping after {self.world.frame} frames ({self.world.time:.2f} s simulated)')
 
 
