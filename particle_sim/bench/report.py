@@ -251,7 +251,7 @@ def write_markdown(engines, orbits, energy, budgets, agreement, seconds) -> str:
         f'pass through the obstacle.',
         f'- Kick substeps buy accuracy at second order with the default `strang` integrator (half kick, exact '
         f'flight, half kick): fitted order {fitted_order(orbits, "strang"):.2f} for the orbit radius error, against '
-        f'{fitted_order(orbits, "first_order"):.2f} for `first_order`, at the same cost '
+        f'{fitted_order(orbits, "first_order"):.2f} for `first_order`, for one extra kick a frame '
         f'({ms_at(orbits, "strang", 4):.2f} against {ms_at(orbits, "first_order", 4):.2f} ms per frame for 10 000 '
         f'particles at 4 substeps). The energy error of an eccentric orbit stays bounded over {ENERGY_PERIODS} '
         f'periods with both; 4 times the substeps shrink its band {band_ratio(energy, "strang", 2, 8):.0f}x and '
