@@ -35,6 +35,8 @@
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-mcap-ros2-support-pip</test_depend>
+  <test_depend>python3-websockets</test_depend>
+  <test_depend>python3-pil</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
