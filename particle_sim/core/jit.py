@@ -29,7 +29,8 @@ def _choose_cache_dir() -> str | None:
 
 CACHE_DIR = _choose_cache_dir()
 
-from numba import njit, prange  # noqa: E402, F401  (prange: for parallel kernels)  (NUMBA_CACHE_DIR must be set before numba is imported)
+# NUMBA_CACHE_DIR must be set before numba is imported; prange is re-exported for the parallel kernels.
+from numba import config, njit, prange, set_num_threads  # noqa: E402, F401
 
 KERNELS = []
 
@@ -47,6 +48,13 @@ def parallel_kernel(function):
     dispatcher = njit(cache=True, fastmath=False, nogil=True, error_model='numpy', parallel=True)(function)
     KERNELS.append(dispatcher)
     return dispatcher
+
+
+def use_threads(threads: int) -> int:
+    """Run the parallel kernels on ``threads`` cores (0: all); returns how many. Results do not depend on it."""
+    count = config.NUMBA_NUM_THREADS if threads <= 0 else min(threads, config.NUMBA_NUM_THREADS)
+    set_num_threads(count)
+    return count
 
 
 def helper(function):

@@ -9,7 +9,7 @@ from .contact import BOUNDS_NONE, BOUNDS_REFLECT, BOUNDS_WRAP, COUNTER_NAMES
 from .effects import REGISTRY
 from .engine_fast import plan_grid
 from .flight import Flight
-from .jit import CompileNotice
+from .jit import CompileNotice, use_threads
 from .neighbours import deepest_overlap
 from .params import BY_PATH
 from .scene import Scene, SceneError
@@ -39,6 +39,7 @@ class World:
 
     def __init__(self, scene: Scene):
         self.scene = scene
+        self.threads = use_threads(scene.get('threads'))  # numba's thread count is per process
         self.rng = np.random.default_rng(scene.get('seed'))
         self.particles = Particles(scene.get('particles.max_count'))
         self.flight = Flight(scene)

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from ..jit import kernel
+from ..jit import kernel, parallel_kernel, prange
 
 
 def influence_weight(d, influence):
@@ -102,11 +102,11 @@ class SegmentGrid:
                           np.full(cells, -1, np.int64), True)
 
 
-@kernel
+@parallel_kernel
 def field_kick(pos, vel, seg_start, seg_dir, seg_inv_len2, glo, gw, gdim, offsets, items, speed, influence,
                blend, exponent):
     """Blend each particle's velocity toward speed * tangent of its closest curve point, weighted by w(d)."""
-    for i in range(pos.shape[0]):
+    for i in prange(pos.shape[0]):
         c = 0
         outside = False
         for axis in range(3):

@@ -1,14 +1,14 @@
 """Point gravity toward the obstacle's centre: a = k (c - p) / (|c - p|^2 + eps^2)^(3/2)."""
 import numpy as np
 
-from ..jit import kernel
+from ..jit import parallel_kernel, prange
 
 
-@kernel
+@parallel_kernel
 def gravity_kick(pos, vel, center, k, softening, h):
     """v += a h for every particle; the softening keeps a finite at p = c."""
     eps2 = softening * softening
-    for i in range(pos.shape[0]):
+    for i in prange(pos.shape[0]):
         dx = center[0] - pos[i, 0]
         dy = center[1] - pos[i, 1]
         dz = center[2] - pos[i, 2]
