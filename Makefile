@@ -39,7 +39,7 @@ bench: $(STAMP)
 	$(PY) -m particle_sim.bench.collisions
 	$(PY) -m particle_sim.bench.kicks
 	$(PY) -m particle_sim.bench.messages
-	$(PY) -m particle_sim.bench.fountain
+	$(PY) -m particle_sim.bench.scale
 
 clean:
 	rm -rf $(VENV) .numba_cache build install log out

@@ -1,0 +1,161 @@
+"""Whole scenes as users run them: the generator fills them, and timing starts once the alive count has
+levelled (at least 10 s simulated). Frame = kicks + flight (prediction rebuilds and events) + messages.
+
+    python -m particle_sim.bench.scale [--threads N] [--scenes fountain gas ...]
+
+Prints per scene: alive N, each effect's ms, flight ms, events per frame, MarkerArray + PointCloud2 build
+and publish ms, frame ms; then the largest fountain holding 30 Hz, memory per particle, and the time from
+start to the first `particles` message of the simulator process for each shipped scene.
+"""
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..core import Scene, World
+from ..core.contact import COUNTER_NAMES
+
+SCENES = Path(__file__).resolve().parents[2] / 'config' / 'scenes'
+SHIPPED = ('fountain', 'gas', 'curve_flow', 'orbit', 'fountain_large')
+PERIOD_MS = 1e3 / 30.0
+
+
+def settle(world: World, min_seconds: float = 10.0, cap_seconds: float = 40.0):
+    """Step until at least ``min_seconds`` simulated and the alive count changed by < 2 % over the last 2 s."""
+    history = []
+    while world.time < cap_seconds:
+        world.step(seconds=1.0)
+        history.append(world.count_alive)
+        if world.time >= min_seconds and len(history) >= 3 and \
+                abs(history[-1] - history[-3]) <= 0.02 * max(history[-1], 1):
+            return
+
+
+def measure(world: World, publishers, frames: int = 45) -> dict:
+    from ..ros.cloud import cloud_cdr
+    from ..ros.markers import describe, to_cdr
+
+    markers_publisher, cloud_publisher = publishers
+    events = COUNTER_NAMES.index('events')
+    totals: dict = {}
+    frame_times, message_times, event_counts = [], [], []
+    for _ in range(frames):
+        before = int(world.flight.counters[events])
+        started = time.perf_counter()
+        world.step(1)
+        stepped = time.perf_counter()
+        markers_publisher.publish(to_cdr(describe(world), 'world', 0, 0))
+        cloud_publisher.publish(cloud_cdr(world, 'world', 0, 0))
+        done = time.perf_counter()
+        for key, value in world.stats.items():
+            if key.startswith('time.'):
+                totals[key] = totals.get(key, 0.0) + value
+        frame_times.append(done - started)
+        message_times.append(done - stepped)
+        event_counts.append(int(world.flight.counters[events]) - before)
+    row = {key[5:]: 1e3 * value / frames for key, value in totals.items()}
+    row.update(alive=world.count_alive, events=float(np.mean(event_counts)), messages=1e3 * np.mean(message_times),
+               frame=1e3 * np.median(frame_times))
+    return row
+
+
+def scene_with(name: str, **changes) -> Scene:
+    data = yaml.safe_load((SCENES / f'{name}.yaml').read_text())
+    for path, value in changes.items():
+        section = data
+        *parents, key = path.split('.')
+        for parent in parents:
+            section = section.setdefault(parent, {})
+        section[key] = value
+    return Scene.from_dict(data, source=str(SCENES / f'{name}.yaml'))
+
+
+def first_message_seconds(scene: str, env: dict) -> float:
+    """Wall seconds from starting a simulator process to its first `particles` message."""
+    probe = ('import sys, time, rclpy\nfrom visualization_msgs.msg import MarkerArray\n'
+             'from particle_sim.ros.simulator import PARTICLES_QOS\nrclpy.init()\n'
+             'node = rclpy.create_node("probe")\ngot = []\n'
+             'node.create_subscription(MarkerArray, "particles", got.append, PARTICLES_QOS, raw=True)\n'
+             'print("ready", flush=True)\nwhile not got:\n    rclpy.spin_once(node, timeout_sec=0.01)\n'
+             'print(time.time(), flush=True)\n')
+    watcher = subprocess.Popen([sys.executable, '-c', probe], stdout=subprocess.PIPE, text=True, env=env)
+    assert watcher.stdout.readline().strip() == 'ready'
+    started = time.time()
+    simulator = subprocess.Popen([str(Path(sys.executable).with_name('simulator')), '--ros-args', '-p',
+                                  f'scene:={scene}'], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    try:
+        received = float(watcher.stdout.readline())
+    finally:
+        simulator.terminate()
+        simulator.wait()
+        watcher.wait()
+    return received - started
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog='scale', description=__doc__)
+    parser.add_argument('--threads', type=int, default=0, help='cores for the parallel kernels (0: all)')
+    parser.add_argument('--scenes', nargs='+', default=list(SHIPPED))
+    args = parser.parse_args(argv)
+    import rclpy
+    from sensor_msgs.msg import PointCloud2
+    from visualization_msgs.msg import MarkerArray
+
+    from ..ros.memory import keep_freed_memory
+    from ..ros.simulator import PARTICLES_QOS
+
+    keep_freed_memory()
+    rclpy.init()
+    node = rclpy.create_node('bench_scale')
+    publishers = (node.create_publisher(MarkerArray, 'bench_particles', PARTICLES_QOS),
+                  node.create_publisher(PointCloud2, 'bench_particles_cloud', PARTICLES_QOS))
+    print(f'threads: {args.threads or os.cpu_count()} (of {os.cpu_count()} cores)\n')
+    print('| scene | alive N | field ms | gravity ms | generator ms | flight ms | events/frame | messages ms | '
+          'frame ms | 30 Hz |')
+    print('|---|---|---|---|---|---|---|---|---|---|')
+    for name in args.scenes:
+        world = World(scene_with(name, threads=args.threads))
+        settle(world)
+        r = measure(world, publishers)
+        flight = r.get('collisions', r.get('bounds', 0.0))
+        print(f'| {name} | {r["alive"]} | {r.get("field", 0):.2f} | {r.get("gravity", 0):.2f} | '
+              f'{r.get("generator", 0):.2f} | {flight:.2f} | {r["events"]:.0f} | {r["messages"]:.2f} | '
+              f'{r["frame"]:.1f} | {"yes" if r["frame"] <= PERIOD_MS else "no"} |', flush=True)
+    if 'fountain_large' in args.scenes:
+        print('\nfountain_large at steady state against its generator rate (lifetime 10 s):')
+        print('| rate /s | alive N | frame ms | 30 Hz |')
+        print('|---|---|---|---|')
+        largest = 0
+        for rate in (1000, 2000, 4000, 7000, 10000):
+            world = World(scene_with('fountain_large', threads=args.threads, **{'effects.generator.rate': rate}))
+            settle(world)
+            r = measure(world, publishers, frames=30)
+            largest = r['alive'] if r['frame'] <= PERIOD_MS else largest
+            print(f'| {rate} | {r["alive"]} | {r["frame"]:.1f} | {"yes" if r["frame"] <= PERIOD_MS else "no"} |',
+                  flush=True)
+        print(f'\nlargest fountain holding 30 Hz end to end: {largest} alive particles')
+        per_particle = sum(a.nbytes for a in world.particles._arrays()) / world.particles.capacity
+        fast = world.flight.fast
+        if fast is not None:
+            per_particle += sum(v.nbytes for v in vars(fast).values() if isinstance(v, np.ndarray)) / \
+                world.particles.capacity
+        print(f'memory: {per_particle:.0f} bytes per particle at capacity {world.particles.capacity}')
+    node.destroy_node()
+    rclpy.shutdown()
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    print('\nstart-up, simulator process to its first particles message (warm cache):')
+    for name in ('fountain', 'gas', 'curve_flow', 'orbit'):
+        print(f'  {name}: {first_message_seconds(name, env):.2f} s', flush=True)
+    with tempfile.TemporaryDirectory() as cold:
+        seconds = first_message_seconds('fountain', dict(env, NUMBA_CACHE_DIR=cold))
+    print(f'  fountain with a cold cache (compiling): {seconds:.2f} s')
+
+
+if __name__ == '__main__':
+    main()
