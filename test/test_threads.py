@@ -1,4 +1,5 @@
 """Results do not depend on the thread count: the parallel kernels write one particle's row each."""
+import os
 import subprocess
 import sys
 
@@ -25,7 +26,8 @@ def test_one_and_two_threads_give_the_same_fountain(tmp_path):
     for threads in (1, 2):
         out = tmp_path / f'{threads}.npy'
         result = subprocess.run([sys.executable, '-c', SCRIPT, str(threads), str(out)], capture_output=True,
-                                text=True, timeout=300, check=True)
+                                text=True, timeout=300, check=True,
+                                env=dict(os.environ, PARTICLE_SIM_PARALLEL_FROM='0'))  # the parallel kernels
         runs.append((result.stdout.split(), np.load(out)))
     (used1, *counts1), one = runs[0]
     (used2, *counts2), two = runs[1]

@@ -19,7 +19,6 @@ import math
 import numpy as np
 
 from .contact import (
-    BOUNDS_NONE,
     BOUNDS_REFLECT,
     BOUNDS_REMOVE,
     BOUNDS_WRAP,

@@ -42,12 +42,31 @@ def kernel(function):
     return dispatcher
 
 
-def parallel_kernel(function):
-    """A kernel whose ``prange`` loop runs on all cores; only for loops where each iteration writes its own
-    rows, so the result does not depend on the number of threads."""
-    dispatcher = njit(cache=True, fastmath=False, nogil=True, error_model='numpy', parallel=True)(function)
-    KERNELS.append(dispatcher)
-    return dispatcher
+# Below this many rows the parallel kernels run serially: waking the thread pool costs more than the work
+# (measured: a 900-particle gravity kick 0.01 ms serial, 0.5 ms on two threads). PARTICLE_SIM_PARALLEL_FROM
+# changes it (0: always parallel, as the thread tests do).
+PARALLEL_FROM = int(os.environ.get('PARTICLE_SIM_PARALLEL_FROM', 50_000))
+
+
+class ParallelKernel:
+    """A kernel compiled twice, with ``prange`` loops on all cores and serially; a call takes the parallel
+    one for at least PARALLEL_FROM rows (the first argument's length). Only for loops where each iteration
+    writes its own rows, so both give the same result, whatever the thread count."""
+
+    def __init__(self, function):
+        options = dict(cache=True, fastmath=False, nogil=True, error_model='numpy')
+        self.parallel = njit(parallel=True, **options)(function)
+        self.serial = njit(**options)(function)
+        KERNELS.extend([self.parallel, self.serial])
+        self.__name__, self.__doc__ = function.__name__, function.__doc__
+
+    def __call__(self, *args):
+        rows = args[0].shape[0]
+        return (self.parallel if rows >= PARALLEL_FROM else self.serial)(*args)
+
+
+def parallel_kernel(function) -> ParallelKernel:
+    return ParallelKernel(function)
 
 
 def use_threads(threads: int) -> int:
