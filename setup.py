@@ -29,9 +29,10 @@ setup(
     # Only non-ROS dependencies: rclpy and the messages come from the ROS install
     # (or from requirements-ros.txt on a machine without ROS).
     # mcap writes the bags (zstandard, lz4: its chunk compressions); rosbags reads them.
-    # imageio-ffmpeg: the ffmpeg binary for `render --video x.mp4`; foxglove-sdk: the live view.
+    # imageio-ffmpeg: the ffmpeg binary for `render --video x.mp4`; foxglove-sdk: the live view;
+    # distributed, tqdm: the sweep's runs on Dask and its progress bar.
     install_requires=['numpy', 'numba', 'pyyaml', 'rosbags>=0.10.11', 'mcap>=1.2', 'zstandard', 'lz4',
-                      'matplotlib>=3.9', 'imageio-ffmpeg', 'foxglove-sdk'],
+                      'matplotlib>=3.9', 'imageio-ffmpeg', 'foxglove-sdk', 'distributed', 'tqdm'],
     zip_safe=True,
     maintainer='particle_sim maintainers',
     maintainer_email='maintainers@particle-sim.dev',
@@ -46,6 +47,7 @@ setup(
             'render = particle_sim.render:main',
             'param = particle_sim.ros.param:main',
             'reindex = particle_sim.bag:main',
+            'sweep = particle_sim.sweep:main',
         ],
     },
 )

@@ -20,6 +20,7 @@ import yaml
 
 from ..core import Scene, World
 from ..core.contact import COUNTER_NAMES
+from ..core.jit import PARALLEL_FROM
 
 SCENES = Path(__file__).resolve().parents[2] / 'config' / 'scenes'
 SHIPPED = ('fountain', 'gas', 'curve_flow', 'orbit', 'fountain_large')
@@ -100,7 +101,8 @@ def first_message_seconds(scene: str, env: dict) -> float:
 
 def main(argv=None):
     parser = argparse.ArgumentParser(prog='scale', description=__doc__)
-    parser.add_argument('--threads', type=int, default=0, help='cores for the parallel kernels (0: all)')
+    parser.add_argument('--threads', type=int, default=1, help='cores for the parallel kernels (0: all; default 1, '
+                        'as the scenes)')
     parser.add_argument('--scenes', nargs='+', default=list(SHIPPED))
     args = parser.parse_args(argv)
     import rclpy
@@ -115,7 +117,8 @@ def main(argv=None):
     node = rclpy.create_node('bench_scale')
     publishers = (node.create_publisher(MarkerArray, 'bench_particles', PARTICLES_QOS),
                   node.create_publisher(PointCloud2, 'bench_particles_cloud', PARTICLES_QOS))
-    print(f'threads: {args.threads or os.cpu_count()} (of {os.cpu_count()} cores)\n')
+    print(f'threads: {args.threads or os.cpu_count()} (of {os.cpu_count()} cores; parallel kernels from '
+          f'{PARALLEL_FROM} particles)\n')
     print('| scene | alive N | field ms | gravity ms | generator ms | flight ms | events/frame | messages ms | '
           'frame ms | 30 Hz |')
     print('|---|---|---|---|---|---|---|---|---|---|')
