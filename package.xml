@@ -31,6 +31,8 @@
   <exec_depend>python3-lz4</exec_depend>
   <exec_depend>python3-imageio-ffmpeg-pip</exec_depend>
   <exec_depend>python3-foxglove-sdk-pip</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

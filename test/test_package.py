@@ -52,7 +52,8 @@ ROSDEP_KEYS = {'numpy': 'python3-numpy', 'numba': 'python3-numba', 'yaml': 'pyth
                'matplotlib': 'python3-matplotlib', 'rosbags': 'python3-rosbags-pip', 'pytest': 'python3-pytest',
                'hypothesis': 'python3-hypothesis', 'mcap_ros2': 'python3-mcap-ros2-support-pip',
                'mcap': 'python3-mcap-pip', 'launch': 'ros2launch', 'imageio_ffmpeg': 'python3-imageio-ffmpeg-pip',
-               'foxglove': 'python3-foxglove-sdk-pip', 'websockets': 'python3-websockets', 'PIL': 'python3-pil'}
+               'foxglove': 'python3-foxglove-sdk-pip', 'websockets': 'python3-websockets', 'PIL': 'python3-pil',
+               'distributed': 'python3-distributed', 'tqdm': 'python3-tqdm'}
 
 
 def imported_keys(folder: Path) -> set:
