@@ -23,7 +23,7 @@ import numpy as np
 import yaml
 
 from .core import Scene, SceneError, World
-from .core.contact import COUNTER_NAMES
+from .core.contact import PAIR_COLLISIONS
 from .core.params import BY_PATH
 
 REFERENCE = {'substeps': 64, 'integrator': 'strang', 'effects.collisions.engine': 'fast',
@@ -101,10 +101,6 @@ def energy(world: World) -> float:
 def run(task: dict) -> dict:
     """One run (on a worker): ms per frame, positions by id at 1 s and at the end, colliding pairs, deepest
     overlap, energy drift, particles found inside the obstacle. Errors come back as a row, not an exception."""
-    from .core.contact import BOUNDS_WRAP
-    from .core.engine_fast import plan_grid
-    from .core.neighbours import deepest_overlap
-
     row = {'settings': task['settings'], 'error': ''}
     try:
         scene = Scene.from_dict(nested(task['scene'], task['settings']), source=task['source'])
@@ -123,12 +119,9 @@ def run(task: dict) -> dict:
             world.step(1)
             times.append(time.perf_counter() - started)
             n = world.count_alive
+            overlap = max(overlap, world.deepest_overlap())
             if n:
                 pos, radius = world.particles.pos[:n], world.particles.radius[:n]
-                flight = world.flight
-                glo, gw, gdim = plan_grid(pos, np.ones(n, np.bool_), radius, flight.mode, flight.low, flight.high)
-                overlap = max(overlap, deepest_overlap(pos, radius, np.ones(n, np.bool_), 0, glo, gw, gdim,
-                                                       flight.mode == BOUNDS_WRAP, flight.high - flight.low)[0])
                 if obstacle is not None:
                     depth = obstacle[1] + radius - np.linalg.norm(pos - obstacle[0], axis=1)
                     inside.update(world.particles.ids[:n][depth > 1e-6 * (obstacle[1] + radius)].tolist())
@@ -139,7 +132,7 @@ def run(task: dict) -> dict:
             world, '_pairs_from') else None
         row.update(ms_median=1e3 * float(np.median(times)), ms_p95=1e3 * float(np.percentile(times, 95)),
                    overlap=overlap, inside_obstacle=len(inside), alive=world.count_alive,
-                   collisions=int(world.flight.counters[COUNTER_NAMES.index('pp_collisions')]),
+                   collisions=int(world.flight.counters[PAIR_COLLISIONS]),
                    energy=abs(energy(world) / e0 - 1.0) if e0 else None)
     except (SceneError, ValueError) as error:
         row['error'] = str(error)

@@ -1,4 +1,5 @@
-"""ROS test support shared by the node tests: a private context, spinning, processes, parameter calls."""
+"""Test support in one module: small worlds for the engine and stress tests, and for the node tests a
+private context, spinning, processes and parameter calls."""
 import os
 import signal
 import subprocess
@@ -6,11 +7,40 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import get_parameter_value, parameter_value_to_python
 
+from particle_sim import Scene, World
+
+BOX = 2.0  # side of the box of ``world_of`` [m]
+
+
+def world_of(engine='fast', bounds=None, obstacle=None, restitution=1.0, budget=10**9, rate=30.0, **collisions):
+    """A world of r = 0.05 particles with collisions, optionally in a BOX-sided box and around an obstacle."""
+    data = {'rate': rate, 'particles': {'radius': 0.05},
+            'effects': {'collisions': {'engine': engine, 'restitution': restitution,
+                                       'max_events_per_frame': budget, **collisions}}}
+    if bounds:
+        data['effects']['bounds'] = {'min': [0.0] * 3, 'max': [BOX] * 3, 'mode': bounds}
+    if obstacle:
+        data['obstacle'] = {'center': [BOX / 2] * 3, 'radius': obstacle}
+    return World(Scene.from_dict(data))
+
+
+def random_layout(seed, n, obstacle=None, radius=0.05):
+    """n non-overlapping particles in the box (and outside the obstacle), random velocities."""
+    rng = np.random.default_rng(seed)
+    positions = []
+    while len(positions) < n:
+        p = rng.uniform(radius, BOX - radius, 3)
+        if obstacle and np.linalg.norm(p - BOX / 2) < obstacle + radius:
+            continue
+        if all(np.linalg.norm(p - q) >= 2 * radius for q in positions):
+            positions.append(p)
+    return np.array(positions), rng.normal(0.0, 1.0, (n, 3))
 
 def spin_until(executor, condition, timeout=20.0):
     deadline = time.monotonic() + timeout

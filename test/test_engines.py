@@ -3,46 +3,9 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from support import BOX, random_layout, world_of
 
-from particle_sim import Scene, World
 from particle_sim.bench.common import gas_world, kinetic_energy
-from particle_sim.core.engine_fast import plan_grid
-from particle_sim.core.neighbours import deepest_overlap
-
-BOX = 2.0
-
-
-def world_of(engine='fast', bounds=None, obstacle=None, restitution=1.0, budget=10**9, rate=30.0, **collisions):
-    data = {'rate': rate, 'particles': {'radius': 0.05},
-            'effects': {'collisions': {'engine': engine, 'restitution': restitution,
-                                       'max_events_per_frame': budget, **collisions}}}
-    if bounds:
-        data['effects']['bounds'] = {'min': [0.0] * 3, 'max': [BOX] * 3, 'mode': bounds}
-    if obstacle:
-        data['obstacle'] = {'center': [BOX / 2] * 3, 'radius': obstacle}
-    return World(Scene.from_dict(data))
-
-
-def random_layout(seed, n, obstacle=None, radius=0.05):
-    """n non-overlapping particles in the box (and outside the obstacle), random velocities."""
-    rng = np.random.default_rng(seed)
-    positions = []
-    while len(positions) < n:
-        p = rng.uniform(radius, BOX - radius, 3)
-        if obstacle and np.linalg.norm(p - BOX / 2) < obstacle + radius:
-            continue
-        if all(np.linalg.norm(p - q) >= 2 * radius for q in positions):
-            positions.append(p)
-    return np.array(positions), rng.normal(0.0, 1.0, (n, 3))
-
-
-def worst_overlap(world):
-    flight = world.flight
-    pos, radius = world.positions, world.radii
-    alive = np.ones(len(pos), dtype=np.bool_)
-    glo, gw, gdim = plan_grid(pos, alive, radius, flight.mode, flight.low, flight.high)
-    return deepest_overlap(pos, radius, alive, 0, glo, gw, gdim, flight.periodic, flight.high - flight.low)[0]
-
 
 # -- textbook collisions -----------------------------------------------------------------------------------
 
@@ -134,7 +97,7 @@ def test_storm_hits_the_budget_and_ends_with_no_overlap(engine):
     stats = world.stats
     assert stats['budget_hits'] == 3
     assert stats['events'] <= 3 * 200
-    assert worst_overlap(world) < 1e-9
+    assert world.deepest_overlap() < 1e-9
 
 
 def test_inelastic_collapse_is_prevented_by_the_elastic_threshold():
@@ -143,7 +106,7 @@ def test_inelastic_collapse_is_prevented_by_the_elastic_threshold():
     world.add_particles([[0.5, 1, 1], [0.62, 1, 1], [0.74, 1, 1]], [[1, 0, 0], [0, 0, 0], [-1, 0, 0]])
     world.step(30)
     assert world.stats['budget_hits'] == 0
-    assert worst_overlap(world) < 1e-9
+    assert world.deepest_overlap() < 1e-9
 
 
 # -- exactness against the discrete engine ----------------------------------------------------------------
@@ -238,7 +201,7 @@ def test_frames_keep_no_overlap_finite_values_and_energy(seed, n, mode, obstacle
     for _ in range(5):
         world.step(1)
         assert np.isfinite(world.positions).all() and np.isfinite(world.velocities).all()
-        assert worst_overlap(world) < 1e-9
+        assert world.deepest_overlap() < 1e-9
         assert kinetic_energy(world) == pytest.approx(energy, rel=1e-10)
     if mode == 'wrap':
         np.testing.assert_allclose(world.velocities.sum(axis=0), momentum, atol=1e-9)

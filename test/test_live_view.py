@@ -52,7 +52,6 @@ def test_a_foxglove_client_receives_a_marker_array(ros_context):
             executor.spin_once(timeout_sec=0.05)
     finally:
         executor.shutdown()
-        simulator.close()
         simulator.destroy_node()
     assert received['channel']['encoding'] == 'cdr' and received['channel']['schemaEncoding'] == 'ros2msg'
     assert received['channel']['schemaName'] == 'visualization_msgs/msg/MarkerArray'

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_engines import random_layout, world_of, worst_overlap
+from support import random_layout, world_of
 
 from particle_sim import Scene, World
 from particle_sim.bench.common import gas_world, kinetic_energy
@@ -12,7 +12,7 @@ from particle_sim.bench.common import gas_world, kinetic_energy
 
 def assert_sound(world, tolerance=1e-9):
     assert np.isfinite(world.positions).all() and np.isfinite(world.velocities).all()
-    assert worst_overlap(world) < tolerance
+    assert world.deepest_overlap() < tolerance
 
 
 def test_storm_from_the_field_pushing_particles_together_stays_bounded():

@@ -58,7 +58,7 @@ def engine_rows() -> list[dict]:
             if engine == 'fast':
                 exact_counts[n] = {'events_per_frame': (after['events'] - before['events']) / FRAMES}
             row[f'missed_{n}'], row[f'invented_{n}'] = pair_differences(n, engine, substeps)
-            row[f'overlap_{n}'] = overlap_depth(world)
+            row[f'overlap_{n}'] = World.deepest_overlap(world)
             row[f'energy_{n}'] = abs(kinetic_energy(world) - energy) / energy
         if engine == 'reference':
             row.update({f'{k}_{n}': np.nan for k in ('missed', 'invented', 'overlap', 'energy') for n in (1000, 10000)})
@@ -105,18 +105,7 @@ def reference_agreement(n: int = 200) -> dict:
     return {'n': n, 'fast': fast.stats['pp_collisions'], 'reference': reference.stats['pp_collisions'],
             'common_prefix': common_prefix(fast.recorded_pairs, reference.recorded_pairs),
             'position_diff': float(np.abs(fast.positions - reference.positions).max()),
-            'overlap': overlap_depth(reference)}
-
-
-def overlap_depth(world: World) -> float:
-    from ..core.engine_fast import plan_grid
-    from ..core.neighbours import deepest_overlap
-
-    pos, radius = world.positions, world.radii
-    alive = np.ones(len(pos), dtype=np.bool_)
-    f = world.flight
-    glo, gw, gdim = plan_grid(pos, alive, radius, f.mode, f.low, f.high)
-    return deepest_overlap(pos, radius, alive, 0, glo, gw, gdim, f.periodic, f.high - f.low)[0]
+            'overlap': World.deepest_overlap(reference)}
 
 
 def tunnelled_fraction(engine: str, substeps: int) -> float:

@@ -19,7 +19,7 @@ import numpy as np
 import yaml
 
 from ..core import Scene, World
-from ..core.contact import COUNTER_NAMES
+from ..core.contact import EVENTS
 from ..core.jit import PARALLEL_FROM
 
 SCENES = Path(__file__).resolve().parents[2] / 'config' / 'scenes'
@@ -43,11 +43,10 @@ def measure(world: World, publishers, frames: int = 45) -> dict:
     from ..ros.markers import describe, to_cdr
 
     markers_publisher, cloud_publisher = publishers
-    events = COUNTER_NAMES.index('events')
     totals: dict = {}
     frame_times, message_times, event_counts = [], [], []
     for _ in range(frames):
-        before = int(world.flight.counters[events])
+        before = int(world.flight.counters[EVENTS])
         started = time.perf_counter()
         world.step(1)
         stepped = time.perf_counter()
@@ -59,7 +58,7 @@ def measure(world: World, publishers, frames: int = 45) -> dict:
                 totals[key] = totals.get(key, 0.0) + value
         frame_times.append(done - started)
         message_times.append(done - stepped)
-        event_counts.append(int(world.flight.counters[events]) - before)
+        event_counts.append(int(world.flight.counters[EVENTS]) - before)
     row = {key[5:]: 1e3 * value / frames for key, value in totals.items()}
     row.update(alive=world.count_alive, events=float(np.mean(event_counts)), messages=1e3 * np.mean(message_times),
                frame=1e3 * np.median(frame_times))

@@ -5,8 +5,8 @@ import time as clock
 
 import numpy as np
 
-from .contact import BOUNDS_NONE, BOUNDS_REFLECT, BOUNDS_WRAP, COUNTER_NAMES
-from .effects import REGISTRY
+from .contact import BOUNDS_NONE, BOUNDS_REFLECT, BOUNDS_WRAP, COUNTER_NAMES, EVENTS, PAIR_COLLISIONS
+from .effects import REGISTRY, Effect
 from .engine_fast import plan_grid
 from .flight import Flight
 from .jit import CompileNotice, use_threads
@@ -43,8 +43,7 @@ class World:
         self.rng = np.random.default_rng(scene.get('seed'))
         self.particles = Particles(scene.get('particles.max_count'))
         self.flight = Flight(scene)
-        self.effects = [part(scene, self.particles) for section, part in REGISTRY.items()
-                        if scene.has(section)]
+        self.effects: list[Effect] = [make(scene) for section, make in REGISTRY.items() if scene.has(section)]
         self.emitters = [effect for effect in self.effects if not effect.kicks]
         self.kickers = [effect for effect in self.effects if effect.kicks]
         self.frame = 0
@@ -106,13 +105,13 @@ class World:
 
         Pairs are noted by position in the arrays, so it suits worlds whose population does not change.
         """
-        self._pairs_from = int(self.flight.counters[COUNTER_NAMES.index('pp_collisions')])
+        self._pairs_from = int(self.flight.counters[PAIR_COLLISIONS])
         self.flight.pair_log = np.zeros((self._pairs_from + capacity, 2), np.int64)  # indexed by the counter
 
     @property
     def recorded_pairs(self) -> np.ndarray:
         """(k, 2) ids of the pairs collided since ``record_pairs``, each row sorted."""
-        count = int(self.flight.counters[COUNTER_NAMES.index('pp_collisions')])
+        count = int(self.flight.counters[PAIR_COLLISIONS])
         rows = self.flight.pair_log[self._pairs_from:min(count, len(self.flight.pair_log))]
         return np.sort(self.particles.ids[rows], axis=1)
 
@@ -177,7 +176,7 @@ class World:
         timings = {f'time.{effect.name}': 0.0 for effect in self.effects}
         if self.flight.timing_key:
             timings[self.flight.timing_key] = 0.0
-        events_before = int(self.flight.counters[COUNTER_NAMES.index('events')])
+        events_before = int(self.flight.counters[EVENTS])
         # Leapfrog: the closing half kick of a part and the opening half kick of the next are one kick of h,
         # so strang costs one kick a frame more than first_order. A particle emitted at a part boundary gets
         # that whole kick (half a part too much, once); the frame ends on the synchronised state.
@@ -186,7 +185,7 @@ class World:
         self._apply(self.kickers, h / 2 if strang else h, timings)
         for part_index in range(substeps):
             started = clock.perf_counter()
-            used = int(self.flight.counters[COUNTER_NAMES.index('events')]) - events_before
+            used = int(self.flight.counters[EVENTS]) - events_before
             flown, alive = self.flight.fly(self.particles, h, max(self.flight.budget - used, 0))
             if flown < h:
                 self._stats['flight_cut'] += h - flown
@@ -217,6 +216,17 @@ class World:
         if bad >= 0:
             raise UnstableStep(section, int(self.particles.ids[bad]),
                                f'{what} non-finite or faster than {self.speed_limit:g} m/s')
+
+    def deepest_overlap(self) -> float:
+        """The deepest overlap of any two alive particles, as a fraction of their contact distance (0: none)."""
+        n = self.particles.n
+        if n == 0:
+            return 0.0
+        pos, radius, alive = self.particles.pos[:n], self.particles.radius[:n], np.ones(n, np.bool_)
+        flight = self.flight
+        grid = plan_grid(pos, alive, radius, flight.mode, flight.low, flight.high)
+        return float(deepest_overlap(pos, radius, alive, 0, *grid, flight.mode == BOUNDS_WRAP,
+                                     flight.high - flight.low)[0])
 
     def effect(self, name: str):
         """The scene's effect called ``name`` ('field', 'gravity', 'generator'), or None if it has none."""

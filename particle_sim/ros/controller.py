@@ -226,10 +226,6 @@ class ControllerNode(Node):
             if not result.successful:
                 self.get_logger().warn(f'/{self.target} rejected {name}: {result.reason}')
 
-    def close(self):
-        pass
-
-
 def main(args=None):
     raise SystemExit(run_node(ControllerNode, USAGE, args))
 

@@ -13,7 +13,6 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 
 from ..bag import COMPRESSIONS, BagWriter
 from .markers import frame_of
-from .memory import keep_freed_memory
 from .run import node_logger, run_node
 
 USAGE = """usage: ros2 run particle_sim recorder [--ros-args -p output:=PATH -p topics:="['particles']" ...]
@@ -67,7 +66,6 @@ def message_class(type_name: str):
 class RecorderNode(Node):
     def __init__(self, **kwargs):
         super().__init__('recorder', **kwargs)
-        keep_freed_memory()
         self.declare_parameter('topics', ['particles', '/diagnostics'],
                                ParameterDescriptor(description='topics to record', read_only=True))
         default_output = time.strftime('bags/particle_sim_%Y%m%d_%H%M%S')
@@ -137,13 +135,18 @@ class RecorderNode(Node):
         if frame is not None:
             self.frames[topic] = frame
 
-    def close(self):
-        """Finish the bag: every message received so far is in it."""
+    def destroy_node(self):
+        """Finish the bag (every message received so far is in it), then destroy the node."""
+        self._finish_bag()
+        super().destroy_node()
+
+    def _finish_bag(self):
         summary = ', '.join(f'{t}: {n}' for t, n in self.counts.items()) or 'no messages'
-        if self.writer is None:  # writing failed: the error said so already
+        if getattr(self, 'writer', None) is None:  # writing failed: the error said so already
             return
+        writer, self.writer = self.writer, None
         try:
-            self.writer.close()
+            writer.close()
         except OSError as error:
             node_logger(self).error(f'bag {self.output} not finished ({error.strerror}); what was written is '
                                     f'kept: ros2 run particle_sim recorder --reindex {self.output}')

@@ -20,6 +20,9 @@ def run_node(node_factory, usage: str, args=None) -> int:
     from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException
 
+    from .memory import keep_freed_memory
+
+    keep_freed_memory()  # once per process, before the first large message
     rclpy.init(args=argv)
     node = None
     try:
@@ -36,8 +39,7 @@ def run_node(node_factory, usage: str, args=None) -> int:
         # SIGTERM shut the context down while the executor was waiting: a clean stop, too.
     finally:
         if node is not None:
-            node.close()
-            node.destroy_node()
+            node.destroy_node()  # each node releases what it holds there (the recorder closes its bag)
         rclpy.try_shutdown()
     return 0
 

@@ -24,7 +24,6 @@ from ..core.params import NODE_TABLE, TABLE, coerce
 from . import markers
 from .cloud import cloud_cdr, read_spawn_cloud
 from .live_view import LiveView
-from .memory import keep_freed_memory
 from .parameters import ROS_TYPES, descriptor, from_ros, runtime_params, to_ros, widen
 from .run import node_logger, run_node
 
@@ -112,7 +111,6 @@ def resolve_scene(name_or_path: str) -> Path:
 class SimulatorNode(Node):
     def __init__(self, **kwargs):
         super().__init__('simulator', **kwargs)
-        keep_freed_memory()
         self.declare_parameter('scene', 'fountain', ParameterDescriptor(
             description='scene file path, or name in share/particle_sim/config/scenes/', read_only=True))
         self.declare_parameter('instance', f'{os.getpid()}-{time.time_ns()}', ParameterDescriptor(
@@ -380,10 +378,14 @@ class SimulatorNode(Node):
                                f'{self.world.count_alive} particles, {1 / self.world.scene.dt:g} Hz; '
                                f'parameters: {", ".join(sorted(self.by_ros_name)) or "none"}')
 
-    def close(self):
-        if self.live_view is not None:
+    def destroy_node(self):
+        """Stop the live view and say how far it got, then destroy the node."""
+        if getattr(self, 'live_view', None) is not None:
             self.live_view.close()
-        node_logger(self).info(f'stopping after {self.world.frame} frames ({self.world.time:.2f} s simulated)')
+            self.live_view = None
+        if hasattr(self, 'world'):
+            node_logger(self).info(f'stopping after {self.world.frame} frames ({self.world.time:.2f} s simulated)')
+        super().destroy_node()
 
 
 def main(args=None):

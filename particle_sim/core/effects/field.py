@@ -151,7 +151,7 @@ class Field:
     section = 'effects.field'
     kicks = True  # a velocity kick of duration h: the integrator may split it around the flight
 
-    def __init__(self, scene, particles):
+    def __init__(self, scene):
         self.geometry = None
         self.configure(scene)
 

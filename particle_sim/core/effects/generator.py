@@ -85,7 +85,7 @@ class Generator:
     kicks = False  # emits once at the start of each part
     RETRIES = 8
 
-    def __init__(self, scene, particles):
+    def __init__(self, scene):
         self.pending = 0.0
         self.obstacle = scene.obstacle()
         self.default_radius = scene.get('particles.radius')

@@ -36,7 +36,7 @@ class Gravity:
     section = 'effects.gravity'
     kicks = True  # a velocity kick of duration h: the integrator may split it around the flight
 
-    def __init__(self, scene, particles):
+    def __init__(self, scene):
         self.configure(scene)
 
     def configure(self, scene):
