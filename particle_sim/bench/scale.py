@@ -20,6 +20,7 @@ import yaml
 
 from ..core import Scene, World
 from ..core.contact import EVENTS
+from ..core.engine_fast import FastArrays, plan_grid
 from ..core.jit import PARALLEL_FROM
 
 SCENES = Path(__file__).resolve().parents[2] / 'config' / 'scenes'
@@ -102,7 +103,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(prog='scale', description=__doc__)
     parser.add_argument('--threads', type=int, default=1, help='cores for the parallel kernels (0: all; default 1, '
                         'as the scenes)')
-    parser.add_argument('--scenes', nargs='+', default=list(SHIPPED))
+    parser.add_argument('--scenes', nargs='+', default=list(SHIPPED), help='scenes to time (none: start-up only)')
     args = parser.parse_args(argv)
     import rclpy
     from sensor_msgs.msg import PointCloud2
@@ -142,18 +143,21 @@ def main(argv=None):
             print(f'| {rate} | {r["alive"]} | {r["frame"]:.1f} | {"yes" if r["frame"] <= PERIOD_MS else "no"} |',
                   flush=True)
         print(f'\nlargest fountain holding 30 Hz end to end: {largest} alive particles')
-        per_particle = sum(a.nbytes for a in world.particles._arrays()) / world.particles.capacity
-        fast = world.flight.fast
-        if fast is not None:
-            per_particle += sum(v.nbytes for v in vars(fast).values() if isinstance(v, np.ndarray)) / \
-                world.particles.capacity
-        print(f'memory: {per_particle:.0f} bytes per particle at capacity {world.particles.capacity}')
+        n = world.count_alive
+        engine = FastArrays(*plan_grid(world.particles.pos[:n], np.ones(n, np.bool_), world.particles.radius[:n],
+                                       world.flight.mode, world.flight.low, world.flight.high), n)
+        state = sum(a.nbytes for a in world.particles._arrays()) / world.particles.capacity
+        held = sum(v.nbytes for v in vars(engine).values() if isinstance(v, np.ndarray)) / n
+        print(f'memory: {state + held:.0f} bytes per particle at {n} alive (state {state:.0f} per slot of the '
+              f'capacity, fast engine {held:.0f} with its cell grid)')
     node.destroy_node()
     rclpy.shutdown()
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    print('\nstart-up, simulator process to its first particles message (warm cache):')
+    print('\nstart-up, simulator process to its first particles message (warm cache), 3 tries each; the slow\n'
+          'tries wait for DDS discovery (the simulator itself logs its scene about 0.7 s after start):')
     for name in ('fountain', 'gas', 'curve_flow', 'orbit'):
-        print(f'  {name}: {first_message_seconds(name, env):.2f} s', flush=True)
+        tries = sorted(first_message_seconds(name, env) for _ in range(3))
+        print(f'  {name}: {", ".join(f"{t:.2f}" for t in tries)} s', flush=True)
     with tempfile.TemporaryDirectory() as cold:
         seconds = first_message_seconds('fountain', dict(env, NUMBA_CACHE_DIR=cold))
     print(f'  fountain with a cold cache (compiling): {seconds:.2f} s')
