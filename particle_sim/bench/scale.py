@@ -103,7 +103,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(prog='scale', description=__doc__)
     parser.add_argument('--threads', type=int, default=1, help='cores for the parallel kernels (0: all; default 1, '
                         'as the scenes)')
-    parser.add_argument('--scenes', nargs='+', default=list(SHIPPED), help='scenes to time (none: start-up only)')
+    parser.add_argument('--scenes', nargs='*', default=list(SHIPPED), help='scenes to time (none: start-up only)')
     args = parser.parse_args(argv)
     import rclpy
     from sensor_msgs.msg import PointCloud2
