@@ -240,7 +240,8 @@ def plot(table: list[dict], keys: list[str], out: Path):
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    measures = [m for m in MEASURES if any(row.get(m) is not None for row in table)]
+    # A measure that is 0 for every run (no overlap anywhere, say) says so in the table; no panel for it.
+    measures = [m for m in MEASURES if any((row.get(m) or 0) > 0 for row in table if not row['error'])]
     fig, axes = plt.subplots(1, max(len(measures), 1), figsize=(4.2 * max(len(measures), 1), 4), squeeze=False)
     for ax, measure in zip(axes[0], measures):
         rows = [r for r in table if r.get(measure) is not None and not r['error']]
