@@ -35,7 +35,8 @@ def bag_messages(bag: Path) -> list:
         return [(c.topic, t, raw) for c, t, raw in reader.messages()]
 
 
-def wait_for_subscription(process, bag: Path, topic: str, timeout=60.0):
+def wait_for_recorder(process, bag: Path, timeout=60.0):
+    """Until the recorder has opened its bag, and a moment more for discovery and the first frames."""
     deadline = time.monotonic() + timeout
     while not list(bag.glob('*.mcap')):
         assert time.monotonic() < deadline and process.poll() is None, 'recorder did not start'
@@ -86,7 +87,11 @@ def test_a_recorder_killed_at_a_random_moment_loses_at_most_about_a_second(clien
     simulator = start_node('simulator', '-p', 'scene:=gas')
     recorder = start_node('recorder', '-p', f'output:={bag}', '-p', "topics:=['/particles']")
     try:
-        wait_for_subscription(recorder, bag, '/particles')
+        wait_for_recorder(recorder, bag)
+        deadline = time.monotonic() + 120  # a cold numba cache: the simulator compiles before its first frame
+        while len(frames_seen) < 30:
+            assert time.monotonic() < deadline, 'no frames from the simulator'
+            executor.spin_once(timeout_sec=0.05)
         deadline = time.monotonic() + 2.0 + 2.0 * random.Random().random()
         while time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.02)
@@ -142,7 +147,7 @@ def test_a_stalled_recorder_reports_the_gap(tmp_path):
     simulator = start_node('simulator', '-p', 'scene:=gas')
     recorder = start_node('recorder', '-p', f'output:={bag}', '-p', "topics:=['/particles']")
     try:
-        wait_for_subscription(recorder, bag, '/particles')
+        wait_for_recorder(recorder, bag)
         recorder.send_signal(signal.SIGSTOP)
         time.sleep(3.0)
         recorder.send_signal(signal.SIGCONT)
@@ -163,8 +168,8 @@ def test_two_simulators_in_namespaces_record_apart(client_node, tmp_path):
         processes.append(start_node('simulator', '-r', f'__ns:=/{ns}', '-p', 'scene:=gas'))
         processes.append(start_node('recorder', '-r', f'__ns:=/{ns}', '-p', f'output:={tmp_path / ns}'))
     try:
-        for ns in ('a', 'b'):
-            wait_for_subscription(processes[1], tmp_path / ns, 'particles')
+        for index, ns in enumerate(('a', 'b')):
+            wait_for_recorder(processes[2 * index + 1], tmp_path / ns)
         time.sleep(2.0)
     finally:
         results = [interrupt(p) for p in processes[1::2]] + [interrupt(p) for p in processes[0::2]]

@@ -295,32 +295,45 @@ def write_markdown(engines, orbits, energy, budgets, agreement, seconds) -> str:
 
 
 def plot(engines, orbits, budgets, path: Path):
+    """One measure per panel, cost on the x axis of each; exact zeros are said in words, not drawn."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    floor = 1e-16
-    fig, ax = plt.subplots(figsize=(8, 5.5))
+    fig, axes = plt.subplots(2, 2, figsize=(11, 8))
     discrete = [r for r in engines if r['setting'].startswith('discrete')]
-    ax.plot([r['ms_10000'] for r in discrete], [max(r['missed_10000'], floor) for r in discrete], 'o-',
-            label='collision engine: discrete x1..x16 (colliding pairs missed)')
     fast = next(r for r in engines if r['setting'] == 'fast')
-    ax.plot([fast['ms_10000']], [floor], 's', ms=9, label='collision engine: fast (exact: 0, drawn at 1e-16)')
-    for integrator in INTEGRATORS:
+    for ax, key, label in ((axes[0, 0], 'missed_10000', 'colliding pairs missed (fraction)'),
+                           (axes[0, 1], 'overlap_10000', 'deepest overlap (fraction of a diameter)')):
+        ax.plot([r['ms_10000'] for r in discrete], [r[key] for r in discrete], 'o-', label='discrete, 1..16 steps')
+        for r in discrete:
+            ax.annotate(r['setting'].split()[-1], (r['ms_10000'], r[key]), fontsize=7, xytext=(3, 3),
+                        textcoords='offset points')
+        ax.axvline(fast['ms_10000'], color='tab:green', ls='--', label=f'fast (exact): {fast[key]:g}')
+        ax.set_title(f'collision engines, gas of 10 000: {label}', fontsize=9)
+        ax.set_yscale('log')
+    ax = axes[1, 0]
+    for integrator, marker in zip(INTEGRATORS, ('^-', 's-')):
         chosen = [r for r in orbits if r['integrator'] == integrator]
-        ax.plot([r['ms_10000'] for r in chosen], [max(r['orbit_error'], floor) for r in chosen], '^-',
-                label=f'kick substeps 1..64, {integrator} (orbit radius error)')
-    ax.plot([r['ms_10000'] for r in budgets], [max(r['cut'], floor) for r in budgets], 'd-',
-            label='event budget (fraction of flight lost)')
-    ax.set_xscale('log')
+        ax.plot([r['ms_10000'] for r in chosen], [r['orbit_error'] for r in chosen], marker,
+                label=f'{integrator}, 1..64 substeps (order {fitted_order(orbits, integrator):.2f})')
+    ax.set_title('kick substeps: orbit radius error after one period [m]', fontsize=9)
     ax.set_yscale('log')
-    ax.set_xlabel('wall time per frame, N = 10 000 [ms]')
-    ax.set_ylabel('error against the exact or analytic reference')
-    ax.set_title('particle_sim: what accuracy costs')
-    ax.grid(True, which='both', alpha=0.3)
-    ax.legend(fontsize=8)
+    ax = axes[1, 1]
+    ax.plot([r['ms_10000'] for r in budgets], [100 * r['cut'] for r in budgets], 'd-')
+    for r in budgets:
+        ax.annotate(str(r['setting']), (r['ms_10000'], 100 * r['cut']), fontsize=7, xytext=(3, 3),
+                    textcoords='offset points')
+    ax.set_title('event budget, gas of 10 000 at packing 0.4: flight lost [%]', fontsize=9)
+    for ax in axes.ravel():
+        ax.set_xscale('log')
+        ax.set_xlabel('wall time per frame, N = 10 000 [ms]')
+        ax.grid(True, which='both', alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+    fig.suptitle('particle_sim: what accuracy costs (one measure per panel)')
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
