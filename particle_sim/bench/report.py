@@ -325,8 +325,11 @@ def plot(engines, orbits, budgets, path: Path):
         ax.annotate(str(r['setting']), (r['ms_10000'], 100 * r['cut']), fontsize=7, xytext=(3, 3),
                     textcoords='offset points')
     ax.set_title('event budget, gas of 10 000 at packing 0.4: flight lost [%]', fontsize=9)
+    from matplotlib.ticker import NullFormatter
+
     for ax in axes.ravel():
         ax.set_xscale('log')
+        ax.xaxis.set_minor_formatter(NullFormatter())  # log minor labels crowd each other
         ax.set_xlabel('wall time per frame, N = 10 000 [ms]')
         ax.grid(True, which='both', alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
