@@ -134,6 +134,7 @@ def test_a_full_disk_ends_the_recorder_with_one_line_and_the_bag_stays_recoverab
     assert len(bag_messages(bag)) > 0
 
 
+@pytest.mark.slow
 def test_an_unwritable_output_is_one_clear_line(tmp_path):
     recorder = start_node('recorder', '-p', 'output:=/proc/particle_sim/bag')
     output, _ = recorder.communicate(timeout=60)

@@ -1,6 +1,8 @@
 """Numba's cache goes somewhere writable when the package folder is not."""
 import os
 
+import pytest
+
 from particle_sim.core import jit
 
 
@@ -26,6 +28,7 @@ def test_an_explicit_cache_dir_wins(monkeypatch, tmp_path):
     assert jit._choose_cache_dir() == str(tmp_path)
 
 
+@pytest.mark.slow
 def test_a_first_run_says_it_compiles_and_a_second_is_silent(tmp_path):
     import subprocess
     import sys

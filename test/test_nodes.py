@@ -82,6 +82,7 @@ def test_an_absent_effect_declares_no_parameters(ros_context, tmp_path):
 
 # -- separate processes ----------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_simulator_process_takes_ros2_param_set_values_and_rejects_bad_ones(client_node):
     simulator = start_node('simulator')
     try:
@@ -102,6 +103,7 @@ def test_simulator_process_takes_ros2_param_set_values_and_rejects_bad_ones(clie
     assert 'Traceback' not in output
 
 
+@pytest.mark.slow
 def test_simulator_process_reads_a_params_file(client_node, tmp_path):
     params = tmp_path / 'params.yaml'
     params.write_text('simulator:\n  ros__parameters:\n    k: 3.25\n    blend: 0.5\n')
@@ -114,6 +116,7 @@ def test_simulator_process_reads_a_params_file(client_node, tmp_path):
     assert code == 0, output
 
 
+@pytest.mark.slow
 def test_a_bad_params_file_value_ends_with_one_clear_line(tmp_path):
     params = tmp_path / 'params.yaml'
     params.write_text('simulator:\n  ros__parameters:\n    k: -2.0\n')
@@ -208,6 +211,7 @@ def test_gravity_center_is_declared_only_without_an_obstacle(ros_context):
             node.destroy_node()
 
 
+@pytest.mark.slow
 def test_controller_logs_the_simulators_reason_for_a_rejected_change(client_node, tmp_path):
     schedule = tmp_path / 'bad.yaml'
     schedule.write_text('steps:\n  - {time: 0.0, set: {blend: 2.0, k: 1.5}}\n')
@@ -226,6 +230,7 @@ def test_controller_logs_the_simulators_reason_for_a_rejected_change(client_node
     assert 'rejected blend' in output and 'out of range' in output, output
 
 
+@pytest.mark.slow
 def test_recorder_bag_round_trip(client_node, tmp_path):
     from mcap_ros2.reader import read_ros2_messages
     from rosbags.highlevel import AnyReader
@@ -265,6 +270,7 @@ def test_recorder_bag_round_trip(client_node, tmp_path):
     assert sum(1 for _ in read_ros2_messages(str(mcap_file))) == len(sent)
 
 
+@pytest.mark.slow
 def test_recorder_refuses_to_overwrite(tmp_path):
     (tmp_path / 'taken').mkdir()
     recorder = start_node('recorder', '-p', f'output:={tmp_path / "taken"}')
@@ -272,6 +278,7 @@ def test_recorder_refuses_to_overwrite(tmp_path):
     assert recorder.returncode == 1 and 'already exists' in output and 'Traceback' not in output
 
 
+@pytest.mark.slow
 def test_console_scripts_print_help_without_ros():
     for executable in ('simulator', 'controller', 'recorder'):
         result = subprocess.run([str(Path(sys.executable).with_name(executable)), '--help'], capture_output=True,

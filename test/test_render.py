@@ -31,6 +31,7 @@ def test_plot_draws_a_live_world_to_a_png(tmp_path):
     assert pixels.std() > 10  # something was drawn, not a blank canvas
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('suffix', ['.gif', '.mp4'])
 def test_a_video_has_one_frame_per_frame_given(tmp_path, suffix):
     world = World(Scene.from_yaml(FOUNTAIN))
@@ -50,6 +51,7 @@ def test_a_video_has_one_frame_per_frame_given(tmp_path, suffix):
         assert count == 12 and seconds == pytest.approx(1.2, abs=0.15)
 
 
+@pytest.mark.slow
 def test_render_command_writes_the_picture_and_the_video_of_a_bag(tmp_path):
     world = World(Scene.from_yaml(FOUNTAIN))
     writer = BagWriter(tmp_path / 'bag', 'zstd')

@@ -127,6 +127,7 @@ def test_jammed_packing_pressed_onto_the_obstacle_hits_the_budget_without_overla
     assert world.stats['budget_hits'] > 0
 
 
+@pytest.mark.slow
 def test_a_million_collisions_of_an_elastic_gas_keep_energy():
     world = gas_world(2000, 0.3, mode='wrap')
     energy = kinetic_energy(world)

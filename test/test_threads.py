@@ -4,6 +4,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 SCRIPT = """
 import sys
@@ -21,6 +22,7 @@ print(world.threads, world.stats['pp_collisions'], world.stats['po_collisions'])
 """
 
 
+@pytest.mark.slow
 def test_one_and_two_threads_give_the_same_fountain(tmp_path):
     runs = []
     for threads in (1, 2):

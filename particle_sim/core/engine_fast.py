@@ -78,7 +78,7 @@ class FastArrays:
 CELLS_PER_PARTICLE = 8.0
 
 
-def plan_grid(pos, alive, radius, bounds_mode, low, high):
+def plan_grid(pos, alive, radius, bounds_mode, low, high) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cell grid (low corner, cell widths, cells per axis) with cells at least one contact distance wide.
 
     A periodic grid spans the box; any other spans the particles and its outer cells reach to infinity

@@ -32,7 +32,7 @@ CACHE_DIR = _choose_cache_dir()
 # NUMBA_CACHE_DIR must be set before numba is imported; prange is re-exported for the parallel kernels.
 from numba import config, njit, prange, set_num_threads  # noqa: E402, F401
 
-KERNELS = []
+KERNELS: list = []  # every compiled dispatcher, for the compile counts
 
 
 def kernel(function):
@@ -71,7 +71,9 @@ def parallel_kernel(function) -> ParallelKernel:
 
 def use_threads(threads: int) -> int:
     """Run the parallel kernels on ``threads`` cores (0: all); returns how many. Results do not depend on it."""
-    count = config.NUMBA_NUM_THREADS if threads <= 0 else min(threads, config.NUMBA_NUM_THREADS)
+    # NUMBA_NUM_THREADS is set on numba's config at import, from the machine.
+    cores = int(config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
+    count = cores if threads <= 0 else min(threads, cores)
     set_num_threads(count)
     return count
 

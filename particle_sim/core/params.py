@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 # Every coordinate and length is bounded: at |x| <= 1e4 m a float64 still resolves 2e-12 m, so contact
 # tests stay exact, and nothing the kernels compute (grid sizes, speeds) can overflow.
@@ -27,7 +28,7 @@ class Param:
 
     path: str
     kind: str  # float | int | bool | choice | choices | string | vec3 | points (vec3/points: low, high per coordinate)
-    default: object
+    default: Any
     description: str
     unit: str = ''
     low: float | None = None
@@ -158,10 +159,8 @@ TABLE: tuple[Param, ...] = (
       "toward the obstacle's centre, so a scene with one refuses this key", 'm', -MAX_COORDINATE,
       MAX_COORDINATE, runtime=True, ros_name='gravity_center', meaningless_with='obstacle'),
 )
-del P
 
 # The simulator node's own parameters (not scene keys): validated by the same ``coerce``.
-P = Param
 NODE_TABLE: tuple[Param, ...] = (
     P('frame_id', 'string', 'world', 'header.frame_id of everything published', runtime=True,
       ros_name='frame_id'),

@@ -48,9 +48,9 @@ class World:
         self.kickers = [effect for effect in self.effects if effect.kicks]
         self.frame = 0
         self.time_now = 0.0
-        self._stats = {name: 0 for name in COUNTER_NAMES}
+        self._stats: dict[str, float] = {name: 0 for name in COUNTER_NAMES}
         self._stats.update(spawned=0, spawn_skipped=0, spawn_capped=0, expired=0, flight_cut=0.0)
-        self._timings = {}
+        self._timings: dict[str, float] = {}
         if scene.get('particles.initial'):
             self.add_particles(*initial_particles(scene, self.rng))
 
