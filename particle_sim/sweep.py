@@ -17,6 +17,7 @@ import math
 import os
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +30,6 @@ from .core.params import BY_PATH
 REFERENCE = {'substeps': 64, 'integrator': 'strang', 'effects.collisions.engine': 'fast',
              'effects.collisions.max_events_per_frame': 10**12}
 MEASURES = ('position_1s', 'position_end', 'missed', 'invented', 'overlap', 'energy', 'inside_obstacle')
-PAIR_CAPACITY = 2_000_000
 
 
 def parse_settings(texts: list[str]) -> dict:
@@ -98,6 +98,26 @@ def energy(world: World) -> float:
     return kinetic - float((gravity.k * world.masses / distance).sum())
 
 
+def same_state_pairs(reference: World, trial: World, frames: int = 4) -> tuple[float, float]:
+    """Fractions of the reference's colliding pairs that the trial misses and that it invents, frame by
+    frame from the reference's state (each frame the trial starts where the reference is, so the comparison
+    does not drift with the chaos of a gas). For worlds whose population does not change within a frame."""
+    missed = invented = total = 0
+    for _ in range(frames):
+        trial.particles.restore(reference.particles.snapshot())
+        trial.flight.invalidate()
+        counts = []
+        for world in (reference, trial):
+            world.record_pairs(max(10 * world.count_alive, 1000))
+            world.step(1)
+            counts.append(Counter(map(tuple, world.recorded_pairs.tolist())))
+        wanted, got = counts
+        missed += sum((wanted - got).values())
+        invented += sum((got - wanted).values())
+        total += sum(wanted.values())
+    return (missed / total, invented / total) if total else (0.0, 0.0)
+
+
 def run(task: dict) -> dict:
     """One run (on a worker): ms per frame, positions by id at 1 s and at the end, colliding pairs, deepest
     overlap, energy drift, particles found inside the obstacle. Errors come back as a row, not an exception."""
@@ -109,8 +129,10 @@ def run(task: dict) -> dict:
         one_second = max(int(round(1.0 / scene.dt)), 1)
         steady = not scene.has('effects.generator') and not (
             scene.has('effects.bounds') and scene.get('effects.bounds.mode') == 'remove')
-        if steady and world.count_alive:
-            world.record_pairs(PAIR_CAPACITY)
+        if steady and world.count_alive and task.get('reference') is not None:
+            reference = World(Scene.from_dict(nested(task['scene'], task['reference']), source=task['source']))
+            reference.step(1)
+            row['missed'], row['invented'] = same_state_pairs(reference, World(scene))
         e0 = energy(world) if conserves_energy(scene) else None
         obstacle = scene.obstacle()
         inside, overlap, times = set(), 0.0, []
@@ -128,8 +150,6 @@ def run(task: dict) -> dict:
             if frame == one_second:
                 row['at_1s'] = (world.ids, world.positions)
         row['at_end'] = (world.ids, world.positions)
-        row['pairs'] = {tuple(p) for p in world.recorded_pairs.tolist()} if steady and hasattr(
-            world, '_pairs_from') else None
         row.update(ms_median=1e3 * float(np.median(times)), ms_p95=1e3 * float(np.percentile(times, 95)),
                    overlap=overlap, inside_obstacle=len(inside), alive=world.count_alive,
                    collisions=int(world.flight.counters[PAIR_COLLISIONS]),
@@ -162,10 +182,7 @@ def compare(rows: list[dict], reference: dict) -> list[dict]:
                        position_1s=position_error(row, reference, 'at_1s'),
                        position_end=position_error(row, reference, 'at_end'), overlap=row['overlap'],
                        energy=row['energy'], inside_obstacle=row['inside_obstacle'])
-            pairs, ref_pairs = row.get('pairs'), reference.get('pairs')
-            if pairs is not None and ref_pairs:
-                out['missed'] = len(ref_pairs - pairs) / len(ref_pairs)
-                out['invented'] = len(pairs - ref_pairs) / len(ref_pairs)
+            out['missed'], out['invented'] = row.get('missed'), row.get('invented')
         table.append(out)
     return table
 
@@ -306,7 +323,8 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     print(f'sweep: {path} for {args.seconds:g} s, {len(settings)} runs (+1 reference: {reference_settings}) '
           f'on {args.scheduler}')
-    tasks = [{'scene': data, 'source': str(path), 'settings': s, 'seconds': args.seconds}
+    tasks = [{'scene': data, 'source': str(path), 'settings': s, 'seconds': args.seconds,
+              'reference': None if s is reference_settings else reference_settings}
              for s in [reference_settings] + settings]
     rows = execute(tasks, args.scheduler, args.workers)
     if not rows or rows[0]['settings'] != reference_settings or rows[0]['error']:

@@ -20,8 +20,8 @@ effects:
 
 def tasks(data, vary, seconds=1.5):
     reference = {'effects.collisions.engine': 'fast'}
-    return [{'scene': data, 'source': '<test>', 'settings': s, 'seconds': seconds}
-            for s in [reference] + combinations(data, vary)]
+    return [{'scene': data, 'source': '<test>', 'settings': s, 'seconds': seconds,
+             'reference': None if s is reference else reference} for s in [reference] + combinations(data, vary)]
 
 
 def without_timings(table):

@@ -10,12 +10,12 @@ from __future__ import annotations
 import datetime
 import platform
 import time
-from collections import Counter
 from pathlib import Path
 
 import numpy as np
 
 from ..core import Scene, World
+from ..sweep import same_state_pairs
 from .common import gas_world, kinetic_energy
 
 DOCS = Path(__file__).resolve().parents[2] / 'docs'
@@ -68,24 +68,12 @@ def engine_rows() -> list[dict]:
 
 
 def pair_differences(n: int, engine: str, substeps: int, frames: int = 4) -> tuple[float, float]:
-    """Fractions of the exact colliding pairs an engine misses, and of pairs it invents, frame by frame from
-    the same exact state (so that the comparison does not drift with the chaos of the gas)."""
+    """Colliding pairs missed and invented against the exact engine, frame by frame from the same exact
+    state: the sweep's measure (particle_sim.sweep.same_state_pairs), so both measure accuracy one way."""
     exact = gas_world(n, PACKING, mode='reflect')
     exact.step(1)
-    missed = invented = total = 0
-    for _ in range(frames):
-        trial = gas_world(n, PACKING, engine=engine, mode='reflect', discrete_steps=substeps)
-        trial.particles.pos[:n], trial.particles.vel[:n] = exact.positions, exact.velocities
-        trial.flight.invalidate()
-        for world in (exact, trial):
-            world.record_pairs(10 * n)
-            world.step(1)
-        wanted = Counter(map(tuple, exact.recorded_pairs))
-        got = Counter(map(tuple, trial.recorded_pairs))
-        missed += sum((wanted - got).values())
-        invented += sum((got - wanted).values())
-        total += sum(wanted.values())
-    return missed / total, invented / total
+    trial = gas_world(n, PACKING, engine=engine, mode='reflect', discrete_steps=substeps)
+    return same_state_pairs(exact, trial, frames)
 
 
 def common_prefix(a: np.ndarray, b: np.ndarray) -> int:
