@@ -36,11 +36,8 @@ soak: $(STAMP)
 report: $(STAMP)
 	$(PY) -m particle_sim.bench.report
 
-bench: $(STAMP)
-	$(PY) -m particle_sim.bench.collisions
-	$(PY) -m particle_sim.bench.kicks
-	$(PY) -m particle_sim.bench.messages
-	$(PY) -m particle_sim.bench.scale
+bench: $(STAMP)  # all benchmark scripts; writes docs/benchmarks.md from what they print (~15 min)
+	$(PY) -m particle_sim.bench
 
 clean:
 	rm -rf $(VENV) .numba_cache build install log out

@@ -29,7 +29,10 @@ def main(argv=None):
     parser.add_argument('--quick', action='store_true', help='shorter runs')
     args = parser.parse_args(argv)
     seconds = 1.0 if args.quick else 4.0
+    collisions_per_second(gas_world(500, 0.10), 0.1)  # compile (or load) first: the rows measure the engine
     print('## fast engine: hard-sphere gas, wrap box, r = 0.05, 30 Hz frames')
+    print('(C EDMD code: a compiled C event-driven MD code with neighbour lists and an event calendar, measured on')
+    print('this machine in the same way; ratio = ours / theirs; bytes/particle: peak traced memory / N)')
     print('| packing | N | collisions/s | C EDMD code | ratio | bytes/particle |')
     print('|---|---|---|---|---|---|')
     for packing in (0.10, 0.25, 0.45):

@@ -26,6 +26,7 @@ def kick_world(n: int) -> World:
 
 
 def main():
+    print('(N: a lattice of whole rows filling the box, less the sites inside the obstacle: 10 102, 99 939, ...)')
     print('| N | field ms | gravity ms | generator ms | kicks total ms |')
     print('|---|---|---|---|---|')
     for n in (10_000, 100_000, 1_000_000):
