@@ -36,7 +36,7 @@ def main(argv=None) -> int:
             module.main([]) if name in ('collisions', 'scale') else module.main()
         text = captured.getvalue()
         sys.stdout.write(text)
-        doc = (module.__doc__ or '').strip().split('\n')[0]
+        doc = ' '.join((module.__doc__ or '').strip().split('\n\n')[0].split())  # its first paragraph
         sections.append(f'## {name}\n\n{doc}\n\n`python -m particle_sim.bench.{name}`:\n\n{text.strip()}\n')
     header = HEADER.format(date=time.strftime('%Y-%m-%d'), minutes=(time.perf_counter() - started) / 60,
                            machine=f'{platform.machine()}, {platform.system()}, Python {platform.python_version()}')

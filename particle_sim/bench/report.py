@@ -221,7 +221,7 @@ def write_markdown(engines, orbits, energy, budgets, agreement, seconds) -> str:
         f'- Exact events cost {fast["ms_10000"]:.1f} ms per frame for a gas of 10 000 particles at packing '
         f'{PACKING} (30 Hz frames) and miss nothing, overlap nothing, conserve energy to '
         f'{fmt(fast["energy_10000"], 2)}.',
-        f'- `discrete` with 8 substeps costs {d8["ms_10000"]:.1f} ms per frame there and still misses '
+        f'- `discrete` with 8 steps costs {d8["ms_10000"]:.1f} ms per frame there and still misses '
         f'{100 * d8["missed_10000"]:.1f}% of the colliding pairs (and invents {100 * d8["invented_10000"]:.1f}%), '
         f'leaves overlaps of '
         f'{100 * d8["overlap_10000"]:.0f}% of a diameter and lets {100 * d8["tunnelled"]:.0f}% of particles at 30 m/s '
