@@ -33,16 +33,22 @@ def stop(process: subprocess.Popen, name: str) -> int:
         raise SystemExit(f'{name} did not stop within 20 s after SIGINT') from None
 
 
+def local_run(out: Path, name: str) -> Path:
+    """A new run folder out/NAME_<date>_<time>, with ROS kept on this machine in a domain of its own."""
+    os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(1, 101)))
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    run_dir = out / time.strftime(f'{name}_%Y%m%d_%H%M%S')
+    run_dir.mkdir(parents=True)
+    return run_dir
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog='demo', description=__doc__)
     parser.add_argument('--seconds', type=float, default=10.0)
     parser.add_argument('--scene', default='fountain')
     parser.add_argument('--out', type=Path, default=Path('out'))
     args = parser.parse_args(argv)
-    os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(1, 101)))
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    run_dir = args.out / time.strftime('demo_%Y%m%d_%H%M%S')
-    run_dir.mkdir(parents=True)
+    run_dir = local_run(args.out, 'demo')
     bag = run_dir / 'bag'
     domain = os.environ['ROS_DOMAIN_ID']
     print(f'demo: {args.scene} for {args.seconds:g} s, logs in {run_dir}/ (ROS_DOMAIN_ID={domain})')

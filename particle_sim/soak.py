@@ -7,15 +7,13 @@ the sampled frames (one a second).
 from __future__ import annotations
 
 import argparse
-import os
-import random
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from .demo import start, stop
+from .demo import local_run, start, stop
 
 RSS_GROWTH_LIMIT = 0.05
 
@@ -37,8 +35,7 @@ def main(argv=None) -> int:
     parser.add_argument('--scene', default='fountain')
     parser.add_argument('--out', type=Path, default=Path('out'))
     args = parser.parse_args(argv)
-    os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(1, 101)))
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    run_dir = local_run(args.out, 'soak')
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.serialization import deserialize_message
@@ -46,8 +43,6 @@ def main(argv=None) -> int:
 
     from .ros.simulator import PARTICLES_QOS
 
-    run_dir = args.out / time.strftime('soak_%Y%m%d_%H%M%S')
-    run_dir.mkdir(parents=True)
     bag = run_dir / 'bag'
     processes = {'simulator': start('simulator', ['-p', f'scene:={args.scene}'], run_dir / 'simulator.log'),
                  'controller': start('controller', [], run_dir / 'controller.log'),

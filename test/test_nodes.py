@@ -218,10 +218,7 @@ def test_controller_logs_the_simulators_reason_for_a_rejected_change(client_node
     simulator = start_node('simulator')
     controller = start_node('controller', '-p', f'schedule:={schedule}')
     try:
-        deadline = time.monotonic() + 60
-        while ros2_param_get(client_node, '/simulator', 'k') != 1.5:
-            assert time.monotonic() < deadline, 'controller did not set k'
-            time.sleep(0.2)
+        wait_for_value(client_node, 'k', 1.5)
         time.sleep(0.5)
     finally:
         code, output = interrupt(controller)
