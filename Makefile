@@ -7,11 +7,13 @@ export NUMBA_CACHE_DIR ?= $(CURDIR)/.numba_cache
 
 .PHONY: venv demo test test-fast lint report bench soak clean
 
-$(STAMP): requirements-ros.txt requirements-dev.txt setup.py
+# The editable install in compat mode is a path entry, not an import hook, so a clone folder named
+# particle_sim in the working directory (a namespace package) cannot shadow the package.
+$(STAMP): requirements-ros.txt requirements-dev.txt setup.py Makefile
 	@$(PYTHON) -c 'import sys; assert (3, 10) <= sys.version_info[:2] <= (3, 13), "Python 3.10-3.13 needed"'
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --disable-pip-version-check -r requirements-ros.txt -r requirements-dev.txt
-	$(PY) -m pip install -q --disable-pip-version-check -e .
+	$(PY) -m pip install -q --disable-pip-version-check -e . --config-settings editable_mode=compat
 	touch $@
 
 venv: $(STAMP)

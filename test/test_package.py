@@ -89,3 +89,11 @@ def test_package_xml_declares_every_import_as_a_rosdep_key():
     assert not missing_test, sorted(missing_test)
     assert manifest.find('license').text == 'Apache-2.0'
     assert 'Apache License' in (ROOT / 'LICENSE').read_text() and 'Version 2.0' in (ROOT / 'LICENSE').read_text()
+
+
+def test_the_package_imports_from_the_parent_folder_of_a_clone_named_particle_sim(tmp_path):
+    """A user runs the README snippet next to the clone: the clone's folder must not shadow the package."""
+    (tmp_path / 'particle_sim').symlink_to(ROOT)
+    result = subprocess.run([sys.executable, '-c', 'from particle_sim import Scene, World; print(World)'],
+                            cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
