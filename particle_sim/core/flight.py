@@ -71,11 +71,11 @@ class Flight:
             flown = reference_flight(pos, vel, radius, mass, alive, duration, *common, self.restitution,
                                      self.elastic_below, budget, self.counters, self.pair_log)
         elif self.engine == 'discrete':
-            glo, gw, gdim = plan_grid(pos, alive, radius, self.mode, self.low, self.high)
+            grid = plan_grid(pos, alive, radius, self.mode, self.low, self.high)  # (low corner, widths, dims)
             flown = discrete_flight(pos, vel, radius, mass, alive, duration, self.discrete_steps,
                                     self.collide_pairs, self.collide_obstacle, self.obstacle_c, self.obstacle_r,
-                                    self.mode, self.low, self.high, self.restitution, self.elastic_below, glo,
-                                    gw, gdim, self.counters, self.pair_log)
+                                    self.mode, self.low, self.high, self.restitution, self.elastic_below, *grid,
+                                    self.counters, self.pair_log)
         else:
             rebuild = self.fast is None
             if rebuild:

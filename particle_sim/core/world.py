@@ -286,9 +286,9 @@ class World:
         all_pos = np.vstack([self.particles.pos[:old], pos])
         all_radius = np.concatenate([self.particles.radius[:old], radius])
         alive = np.ones(len(all_pos), dtype=np.bool_)
-        glo, gw, gdim = plan_grid(all_pos, alive, all_radius, flight.mode, flight.low, flight.high)
-        depth, i, j = deepest_overlap(all_pos, all_radius, alive, old, glo, gw, gdim,
-                                      flight.mode == BOUNDS_WRAP, flight.high - flight.low)
+        grid = plan_grid(all_pos, alive, all_radius, flight.mode, flight.low, flight.high)
+        depth, i, j = deepest_overlap(all_pos, all_radius, alive, old, *grid, flight.mode == BOUNDS_WRAP,
+                                      flight.high - flight.low)
         if depth > OVERLAP_TOLERANCE:
             first = f'existing particle {i}' if i < old else f'positions[{i - old}]'
             raise ValueError(f'positions[{j - old}]: overlaps {first} by {depth:.3g} of the contact distance')
