@@ -23,7 +23,7 @@ demo: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check particle_sim test launch
-	$(VENV)/bin/mypy particle_sim/core --ignore-missing-imports --follow-imports=silent
+	$(VENV)/bin/mypy particle_sim/core particle_sim/ros --ignore-missing-imports --follow-imports=silent
 
 test: lint
 	$(PY) -m pytest -q test

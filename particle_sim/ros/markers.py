@@ -41,7 +41,7 @@ def describe(world, color_scale: float = 2.0, lifetime: float = 1.0, particles: 
     curve if present; each lives ``lifetime`` seconds, so a simulator that died does not stay on screen."""
     n = world.particles.n
     pos, vel, radius = world.particles.pos[:n], world.particles.vel[:n], world.particles.radius[:n]
-    colors = speed_colors(vel, color_scale) if particles else None
+    colors = speed_colors(vel, color_scale) if particles else np.zeros((0, 4), np.float32)
     life = (int(lifetime), int(round((lifetime - int(lifetime)) * 1e9)))
     # The DELETEALL marker's id carries the frame number, so a recorder can tell a gap (see ``frame_of``).
     specs = [MarkerSpec('', world.frame % 2**31, SPHERE, (1.0, 1.0, 1.0), (0.0, 0.0, 0.0, 0.0), action=DELETEALL)]
@@ -86,7 +86,8 @@ _bytes_contents.argtypes = (ctypes.py_object,)
 def new_bytes(size: int) -> tuple[bytes, np.ndarray]:
     """A new bytes object of ``size`` and a writable uint8 view of its contents, to fill in place."""
     out = _new_bytes(None, size)
-    return out, np.frombuffer((ctypes.c_char * size).from_address(_bytes_contents(out)), np.uint8)
+    memory = (ctypes.c_char * size).from_address(_bytes_contents(out))
+    return out, np.frombuffer(memory, np.uint8)  # type: ignore[call-overload]  # a ctypes array is a buffer
 
 
 class _Cdr:

@@ -120,7 +120,7 @@ def params_file_values(path: str, node: str) -> dict:
         data = yaml.safe_load(handle) or {}
     if not isinstance(data, dict):
         raise ValueError(f'{path}: expected a mapping of node names')
-    values = {}
+    values: dict = {}
     for key in ('/**', node.lstrip('/'), '/' + node.lstrip('/')):
         section = data.get(key)
         if isinstance(section, dict):
