@@ -259,3 +259,13 @@ def test_every_verb_across_processes(client_node):
         code, output = interrupt(simulator)
     assert code == 0, output
     assert 'removed 1000 particles' in output and 'Traceback' not in output
+
+
+def test_the_threads_parameter_overrides_the_scene(ros_context):
+    simulator = SimulatorNode(context=ros_context, parameter_overrides=[Parameter('scene', value='gas'),
+                                                                        Parameter('threads', value=2)])
+    try:
+        assert simulator.world.scene.get('threads') == 2 and simulator.world.threads >= 1
+        assert simulator.describe_parameter('threads').read_only
+    finally:
+        simulator.destroy_node()

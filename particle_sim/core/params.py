@@ -175,6 +175,8 @@ NODE_TABLE: tuple[Param, ...] = (
       65535, ros_name='foxglove_port'),
     P('foxglove_host', 'string', '127.0.0.1', 'address the live view listens on (0.0.0.0: every interface); '
       'set at start', ros_name='foxglove_host'),
+    P('threads', 'int', -1, "cores for the parallel kernels, overriding the scene's threads key (-1: the scene's; "
+      '0: all); set at start', '', -1, 1024, ros_name='threads'),
     P('particles_depth', 'int', 5, 'queue depth of `particles` and `particles_cloud` (more: fewer frames lost by a '
       'slow subscriber, more memory); set at start', '', 1, 1000, ros_name='particles_depth'),
 )

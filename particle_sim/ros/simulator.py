@@ -61,6 +61,7 @@ Node parameters:
   real_time_factor  simulated seconds per wall second; 0: as fast as the machine allows (default 1.0)
   outputs           ['markers', 'cloud'] (default both): cloud only leaves obstacle, generator, curve as markers
   particles_depth   queue depth of particles and particles_cloud, set at start (default 5)
+  threads           cores for the parallel kernels, set at start (default -1: the scene's; 0: all)
   foxglove_port     Foxglove live view (WebSocket) on this port, 0: off (default 0); foxglove_host 127.0.0.1
 
 Runtime parameters come from the scene's effects (only those present are declared), e.g.
@@ -120,6 +121,10 @@ class SimulatorNode(Node):
         self.scene_name = scene_path.stem
         started = time.perf_counter()
         scene = Scene.from_yaml(scene_path)
+        self.declare_parameter('threads', NODE_PARAMS['threads'].default, descriptor(NODE_PARAMS['threads']))
+        threads = self._check_start_value('threads', NODE_PARAMS['threads'], self.get_parameter('threads').value)
+        if threads >= 0:
+            scene = scene.with_values({'threads': threads})
         World(scene).step(1)  # compiles (or loads) the kernels this scene uses before the first frame
         self.world = World(scene)
         self.pending: dict[str, object] = {}
@@ -157,6 +162,8 @@ class SimulatorNode(Node):
         self.declared_types = {name: ROS_TYPES[p.kind] for name, p in {**self.by_ros_name, **NODE_PARAMS}.items()}
         self.add_pre_set_parameters_callback(lambda params: widen(params, self.declared_types))
         for name, param in NODE_PARAMS.items():
+            if self.has_parameter(name):  # threads: declared before the world was made
+                continue
             value = self.declare_parameter(name, param.default, descriptor(param)).value
             self._check_start_value(name, param, value)
         start_values = {}
