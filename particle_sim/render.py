@@ -72,6 +72,9 @@ def read_bag(bag: Path, topic: str = '/particles', every: int = 1):
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
+    if not Path(bag).is_dir() or not (Path(bag) / 'metadata.yaml').is_file():
+        raise ValueError(f'{bag}: not a bag folder (no metadata.yaml; a recording cut short: reindex {bag})'
+                         if Path(bag).is_dir() else f'{bag}: no such bag folder')
     with AnyReader([Path(bag)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         connections = [c for c in reader.connections if c.topic == topic]
         if not connections:

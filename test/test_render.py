@@ -83,6 +83,7 @@ def test_world_arrays_are_read_only_copies():
     assert not np.shares_memory(positions, world.particles.pos)
 
 
+@pytest.mark.slow
 def test_the_readme_python_snippet_runs_and_prints(tmp_path):
     root = Path(__file__).resolve().parents[1]
     readme = (root / 'README.md').read_text()
@@ -90,3 +91,13 @@ def test_the_readme_python_snippet_runs_and_prints(tmp_path):
     result = subprocess.run([sys.executable, '-c', snippet], cwd=root, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     assert 'particles at t = 2.00 s' in result.stdout and (tmp_path / 'f.png').is_file()
+
+
+@pytest.mark.slow
+def test_render_names_a_missing_bag_plainly(tmp_path):
+    render = str(Path(sys.executable).with_name('render'))
+    missing = subprocess.run([render, str(tmp_path / 'nope')], capture_output=True, text=True, timeout=60)
+    assert missing.returncode == 1 and missing.stderr.strip() == f'error: {tmp_path / "nope"}: no such bag folder'
+    (tmp_path / 'cut').mkdir()
+    cut = subprocess.run([render, str(tmp_path / 'cut')], capture_output=True, text=True, timeout=60)
+    assert cut.returncode == 1 and 'reindex' in cut.stderr and 'PosixPath' not in cut.stderr
