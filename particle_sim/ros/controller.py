@@ -193,6 +193,9 @@ class ControllerNode(Node):
             self.schedule = None
             self.get_logger().warn(f"no schedule named after /{self.target}'s scene '{stem}' (shipped: "
                                    f"{', '.join(config_names('schedules'))}); pass -p schedule:=FILE")
+        except ValueError as error:  # a broken schedule file: say why, keep running without one
+            self.schedule = None
+            self.get_logger().error(str(error))
 
     def list_callback(self, future, instance: str):
         response = future.result()
