@@ -118,42 +118,54 @@ def same_state_pairs(reference: World, trial: World, frames: int = 4) -> tuple[f
     return (missed / total, invented / total) if total else (0.0, 0.0)
 
 
+def measure(world: World, frames: int, reference: World | None = None) -> dict:
+    """Step ``world`` ``frames`` frames and measure it: ms per frame (median, p95), positions by id at 1 s
+    and at the end, deepest overlap over the frames, energy drift where the scene conserves it, particles
+    found inside the obstacle; with a ``reference`` (one frame ahead of the world's start, same scene
+    otherwise), the colliding pairs missed and invented frame by frame from its state. The sweep's runs
+    and `make report` both measure through here."""
+    scene = world.scene
+    row: dict = {}
+    if reference is not None and world.count_alive:
+        row['missed'], row['invented'] = same_state_pairs(reference, World(scene))
+    one_second = max(int(round(1.0 / scene.dt)), 1)
+    e0 = energy(world) if conserves_energy(scene) else None
+    obstacle = scene.obstacle()
+    inside, overlap, times = set(), 0.0, []
+    for frame in range(1, frames + 1):
+        started = time.perf_counter()
+        world.step(1)
+        times.append(time.perf_counter() - started)
+        n = world.count_alive
+        overlap = max(overlap, world.deepest_overlap())
+        if n and obstacle is not None:
+            pos, radius = world.particles.pos[:n], world.particles.radius[:n]
+            depth = obstacle[1] + radius - np.linalg.norm(pos - obstacle[0], axis=1)
+            inside.update(world.particles.ids[:n][depth > 1e-6 * (obstacle[1] + radius)].tolist())
+        if frame == one_second:
+            row['at_1s'] = (world.ids, world.positions)
+    row['at_end'] = (world.ids, world.positions)
+    row.update(ms_median=1e3 * float(np.median(times)), ms_p95=1e3 * float(np.percentile(times, 95)),
+               overlap=overlap, inside_obstacle=len(inside), alive=world.count_alive,
+               collisions=int(world.flight.counters[PAIR_COLLISIONS]),
+               energy=abs(energy(world) / e0 - 1.0) if e0 else None)
+    return row
+
+
 def run(task: dict) -> dict:
-    """One run (on a worker): ms per frame, positions by id at 1 s and at the end, colliding pairs, deepest
-    overlap, energy drift, particles found inside the obstacle. Errors come back as a row, not an exception."""
+    """One run (on a worker): the scene with the task's settings, measured by ``measure``. Errors come back
+    as a row, not an exception."""
     row = {'settings': task['settings'], 'error': ''}
     try:
         scene = Scene.from_dict(nested(task['scene'], task['settings']), source=task['source'])
         world = World(scene)
-        frames = max(int(round(task['seconds'] / scene.dt)), 1)
-        one_second = max(int(round(1.0 / scene.dt)), 1)
         steady = not scene.has('effects.generator') and not (
             scene.has('effects.bounds') and scene.get('effects.bounds.mode') == 'remove')
-        if steady and world.count_alive and task.get('reference') is not None:
+        reference = None
+        if steady and task.get('reference') is not None:  # pairs can be compared frame by frame
             reference = World(Scene.from_dict(nested(task['scene'], task['reference']), source=task['source']))
             reference.step(1)
-            row['missed'], row['invented'] = same_state_pairs(reference, World(scene))
-        e0 = energy(world) if conserves_energy(scene) else None
-        obstacle = scene.obstacle()
-        inside, overlap, times = set(), 0.0, []
-        for frame in range(1, frames + 1):
-            started = time.perf_counter()
-            world.step(1)
-            times.append(time.perf_counter() - started)
-            n = world.count_alive
-            overlap = max(overlap, world.deepest_overlap())
-            if n:
-                pos, radius = world.particles.pos[:n], world.particles.radius[:n]
-                if obstacle is not None:
-                    depth = obstacle[1] + radius - np.linalg.norm(pos - obstacle[0], axis=1)
-                    inside.update(world.particles.ids[:n][depth > 1e-6 * (obstacle[1] + radius)].tolist())
-            if frame == one_second:
-                row['at_1s'] = (world.ids, world.positions)
-        row['at_end'] = (world.ids, world.positions)
-        row.update(ms_median=1e3 * float(np.median(times)), ms_p95=1e3 * float(np.percentile(times, 95)),
-                   overlap=overlap, inside_obstacle=len(inside), alive=world.count_alive,
-                   collisions=int(world.flight.counters[PAIR_COLLISIONS]),
-                   energy=abs(energy(world) / e0 - 1.0) if e0 else None)
+        row.update(measure(world, max(int(round(task['seconds'] / scene.dt)), 1), reference))
     except (SceneError, ValueError) as error:
         row['error'] = str(error)
     return row

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from ..core import Scene, World
-from ..sweep import same_state_pairs
-from .common import gas_world, kinetic_energy
+from ..sweep import measure
+from .common import gas_world
 
 DOCS = Path(__file__).resolve().parents[2] / 'docs'
 FRAMES = 15
@@ -49,31 +49,20 @@ def engine_rows() -> list[dict]:
                 row[f'ms_{n}'] = 1e3 * per_event * exact_counts[n]['events_per_frame']
                 row[f'estimated_{n}'] = True
                 continue
+            # Measured as the sweep measures a run: particle_sim.sweep.measure, against the exact engine.
             world = gas_world(n, PACKING, engine=engine, mode='reflect', discrete_steps=substeps)
-            world.step(1)
-            energy = kinetic_energy(world)
-            before = world.stats
-            row[f'ms_{n}'] = ms_per_frame(world, FRAMES)
-            after = world.stats
+            exact = gas_world(n, PACKING, mode='reflect')
+            exact.step(1)
+            m = measure(world, FRAMES, exact)
             if engine == 'fast':
-                exact_counts[n] = {'events_per_frame': (after['events'] - before['events']) / FRAMES}
-            row[f'missed_{n}'], row[f'invented_{n}'] = pair_differences(n, engine, substeps)
-            row[f'overlap_{n}'] = World.deepest_overlap(world)
-            row[f'energy_{n}'] = abs(kinetic_energy(world) - energy) / energy
+                exact_counts[n] = {'events_per_frame': world.stats['events'] / FRAMES}
+            row.update({f'ms_{n}': m['ms_median'], f'missed_{n}': m['missed'], f'invented_{n}': m['invented'],
+                        f'overlap_{n}': m['overlap'], f'energy_{n}': m['energy']})
         if engine == 'reference':
             row.update({f'{k}_{n}': np.nan for k in ('missed', 'invented', 'overlap', 'energy') for n in (1000, 10000)})
         row['tunnelled'] = tunnelled_fraction(engine, substeps)
         rows.append(row)
     return rows
-
-
-def pair_differences(n: int, engine: str, substeps: int, frames: int = 4) -> tuple[float, float]:
-    """Colliding pairs missed and invented against the exact engine, frame by frame from the same exact
-    state: the sweep's measure (particle_sim.sweep.same_state_pairs), so both measure accuracy one way."""
-    exact = gas_world(n, PACKING, mode='reflect')
-    exact.step(1)
-    trial = gas_world(n, PACKING, engine=engine, mode='reflect', discrete_steps=substeps)
-    return same_state_pairs(exact, trial, frames)
 
 
 def common_prefix(a: np.ndarray, b: np.ndarray) -> int:
@@ -238,11 +227,13 @@ def write_markdown(engines, orbits, energy, budgets, agreement, seconds) -> str:
         '- The event budget bounds the work of a frame; when it is hit, flight stops for the rest of that frame '
         '(no overlap is ever created), and the table shows how much simulated time that loses.', '',
         '## Collision engines (hard-sphere gas in a reflecting box, r = 0.05, 15 frames at 30 Hz)', '',
+        'Measured by `particle_sim.sweep.measure`, as `sweep` measures your scenes: ms/frame the median; '
         '"missed" / "invented": colliding pairs of the exact engine an engine does not see, and pairs it sees that '
         'the exact engine does not, as fractions of the exact count, compared frame by frame from the same exact '
         'state over 4 frames; '
-        '"overlap" the deepest overlap as a fraction of the contact distance; "energy" the relative drift of the '
-        'kinetic energy; "tunnelled" the fraction of 200 particles at 30 m/s that pass through the obstacle. '
+        '"overlap" the deepest overlap over the frames, as a fraction of the contact distance; "energy" the '
+        'relative drift of the kinetic energy; "tunnelled" the fraction of 200 particles at 30 m/s that pass '
+        'through the obstacle. '
         'The reference engine is timed on a budgeted frame and scaled to the exact number of events (marked ~). '
         f'On a gas of {agreement["n"]} it counts {agreement["reference"]} collisions where fast counts '
         f'{agreement["fast"]}; the first {agreement["common_prefix"]} colliding pairs are the same, in the same '
