@@ -78,3 +78,21 @@ def test_the_command_on_a_shipped_scene_and_a_user_file(tmp_path):
         assert 'cheapest within position_end <= 0.001:' in result.stdout
         assert (out / 'table.md').is_file() and (out / 'table.csv').is_file() and (out / 'pareto.png').is_file()
     assert 'integrator=strang' in result.stdout or 'engine=fast' in result.stdout
+
+
+def test_ctrl_c_keeps_the_finished_runs(monkeypatch):
+    import particle_sim.sweep as sweep
+
+    data = yaml.safe_load(SCENE)
+    work = tasks(data, parse_settings(['effects.collisions.engine=fast,discrete', 'substeps=1,2']), seconds=0.2)
+    real_run, calls = sweep.run, []
+
+    def interrupted_on_the_third(task):
+        calls.append(task)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real_run(task)
+
+    monkeypatch.setattr(sweep, 'run', interrupted_on_the_third)
+    rows = execute(work, 'serial', 1)
+    assert len(rows) == 2 and all(not r['error'] for r in rows)
