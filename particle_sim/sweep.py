@@ -24,7 +24,7 @@ import numpy as np
 import yaml
 
 from .core import Scene, SceneError, World
-from .core.contact import PAIR_COLLISIONS
+from .core.contact import PP
 from .core.params import BY_PATH
 
 REFERENCE = {'substeps': 64, 'integrator': 'strang', 'effects.collisions.engine': 'fast',
@@ -147,7 +147,7 @@ def measure(world: World, frames: int, reference: World | None = None) -> dict:
     row['at_end'] = (world.ids, world.positions)
     row.update(ms_median=1e3 * float(np.median(times)), ms_p95=1e3 * float(np.percentile(times, 95)),
                overlap=overlap, inside_obstacle=len(inside), alive=world.count_alive,
-               collisions=int(world.flight.counters[PAIR_COLLISIONS]),
+               collisions=int(world.flight.counters[PP]),
                energy=abs(energy(world) / e0 - 1.0) if e0 else None)
     return row
 

@@ -22,6 +22,7 @@ from ..core import Scene, World
 from ..core.contact import EVENTS
 from ..core.engine_fast import FastArrays, plan_grid
 from ..core.jit import PARALLEL_FROM
+from ..sweep import nested
 
 SCENES = Path(__file__).resolve().parents[2] / 'config' / 'scenes'
 SHIPPED = ('fountain', 'gas', 'curve_flow', 'orbit', 'fountain_large')
@@ -67,14 +68,9 @@ def measure(world: World, publishers, frames: int = 45) -> dict:
 
 
 def scene_with(name: str, **changes) -> Scene:
-    data = yaml.safe_load((SCENES / f'{name}.yaml').read_text())
-    for path, value in changes.items():
-        section = data
-        *parents, key = path.split('.')
-        for parent in parents:
-            section = section.setdefault(parent, {})
-        section[key] = value
-    return Scene.from_dict(data, source=str(SCENES / f'{name}.yaml'))
+    """A shipped scene with dotted keys changed (the sweep's way of changing a scene)."""
+    path = SCENES / f'{name}.yaml'
+    return Scene.from_dict(nested(yaml.safe_load(path.read_text()), changes), source=str(path))
 
 
 def first_message_seconds(scene: str, env: dict) -> float:

@@ -18,7 +18,6 @@ BOUNDS_CODES = {'reflect': BOUNDS_REFLECT, 'wrap': BOUNDS_WRAP, 'remove': BOUNDS
 # Indices of the counters array every engine fills.
 PP, PO, WALL, EVENTS, BUDGET_HITS, REMOVED = range(6)
 COUNTER_NAMES = ('pp_collisions', 'po_collisions', 'wall_collisions', 'events', 'budget_hits', 'removed')
-PAIR_COLLISIONS, EVENTS = COUNTER_NAMES.index('pp_collisions'), COUNTER_NAMES.index('events')  # in the counters
 
 
 @helper

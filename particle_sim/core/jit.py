@@ -65,8 +65,7 @@ class ParallelKernel:
         return (self.parallel if rows >= PARALLEL_FROM else self.serial)(*args)
 
 
-def parallel_kernel(function) -> ParallelKernel:
-    return ParallelKernel(function)
+parallel_kernel = ParallelKernel  # the decorator
 
 
 def use_threads(threads: int) -> int:
@@ -92,7 +91,6 @@ def compile_counts() -> tuple[int, int]:
 
 def cache_location() -> str:
     return CACHE_DIR or str(Path(__file__).resolve().parent / '__pycache__')
-
 
 
 class CompileNotice:

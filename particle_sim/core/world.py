@@ -5,7 +5,7 @@ import time as clock
 
 import numpy as np
 
-from .contact import BOUNDS_NONE, BOUNDS_REFLECT, BOUNDS_WRAP, COUNTER_NAMES, EVENTS, PAIR_COLLISIONS
+from .contact import BOUNDS_NONE, BOUNDS_REFLECT, BOUNDS_WRAP, COUNTER_NAMES, EVENTS, PP
 from .effects import REGISTRY, Effect
 from .engine_fast import plan_grid
 from .flight import Flight
@@ -105,13 +105,13 @@ class World:
 
         Pairs are noted by position in the arrays, so it suits worlds whose population does not change.
         """
-        self._pairs_from = int(self.flight.counters[PAIR_COLLISIONS])
+        self._pairs_from = int(self.flight.counters[PP])
         self.flight.pair_log = np.zeros((self._pairs_from + capacity, 2), np.int64)  # indexed by the counter
 
     @property
     def recorded_pairs(self) -> np.ndarray:
         """(k, 2) ids of the pairs collided since ``record_pairs``, each row sorted."""
-        count = int(self.flight.counters[PAIR_COLLISIONS])
+        count = int(self.flight.counters[PP])
         rows = self.flight.pair_log[self._pairs_from:min(count, len(self.flight.pair_log))]
         return np.sort(self.particles.ids[rows], axis=1)
 
@@ -220,13 +220,16 @@ class World:
     def deepest_overlap(self) -> float:
         """The deepest overlap of any two alive particles, as a fraction of their contact distance (0: none)."""
         n = self.particles.n
-        if n == 0:
-            return 0.0
-        pos, radius, alive = self.particles.pos[:n], self.particles.radius[:n], np.ones(n, np.bool_)
-        flight = self.flight
+        return self._overlap(self.particles.pos[:n], self.particles.radius[:n], 0)[0] if n else 0.0
+
+    def _overlap(self, pos, radius, first_new: int) -> tuple[float, int, int]:
+        """(depth / contact distance, i, j) of the deepest overlapping pair with j >= first_new, in this
+        world's bounds."""
+        flight, alive = self.flight, np.ones(len(pos), np.bool_)
         grid = plan_grid(pos, alive, radius, flight.mode, flight.low, flight.high)
-        return float(deepest_overlap(pos, radius, alive, 0, *grid, flight.mode == BOUNDS_WRAP,
-                                     flight.high - flight.low)[0])
+        depth, i, j = deepest_overlap(pos, radius, alive, first_new, *grid, flight.mode == BOUNDS_WRAP,
+                                      flight.high - flight.low)
+        return float(depth), int(i), int(j)
 
     def effect(self, name: str):
         """The scene's effect called ``name`` ('field', 'gravity', 'generator'), or None if it has none."""
@@ -283,12 +286,8 @@ class World:
                     raise ValueError(f'radii[{int(np.argmax(too_big))}]: a wrap box side must be at least '
                                      '3 diameters')
         old = self.particles.n
-        all_pos = np.vstack([self.particles.pos[:old], pos])
-        all_radius = np.concatenate([self.particles.radius[:old], radius])
-        alive = np.ones(len(all_pos), dtype=np.bool_)
-        grid = plan_grid(all_pos, alive, all_radius, flight.mode, flight.low, flight.high)
-        depth, i, j = deepest_overlap(all_pos, all_radius, alive, old, *grid, flight.mode == BOUNDS_WRAP,
-                                      flight.high - flight.low)
+        depth, i, j = self._overlap(np.vstack([self.particles.pos[:old], pos]),
+                                    np.concatenate([self.particles.radius[:old], radius]), old)
         if depth > OVERLAP_TOLERANCE:
             first = f'existing particle {i}' if i < old else f'positions[{i - old}]'
             raise ValueError(f'positions[{j - old}]: overlaps {first} by {depth:.3g} of the contact distance')
