@@ -24,7 +24,7 @@ import numpy as np
 import yaml
 
 from .core import Scene, SceneError, World
-from .core.contact import PP
+from .core.collisions.contact import PP
 from .core.params import BY_PATH
 
 REFERENCE = {'substeps': 64, 'integrator': 'strang', 'effects.collisions.engine': 'fast',

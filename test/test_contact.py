@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from particle_sim.core.contact import NEVER, pair_response, time_of_impact
+from particle_sim.core.collisions.contact import NEVER, pair_response, time_of_impact
 
 
 def naive_toi(r, v, sigma):

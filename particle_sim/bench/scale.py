@@ -19,8 +19,9 @@ import numpy as np
 import yaml
 
 from ..core import Scene, World
-from ..core.contact import EVENTS
-from ..core.engine_fast import FastArrays, plan_grid
+from ..core.collisions.cells import plan_grid
+from ..core.collisions.contact import EVENTS
+from ..core.collisions.fast import FastArrays
 from ..core.jit import PARALLEL_FROM
 from ..sweep import nested
 

@@ -5,12 +5,11 @@ import time as clock
 
 import numpy as np
 
-from .contact import BOUNDS_NONE, BOUNDS_REFLECT, BOUNDS_WRAP, COUNTER_NAMES, EVENTS, PP
+from .collisions import Flight
+from .collisions.cells import deepest_overlap, plan_grid
+from .collisions.contact import BOUNDS_NONE, BOUNDS_REFLECT, BOUNDS_WRAP, COUNTER_NAMES, EVENTS, PP
 from .effects import REGISTRY, Effect
-from .engine_fast import plan_grid
-from .flight import Flight
 from .jit import CompileNotice, use_threads
-from .neighbours import deepest_overlap
 from .params import BY_PATH
 from .scene import Scene, SceneError
 from .state import Particles, first_unfit

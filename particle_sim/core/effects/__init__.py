@@ -1,7 +1,7 @@
 """The scene's effects, each built from its own section; a section absent from the scene builds nothing.
 
-Collisions, walls and free flight are not effects: they are the flight between kicks (core/flight.py and
-the engines), which every scene has.
+Collisions, walls and free flight are not effects: they are the flight between kicks (core/collisions/: Flight
+and the engines), which every scene has.
 """
 from __future__ import annotations
 

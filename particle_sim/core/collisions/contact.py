@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from .jit import helper
+from ..jit import helper
 
 NEVER = np.inf
 

@@ -1,9 +1,35 @@
-"""Cell sorting and overlap search, shared by the discrete engine, input checks and the tests."""
+"""The cell grid: its plan, cell sorting and overlap search, shared by the engines, input checks and the tests."""
 import math
 
 import numpy as np
 
-from .jit import helper, kernel
+from ..jit import helper, kernel
+from .contact import BOUNDS_WRAP
+
+CELLS_PER_PARTICLE = 8.0
+
+
+def plan_grid(pos, alive, radius, bounds_mode, low, high) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cell grid (low corner, cell widths, cells per axis) with cells at least one contact distance wide.
+
+    A periodic grid spans the box; any other spans the particles and its outer cells reach to infinity
+    (indices are clamped), which stays exact: particles two cells apart are one cell width apart.
+    """
+    live = pos[alive]
+    n = max(len(live), 1)
+    sigma = 2.0 * float(radius[alive].max()) if len(live) else 1.0
+    if bounds_mode != BOUNDS_WRAP:  # a periodic grid must span its box; any other spans the particles
+        if len(live):
+            low, high = live.min(axis=0) - sigma, live.max(axis=0) + sigma
+        else:
+            low, high = np.zeros(3), np.ones(3)
+    extent = np.maximum(high - low, sigma)
+    # Cells no narrower than sigma and at most CELLS_PER_PARTICLE per particle: a pile on the obstacle
+    # then sits in cells of about its own spacing, not in a few crowded cells of a grid sized to the box.
+    # The margin above sigma keeps a touching pair (exactly sigma apart) in neighbouring cells despite rounding.
+    width = max(sigma * (1.0 + 1e-6), float(np.prod(extent) / (CELLS_PER_PARTICLE * n)) ** (1.0 / 3.0))
+    dims = np.maximum(np.floor(extent / width), 1).astype(np.int64)
+    return np.array(low, float), extent / dims, dims
 
 
 @kernel

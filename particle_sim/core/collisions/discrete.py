@@ -5,6 +5,8 @@ overlaps.
 
 import numpy as np
 
+from ..jit import kernel
+from .cells import neighbour_cells, separation, sort_into_cells
 from .contact import (
     BOUNDS_REFLECT,
     BOUNDS_REMOVE,
@@ -17,8 +19,6 @@ from .contact import (
     obstacle_response,
     pair_response,
 )
-from .jit import kernel
-from .neighbours import neighbour_cells, separation, sort_into_cells
 
 
 @kernel

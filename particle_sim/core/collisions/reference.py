@@ -5,6 +5,7 @@ It is the oracle of the tests and the baseline of the benchmarks.
 """
 import numpy as np
 
+from ..jit import kernel
 from .contact import (
     BOUNDS_NONE,
     BOUNDS_REFLECT,
@@ -22,7 +23,6 @@ from .contact import (
     time_of_impact,
     wall_time,
 )
-from .jit import kernel
 
 _NONE, _PAIR, _OBSTACLE, _WALL, _FACE = 0, 1, 2, 3, 4
 

@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .cells import plan_grid
 from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, COUNTER_NAMES
-from .engine_discrete import discrete_flight
-from .engine_fast import FastArrays, fast_flight, plan_grid
-from .engine_reference import reference_flight
+from .discrete import discrete_flight
+from .fast import FastArrays, fast_flight
+from .reference import reference_flight
 
 
 class Flight:
