@@ -19,9 +19,8 @@ import numpy as np
 import yaml
 
 from ..core import Scene, World
-from ..core.collisions.cells import plan_grid
 from ..core.collisions.contact import EVENTS
-from ..core.collisions.fast import FastArrays
+from ..core.collisions.fast import plan_events
 from ..core.jit import PARALLEL_FROM
 from ..sweep import nested
 
@@ -141,12 +140,12 @@ def main(argv=None):
                   flush=True)
         print(f'\nlargest fountain holding 30 Hz end to end: {largest} alive particles')
         n = world.count_alive
-        engine = FastArrays(*plan_grid(world.particles.pos[:n], np.ones(n, np.bool_), world.particles.radius[:n],
-                                       world.flight.mode, world.flight.low, world.flight.high), n)
+        _, events = plan_events(world.particles.pos[:n], np.ones(n, np.bool_), world.particles.radius[:n],
+                                world.flight.box)
         state = sum(a.nbytes for a in world.particles._arrays()) / world.particles.capacity
-        held = sum(v.nbytes for v in vars(engine).values() if isinstance(v, np.ndarray)) / n
+        held = sum(v.nbytes for v in events if isinstance(v, np.ndarray)) / n
         print(f'memory: {state + held:.0f} bytes per particle at {n} alive (state {state:.0f} per slot of the '
-              f'capacity, fast engine {held:.0f} with its cell grid)')
+              f'capacity, fast engine {held:.0f} with its cell buckets)')
     node.destroy_node()
     rclpy.shutdown()
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')

@@ -225,9 +225,8 @@ class World:
         """(depth / contact distance, i, j) of the deepest overlapping pair with j >= first_new, in this
         world's bounds."""
         flight, alive = self.flight, np.ones(len(pos), np.bool_)
-        grid = plan_grid(pos, alive, radius, flight.mode, flight.low, flight.high)
-        depth, i, j = deepest_overlap(pos, radius, alive, first_new, *grid, flight.mode == BOUNDS_WRAP,
-                                      flight.high - flight.low)
+        depth, i, j = deepest_overlap(pos, radius, alive, first_new, flight.box,
+                                      plan_grid(pos, alive, radius, flight.box))
         return float(depth), int(i), int(j)
 
     def effect(self, name: str):

@@ -1,52 +1,79 @@
 """The cell grid: its plan, cell sorting and overlap search, shared by the engines, input checks and the tests."""
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from ..jit import helper, kernel
-from .contact import BOUNDS_WRAP
+from .contact import BOUNDS_WRAP, Box
 
 CELLS_PER_PARTICLE = 8.0
+MAX_CELLS_PER_AXIS = 1 << 20
 
 
-def plan_grid(pos, alive, radius, bounds_mode, low, high) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Cell grid (low corner, cell widths, cells per axis) with cells at least one contact distance wide.
+class Grid(NamedTuple):
+    """A cell grid, one value every cell user takes; cell (x, y, z) has the flat index (x dims[1] + y) dims[2] + z."""
+
+    low: np.ndarray  # (3,) low corner [m]
+    width: np.ndarray  # (3,) cell widths [m]
+    dims: np.ndarray  # (3,) int64 cells per axis
+
+
+def plan_grid(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
+              cell_width: float | None = None) -> Grid:
+    """A grid with cells at least one contact distance wide, for particles ``pos`` (n, 3) [m] in ``box``.
 
     A periodic grid spans the box; any other spans the particles and its outer cells reach to infinity
     (indices are clamped), which stays exact: particles two cells apart are one cell width apart.
+    ``cell_width`` (in contact distances): cells that wide however many there are, for cell lists in hashed
+    buckets; None: also at most CELLS_PER_PARTICLE cells per particle, for arrays of every cell.
     """
     live = pos[alive]
     n = max(len(live), 1)
     sigma = 2.0 * float(radius[alive].max()) if len(live) else 1.0
-    if bounds_mode != BOUNDS_WRAP:  # a periodic grid must span its box; any other spans the particles
+    low, high = box.low, box.high
+    if box.mode != BOUNDS_WRAP:  # a periodic grid must span its box; any other spans the particles
         if len(live):
             low, high = live.min(axis=0) - sigma, live.max(axis=0) + sigma
         else:
             low, high = np.zeros(3), np.ones(3)
     extent = np.maximum(high - low, sigma)
-    # Cells no narrower than sigma and at most CELLS_PER_PARTICLE per particle: a pile on the obstacle
-    # then sits in cells of about its own spacing, not in a few crowded cells of a grid sized to the box.
     # The margin above sigma keeps a touching pair (exactly sigma apart) in neighbouring cells despite rounding.
-    width = max(sigma * (1.0 + 1e-6), float(np.prod(extent) / (CELLS_PER_PARTICLE * n)) ** (1.0 / 3.0))
+    width = sigma * max(1.0 + 1e-6, cell_width or 0.0)
+    if cell_width is None:
+        # At most CELLS_PER_PARTICLE per particle: a pile on the obstacle then sits in cells of about its own
+        # spacing, not in a few crowded cells of a grid sized to the box.
+        width = max(width, float(np.prod(extent) / (CELLS_PER_PARTICLE * n)) ** (1.0 / 3.0))
+    width = max(width, float(extent.max()) / MAX_CELLS_PER_AXIS)  # flat indices stay in int64
     dims = np.maximum(np.floor(extent / width), 1).astype(np.int64)
-    return np.array(low, float), extent / dims, dims
+    if cell_width is not None:  # odd cells per row and per plane: flat indices of nearby cells differ in low bits
+        dims[1:] -= (dims[1:] > 1) & (dims[1:] % 2 == 0)
+    return Grid(np.array(low, float), extent / dims, dims)
+
+
+@helper
+def flat_cell(pos, i, grid):
+    """Flat index of the cell holding particle i (outer cells reach to infinity)."""
+    c = 0
+    for axis in range(3):
+        k = int(math.floor((pos[i, axis] - grid.low[axis]) / grid.width[axis]))
+        c = c * grid.dims[axis] + min(max(k, 0), grid.dims[axis] - 1)
+    return c
 
 
 @kernel
-def sort_into_cells(pos, alive, glo, gw, gdim):
+def sort_into_cells(pos, alive, grid):
     """Counting sort of alive particles by cell: (cell of each particle or -1, start offsets, order)."""
     n = pos.shape[0]
-    ncell = gdim[0] * gdim[1] * gdim[2]
+    dims = grid.dims
+    ncell = dims[0] * dims[1] * dims[2]
     cell_of = np.empty(n, np.int64)
     start = np.zeros(ncell + 1, np.int64)
     for i in range(n):
         if not alive[i]:
             cell_of[i] = -1
             continue
-        c = 0
-        for axis in range(3):
-            k = int(math.floor((pos[i, axis] - glo[axis]) / gw[axis]))
-            c = c * gdim[axis] + min(max(k, 0), gdim[axis] - 1)
+        c = flat_cell(pos, i, grid)
         cell_of[i] = c
         start[c + 1] += 1
     for c in range(ncell):
@@ -71,32 +98,34 @@ def separation(pos, i, j, periodic, length, out):
 
 
 @helper
-def neighbour_cells(c, gdim, periodic, out):
+def neighbour_cells(c, dims, periodic, out):
     """Flat indices of cell c and the cells around it (wrapped when periodic) into ``out``; returns how many."""
-    cz = c % gdim[2]
-    cy = (c // gdim[2]) % gdim[1]
-    cx = c // (gdim[1] * gdim[2])
+    cz = c % dims[2]
+    cy = (c // dims[2]) % dims[1]
+    cx = c // (dims[1] * dims[2])
     count = 0
     for dx in range(-1, 2):
         for dy in range(-1, 2):
             for dz in range(-1, 2):
                 ox, oy, oz = cx + dx, cy + dy, cz + dz
                 if periodic:
-                    ox, oy, oz = ox % gdim[0], oy % gdim[1], oz % gdim[2]
-                elif ox < 0 or oy < 0 or oz < 0 or ox >= gdim[0] or oy >= gdim[1] or oz >= gdim[2]:
+                    ox, oy, oz = ox % dims[0], oy % dims[1], oz % dims[2]
+                elif ox < 0 or oy < 0 or oz < 0 or ox >= dims[0] or oy >= dims[1] or oz >= dims[2]:
                     continue
-                out[count] = (ox * gdim[1] + oy) * gdim[2] + oz
+                out[count] = (ox * dims[1] + oy) * dims[2] + oz
                 count += 1
     return count
 
 
 @kernel
-def deepest_overlap(pos, radius, alive, first_new, glo, gw, gdim, periodic, length):
+def deepest_overlap(pos, radius, alive, first_new, box, grid):
     """(depth / contact distance, i, j) of the deepest overlapping pair with j >= first_new; (0, -1, -1) if none.
 
     Cells must be at least one contact distance wide.
     """
-    cell_of, start, order = sort_into_cells(pos, alive, glo, gw, gdim)
+    periodic = box.mode == BOUNDS_WRAP
+    length = box.high - box.low
+    cell_of, start, order = sort_into_cells(pos, alive, grid)
     worst, worst_i, worst_j = 0.0, -1, -1
     r = np.empty(3)
     cells = np.empty(27, np.int64)
@@ -104,7 +133,7 @@ def deepest_overlap(pos, radius, alive, first_new, glo, gw, gdim, periodic, leng
         c = cell_of[j]
         if c < 0:
             continue
-        for m in range(neighbour_cells(c, gdim, periodic, cells)):
+        for m in range(neighbour_cells(c, grid.dims, periodic, cells)):
             other = cells[m]
             for k in range(start[other], start[other + 1]):
                 i = order[k]

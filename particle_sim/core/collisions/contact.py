@@ -4,6 +4,7 @@ Conventions: r is the position of the second body relative to the first, v its r
 sigma the contact distance. A time of 0 means "collide now"; inf means "never".
 """
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -14,6 +15,25 @@ NEVER = np.inf
 # Bounds modes as kernels see them.
 BOUNDS_NONE, BOUNDS_REFLECT, BOUNDS_WRAP, BOUNDS_REMOVE = 0, 1, 2, 3
 BOUNDS_CODES = {'reflect': BOUNDS_REFLECT, 'wrap': BOUNDS_WRAP, 'remove': BOUNDS_REMOVE}
+
+
+class Box(NamedTuple):
+    """The scene's bounds, one value every engine takes: mode (BOUNDS_*) and corners; none: zero corners."""
+
+    mode: int
+    low: np.ndarray  # (3,) [m]
+    high: np.ndarray  # (3,) [m]
+
+
+class Contacts(NamedTuple):
+    """What collides with what, and how it bounces; one value every engine takes."""
+
+    pairs: bool  # particles collide with each other
+    obstacle: bool  # particles collide with the obstacle
+    center: np.ndarray  # (3,) the obstacle's centre [m]
+    radius: float  # the obstacle's radius [m]
+    restitution: float  # normal restitution of approaches faster than elastic_below
+    elastic_below: float  # [m/s]
 
 # Indices of the counters array every engine fills.
 PP, PO, WALL, EVENTS, BUDGET_HITS, REMOVED = range(6)

@@ -22,10 +22,10 @@ from .contact import (
 
 
 @kernel
-def discrete_flight(pos, vel, radius, mass, alive, duration, steps, collide_pairs, collide_obstacle,
-                    obstacle_c, obstacle_r, bounds_mode, low, high, restitution, elastic_below, glo, gw, gdim,
-                    counters, pair_log):
+def discrete_flight(pos, vel, radius, mass, alive, duration, steps, contacts, box, grid, counters, pair_log):
     """``steps`` rounds of move, then bounce what overlaps and approaches; returns the time flown."""
+    bounds_mode, low, high = box
+    collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below = contacts
     n = pos.shape[0]
     h = duration / steps
     length = high - low
@@ -60,12 +60,12 @@ def discrete_flight(pos, vel, radius, mass, alive, duration, steps, collide_pair
         counters[EVENTS] += 1
         if not collide_pairs:
             continue
-        cell_of, start, order = sort_into_cells(pos, alive, glo, gw, gdim)
+        cell_of, start, order = sort_into_cells(pos, alive, grid)
         for i in range(n):
             c = cell_of[i]
             if c < 0:
                 continue
-            for m in range(neighbour_cells(c, gdim, periodic, cells)):
+            for m in range(neighbour_cells(c, grid.dims, periodic, cells)):
                 other = cells[m]
                 for k in range(start[other], start[other + 1]):
                     j = order[k]

@@ -4,21 +4,34 @@ A cell grid (cells at least one contact distance wide) limits each particle's pa
 cells around it. Every particle holds one predicted event (pair, obstacle, wall, face, cell crossing)
 in an indexed min-heap; an event naming a partner records the partner's collision counter, so an event
 made stale by the partner's later collision is recognised when it is popped and re-predicted.
-Positions are lazy: particle i is at ``pos[i] + vel[i] * (t - tloc[i])``.
+Positions are lazy: particle i is at ``pos[i] + vel[i] * (t - position_time[i])``.
 
-The kernel is one function on purpose: numba reference-counts arrays handed to inlined helpers, and in
-the event loop that cost about 40 % of the time, so prediction, heap and cell-list updates are written
-inline, once each, over a small queue of particles to re-predict.
+Cells are about a contact distance wide wherever the particles are, so a grid spanning a sparse spray
+and a dense pile has far more cells than particles: cell lists hang off a table of buckets (about two per
+particle), a cell's bucket being the low bits of its flat index. A bucket may then hold particles of
+several cells: such a partner is still a real particle (in a periodic box, a real image of one, shifted by
+at most one box length per axis, as the reference engine's images), so scanning it costs work, not exactness.
+
+``fast_flight`` runs the event loop in one function on purpose: numba reference-counts arrays handed to
+inlined helpers, and with prediction as a helper that cost about 40 % of the time, so prediction and
+cell-list updates are written inline, once each, over a small queue of particles to re-predict (the heap's
+``sift``, four arrays, measured no slower as a helper). What runs once per call (sorting into cells, the pair
+scan of a rebuild, heapify, bringing everyone to the end) is in kernels of its own.
+
+The engine's rows are the caller's rows sorted by cell (``EventState.order``), so that the partners a
+scan reads sit close together in memory; ``Flight`` gathers and scatters them around each call.
 
 Times are local to one call of ``fast_flight``: the call starts at 0 and, at its end, every particle is
 brought to the time flown and every pending event is shifted back by it, so predictions carry over to
 the next call when nothing else changed the velocities.
 """
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from ..jit import helper, kernel
+from .cells import Grid, flat_cell, plan_grid
 from .contact import (
     BOUNDS_REFLECT,
     BOUNDS_REMOVE,
@@ -30,6 +43,7 @@ from .contact import (
     PP,
     REMOVED,
     WALL,
+    Box,
     face_time,
     obstacle_response,
     pair_response,
@@ -41,6 +55,71 @@ _NONE, _PAIR, _OBSTACLE, _CROSS, _WALL, _REMOVE = 0, 1, 2, 3, 4, 5
 # The cell itself, then the 13 neighbours that come after it: every neighbouring pair of cells once.
 HALF_SHELL = np.array([(0, 0, 0)] + [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)
                                      if (dx, dy, dz) > (0, 0, 0)], dtype=np.int64)
+# Cell width in contact distances: wider cells mean fewer crossing events but more partners to scan
+# (measured on the settled 96 000-particle fountain and on the gas benchmark).
+CELL_WIDTH = 1.0
+
+
+class EventState(NamedTuple):
+    """What the fast engine keeps between calls for particles 0..n-1 (structure of arrays)."""
+
+    position_time: np.ndarray  # (n,) [s] the time each row of pos refers to, within the call
+    collisions: np.ndarray  # (n,) int64 per-particle collision counter: events naming an old value are stale
+    cell: np.ndarray  # (n, 3) int64 cell coordinates
+    next_in_cell: np.ndarray  # (n,) int64 doubly linked list of each bucket (-1: none)
+    prev_in_cell: np.ndarray  # (n,) int64
+    head: np.ndarray  # (buckets,) int64 first particle of each bucket, a power of two of them
+    bucket_mask: int  # buckets - 1: a cell's bucket is its flat index & bucket_mask
+    event_time: np.ndarray  # (n,) [s] each particle's predicted event
+    event_kind: np.ndarray  # (n,) int8 _PAIR, _OBSTACLE, ...
+    event_partner: np.ndarray  # (n,) int64 partner particle, wall axis, or crossing face (2 axis + side)
+    partner_collisions: np.ndarray  # (n,) int64 the partner's collision counter when predicted
+    event_shift: np.ndarray  # (n, 3) [m] periodic image shift of the partner
+    heap: np.ndarray  # (n,) int64 particles in heap order of event_time
+    heap_slot: np.ndarray  # (n,) int64 where each particle sits in the heap
+    order: np.ndarray  # (n,) int64 the caller's row of each engine row: the engine works in bucket order
+
+
+def plan_events(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box) -> tuple[Grid, EventState]:
+    """The fast engine's grid (cells CELL_WIDTH contact distances wide) and fresh state for particles ``pos``."""
+    grid = plan_grid(pos, alive, radius, box, cell_width=CELL_WIDTH)
+    n = pos.shape[0]
+    cells = int(np.prod(grid.dims))
+    buckets = 1 << max(int(min(2 * n, cells) - 1).bit_length(), 1)  # about two per particle, or one per cell
+    state = EventState(
+        position_time=np.zeros(n), collisions=np.zeros(n, np.int64), cell=np.zeros((n, 3), np.int64),
+        next_in_cell=np.full(n, -1, np.int64), prev_in_cell=np.full(n, -1, np.int64),
+        head=np.full(buckets, -1, np.int64), bucket_mask=buckets - 1,
+        event_time=np.full(n, NEVER), event_kind=np.zeros(n, np.int8), event_partner=np.full(n, -1, np.int64),
+        partner_collisions=np.zeros(n, np.int64), event_shift=np.zeros((n, 3)),
+        heap=np.arange(n, dtype=np.int64), heap_slot=np.arange(n, dtype=np.int64),
+        order=bucket_order(pos, grid, buckets - 1))
+    return grid, state
+
+
+@kernel
+def bucket_order(pos, grid, mask):
+    """Rows sorted by the bucket of their cell (a counting sort): neighbours then sit close in memory, so a
+    scan of a cell's neighbourhood reads a few cache lines instead of one per partner."""
+    n = pos.shape[0]
+    key = np.empty(n, np.int64)
+    start = np.zeros(mask + 2, np.int64)
+    for i in range(n):
+        key[i] = flat_cell(pos, i, grid) & mask
+        start[key[i] + 1] += 1
+    for b in range(mask + 1):
+        start[b + 1] += start[b]
+    order = np.empty(n, np.int64)
+    for i in range(n):
+        order[start[key[i]]] = i
+        start[key[i]] += 1
+    return order
+
+
+@helper
+def bucket_of(flat, mask):
+    """The bucket of a flat cell index: its low bits (odd cells per row and plane spread neighbours apart)."""
+    return flat & mask
 
 
 @helper
@@ -54,57 +133,151 @@ def _neighbour(c, step, cells, length, periodic):
     return o % cells, (-length if o < 0 else length), True
 
 
-class FastArrays:
-    """Everything the fast engine keeps between calls, for particles 0..n-1 (structure of arrays), on the
-    grid of ``plan_grid``."""
-
-    def __init__(self, glo, gw, gdim, n: int):
-        self.tloc = np.zeros(n)
-        self.count = np.zeros(n, np.int64)
-        self.cell = np.zeros((n, 3), np.int64)
-        self.next = np.full(n, -1, np.int64)
-        self.prev = np.full(n, -1, np.int64)
-        self.ev_t = np.full(n, NEVER)
-        self.ev_kind = np.zeros(n, np.int64)
-        self.ev_other = np.full(n, -1, np.int64)
-        self.ev_count = np.zeros(n, np.int64)
-        self.ev_shift = np.zeros((n, 3))
-        self.heap = np.arange(n, dtype=np.int64)
-        self.hpos = np.arange(n, dtype=np.int64)
-        self.glo, self.gw, self.gdim = glo, gw, gdim
-        self.head = np.full(int(np.prod(gdim)), -1, np.int64)
+@kernel
+def sort_into_cell_lists(pos, alive, grid, state):
+    """Put every alive particle at the head of its cell's bucket list; every position refers to time 0."""
+    dims = grid.dims
+    head, nxt, prv, cell = state.head, state.next_in_cell, state.prev_in_cell, state.cell
+    head[:] = -1
+    for i in range(pos.shape[0]):
+        state.position_time[i] = 0.0
+        for axis in range(3):
+            c = int(math.floor((pos[i, axis] - grid.low[axis]) / grid.width[axis]))
+            cell[i, axis] = min(max(c, 0), dims[axis] - 1)
+        if alive[i]:
+            b = bucket_of((cell[i, 0] * dims[1] + cell[i, 1]) * dims[2] + cell[i, 2], state.bucket_mask)
+            nxt[i] = head[b]
+            prv[i] = -1
+            if head[b] >= 0:
+                prv[head[b]] = i
+            head[b] = i
 
 
 @kernel
-def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, collide_pairs, collide_obstacle, obstacle_c,
-                obstacle_r, bounds_mode, low, high, restitution, elastic_below, budget, counters, pair_log, tloc,
-                count, cell, nxt, prv, ev_t, ev_kind, ev_other, ev_count, ev_shift, heap, hpos, head, gdim, glo, gw):
+def pair_events_by_half_shell(pos, vel, radius, alive, box, grid, state):
+    """Lower every alive particle's event to its earliest pair collision, each neighbouring pair scanned once.
+
+    Positions must all refer to time 0 (just after ``sort_into_cell_lists``); needs 3 cells per periodic axis.
+    """
+    dims = grid.dims
+    periodic = box.mode == BOUNDS_WRAP
+    length = box.high - box.low
+    head, nxt, cell, mask = state.head, state.next_in_cell, state.cell, state.bucket_mask
+    ev_t, ev_kind, ev_other, ev_count, ev_shift = (state.event_time, state.event_kind, state.event_partner,
+                                                    state.partner_collisions, state.event_shift)
+    count = state.collisions
+    for b in range(head.shape[0]):  # bucket by bucket: neighbours' rows are then mostly in the cache already
+        i = head[b]
+        while i >= 0:
+            for o in range(14):
+                ox, shift_x, inside_x = _neighbour(cell[i, 0], HALF_SHELL[o, 0], dims[0], length[0], periodic)
+                oy, shift_y, inside_y = _neighbour(cell[i, 1], HALF_SHELL[o, 1], dims[1], length[1], periodic)
+                oz, shift_z, inside_z = _neighbour(cell[i, 2], HALF_SHELL[o, 2], dims[2], length[2], periodic)
+                if not (inside_x and inside_y and inside_z):
+                    continue
+                wanted = (ox * dims[1] + oy) * dims[2] + oz
+                j = nxt[i] if o == 0 else head[bucket_of(wanted, mask)]  # in its own bucket, those after i
+                while j >= 0:
+                    dt = time_of_impact(pos[j, 0] + shift_x - pos[i, 0], pos[j, 1] + shift_y - pos[i, 1],
+                                        pos[j, 2] + shift_z - pos[i, 2], vel[j, 0] - vel[i, 0],
+                                        vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2], radius[i] + radius[j])
+                    if dt < ev_t[i]:
+                        ev_t[i], ev_kind[i], ev_other[i], ev_count[i] = dt, _PAIR, j, count[j]
+                        ev_shift[i, 0], ev_shift[i, 1], ev_shift[i, 2] = shift_x, shift_y, shift_z
+                    if dt < ev_t[j]:
+                        ev_t[j], ev_kind[j], ev_other[j], ev_count[j] = dt, _PAIR, i, count[i]
+                        ev_shift[j, 0], ev_shift[j, 1], ev_shift[j, 2] = -shift_x, -shift_y, -shift_z
+                    j = nxt[j]
+            i = nxt[i]
+
+
+@helper
+def sift_down(heap, heap_slot, keys, k):
+    """Move the row at heap position k down to its place (the subtrees below k are heaps)."""
+    n = heap.shape[0]
+    item = heap[k]
+    key = keys[item]
+    while True:
+        child = 2 * k + 1
+        if child >= n:
+            break
+        if child + 1 < n and keys[heap[child + 1]] < keys[heap[child]]:
+            child += 1
+        if keys[heap[child]] >= key:
+            break
+        heap[k] = heap[child]
+        heap_slot[heap[k]] = k
+        k = child
+    heap[k] = item
+    heap_slot[item] = k
+
+
+@kernel
+def heapify(heap, heap_slot, keys):
+    """Make ``heap`` a min-heap of all rows by ``keys`` (Floyd's bottom-up build, O(n))."""
+    for i in range(heap.shape[0]):
+        heap[i] = i
+        heap_slot[i] = i
+    for k in range(heap.shape[0] // 2 - 1, -1, -1):
+        sift_down(heap, heap_slot, keys, k)
+
+
+@helper
+def sift(heap, heap_slot, keys, i):
+    """Move row i to its place in the min-heap after its key changed (up, then down)."""
+    key = keys[i]
+    k = heap_slot[i]
+    while k > 0:
+        parent = (k - 1) >> 1
+        if keys[heap[parent]] <= key:
+            break
+        heap[k] = heap[parent]
+        heap_slot[heap[k]] = k
+        k = parent
+    heap[k] = i
+    heap_slot[i] = k
+    sift_down(heap, heap_slot, keys, k)
+
+
+@kernel
+def finish_flight(pos, vel, alive, flown, state):
+    """Bring every alive particle to the time flown and make it the next call's time 0."""
+    for i in range(pos.shape[0]):
+        if alive[i]:
+            lag = flown - state.position_time[i]
+            for axis in range(3):
+                pos[i, axis] += vel[i, axis] * lag
+        state.position_time[i] = 0.0
+        state.event_time[i] -= flown
+
+
+@kernel
+def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, contacts, box, grid, state, budget, counters,
+                pair_log):
     """Process events in time order until ``duration`` or the budget; returns the time flown.
 
-    With ``rebuild``, first assign cells and predict every particle from scratch (O(N)).
+    With ``rebuild``, first sort into cells and predict every particle from scratch (O(N)).
+    pos, vel: (n, 3) [m, m/s], changed in place; radius, mass: (n,); alive: (n,) bool, cleared on removal.
     """
     n = pos.shape[0]
+    bounds_mode, low, high = box
+    collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below = contacts
+    glo, gw, dims = grid
+    tloc, count, cell = state.position_time, state.collisions, state.cell
+    nxt, prv, head, mask = state.next_in_cell, state.prev_in_cell, state.head, state.bucket_mask
+    ev_t, ev_kind, ev_other, ev_count, ev_shift = (state.event_time, state.event_kind, state.event_partner,
+                                                    state.partner_collisions, state.event_shift)
+    heap, hslot = state.heap, state.heap_slot
     periodic = bounds_mode == BOUNDS_WRAP
     walls = bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE
     queue = np.empty(max(n, 2), np.int64)
     queued = 0
     # A rebuild finds pair events cell pair by cell pair, each pair once (where the box is at least 3 cells
     # wide, so that no two offsets name the same neighbour); later predictions scan all 27 cells.
-    half_shell = rebuild and collide_pairs and (not periodic or min(gdim[0], gdim[1], gdim[2]) >= 3)
+    half_shell = rebuild and collide_pairs and (not periodic or min(dims[0], dims[1], dims[2]) >= 3)
     if rebuild:
-        head[:] = -1
+        sort_into_cell_lists(pos, alive, grid, state)
         for i in range(n):
-            tloc[i] = 0.0
-            for axis in range(3):
-                c = int(math.floor((pos[i, axis] - glo[axis]) / gw[axis]))
-                cell[i, axis] = min(max(c, 0), gdim[axis] - 1)
-            if alive[i]:
-                c = (cell[i, 0] * gdim[1] + cell[i, 1]) * gdim[2] + cell[i, 2]
-                nxt[i] = head[c]
-                prv[i] = -1
-                if head[c] >= 0:
-                    prv[head[c]] = i
-                head[c] = i
             queue[i] = i
         queued = n
     t = 0.0
@@ -125,8 +298,8 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, collide_pairs,
                 for axis in range(3):
                     v = vel[i, axis]
                     c = cell[i, axis]
-                    if v > 0.0 and (periodic or c < gdim[axis] - 1):
-                        edge = high[axis] if c == gdim[axis] - 1 else glo[axis] + (c + 1) * gw[axis]
+                    if v > 0.0 and (periodic or c < dims[axis] - 1):
+                        edge = high[axis] if c == dims[axis] - 1 else glo[axis] + (c + 1) * gw[axis]
                     elif v < 0.0 and (periodic or c > 0):
                         edge = low[axis] if c == 0 else glo[axis] + c * gw[axis]
                     else:
@@ -151,19 +324,19 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, collide_pairs,
                         best, kind = t + dt, _OBSTACLE
                 if collide_pairs and not half_shell:
                     for dx in range(-1, 2):
-                        cx, shift_x, inside_x = _neighbour(cell[i, 0], dx, gdim[0], high[0] - low[0], periodic)
+                        cx, shift_x, inside_x = _neighbour(cell[i, 0], dx, dims[0], high[0] - low[0], periodic)
                         if not inside_x:
                             continue
                         for dy in range(-1, 2):
-                            cy, shift_y, inside_y = _neighbour(cell[i, 1], dy, gdim[1], high[1] - low[1], periodic)
+                            cy, shift_y, inside_y = _neighbour(cell[i, 1], dy, dims[1], high[1] - low[1], periodic)
                             if not inside_y:
                                 continue
                             for dz in range(-1, 2):
-                                cz, shift_z, inside_z = _neighbour(cell[i, 2], dz, gdim[2], high[2] - low[2],
+                                cz, shift_z, inside_z = _neighbour(cell[i, 2], dz, dims[2], high[2] - low[2],
                                                                    periodic)
                                 if not inside_z:
                                     continue
-                                j = head[(cx * gdim[1] + cy) * gdim[2] + cz]
+                                j = head[bucket_of((cx * dims[1] + cy) * dims[2] + cz, mask)]
                                 while j >= 0:
                                     if j != i:
                                         lag = t - tloc[j]
@@ -184,80 +357,15 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, collide_pairs,
             ev_shift[i, 0] = sx
             ev_shift[i, 1] = sy
             ev_shift[i, 2] = sz
-            if rebuild:
-                continue
-            # sift i up, then down
-            k = hpos[i]
-            while k > 0:
-                parent = (k - 1) >> 1
-                if ev_t[heap[parent]] <= best:
-                    break
-                heap[k] = heap[parent]
-                hpos[heap[k]] = k
-                k = parent
-            while True:
-                child = 2 * k + 1
-                if child >= n:
-                    break
-                if child + 1 < n and ev_t[heap[child + 1]] < ev_t[heap[child]]:
-                    child += 1
-                if ev_t[heap[child]] >= best:
-                    break
-                heap[k] = heap[child]
-                hpos[heap[k]] = k
-                k = child
-            heap[k] = i
-            hpos[i] = k
+            if not rebuild:
+                sift(heap, hslot, ev_t, i)
         queued = 0
-        if half_shell:
-            half_shell = False
-            for c in range(gdim[0] * gdim[1] * gdim[2]):
-                cx = c // (gdim[1] * gdim[2])
-                cy = (c // gdim[2]) % gdim[1]
-                cz = c % gdim[2]
-                i = head[c]
-                while i >= 0:
-                    for o in range(14):
-                        dx, dy, dz = HALF_SHELL[o, 0], HALF_SHELL[o, 1], HALF_SHELL[o, 2]
-                        ox, shift_x, inside_x = _neighbour(cx, dx, gdim[0], high[0] - low[0], periodic)
-                        oy, shift_y, inside_y = _neighbour(cy, dy, gdim[1], high[1] - low[1], periodic)
-                        oz, shift_z, inside_z = _neighbour(cz, dz, gdim[2], high[2] - low[2], periodic)
-                        if not (inside_x and inside_y and inside_z):
-                            continue
-                        j = nxt[i] if o == 0 else head[(ox * gdim[1] + oy) * gdim[2] + oz]
-                        while j >= 0:
-                            dt = time_of_impact(pos[j, 0] + shift_x - pos[i, 0], pos[j, 1] + shift_y - pos[i, 1],
-                                                pos[j, 2] + shift_z - pos[i, 2], vel[j, 0] - vel[i, 0],
-                                                vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2], radius[i] + radius[j])
-                            if dt < ev_t[i]:
-                                ev_t[i], ev_kind[i], ev_other[i], ev_count[i] = dt, _PAIR, j, count[j]
-                                ev_shift[i, 0], ev_shift[i, 1], ev_shift[i, 2] = shift_x, shift_y, shift_z
-                            if dt < ev_t[j]:
-                                ev_t[j], ev_kind[j], ev_other[j], ev_count[j] = dt, _PAIR, i, count[i]
-                                ev_shift[j, 0], ev_shift[j, 1], ev_shift[j, 2] = -shift_x, -shift_y, -shift_z
-                            j = nxt[j]
-                    i = nxt[i]
         if rebuild:
             rebuild = False
-            for i in range(n):
-                heap[i] = i
-                hpos[i] = i
-            for start in range(n // 2 - 1, -1, -1):
-                k = start
-                item = heap[k]
-                while True:
-                    child = 2 * k + 1
-                    if child >= n:
-                        break
-                    if child + 1 < n and ev_t[heap[child + 1]] < ev_t[heap[child]]:
-                        child += 1
-                    if ev_t[heap[child]] >= ev_t[item]:
-                        break
-                    heap[k] = heap[child]
-                    hpos[heap[k]] = k
-                    k = child
-                heap[k] = item
-                hpos[item] = k
+            if half_shell:
+                half_shell = False
+                pair_events_by_half_shell(pos, vel, radius, alive, box, grid, state)
+            heapify(heap, hslot, ev_t)
         # -- the next event -----------------------------------------------------------------------------------
         if n == 0:
             break
@@ -306,11 +414,12 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, collide_pairs,
             counters[WALL] += 1
             count[i] += 1
         elif kind == _REMOVE or kind == _CROSS:
-            c = (cell[i, 0] * gdim[1] + cell[i, 1]) * gdim[2] + cell[i, 2]
+            # Leave the cell's list (both kinds), then, for a crossing, join the next cell's.
+            b = bucket_of((cell[i, 0] * dims[1] + cell[i, 1]) * dims[2] + cell[i, 2], mask)
             if prv[i] >= 0:
                 nxt[prv[i]] = nxt[i]
             else:
-                head[c] = nxt[i]
+                head[b] = nxt[i]
             if nxt[i] >= 0:
                 prv[nxt[i]] = prv[i]
             if kind == _REMOVE:
@@ -321,24 +430,18 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, collide_pairs,
             axis = ev_other[i] >> 1
             step = 1 if ev_other[i] & 1 else -1
             c = cell[i, axis] + step
-            if c < 0 or c >= gdim[axis]:
+            if c < 0 or c >= dims[axis]:
                 # A periodic face: re-enter through the opposite one. Partners' recorded images change.
                 pos[i, axis] = low[axis] if step > 0 else high[axis]
-                c = c % gdim[axis]
+                c = c % dims[axis]
                 count[i] += 1
             cell[i, axis] = c
-            c = (cell[i, 0] * gdim[1] + cell[i, 1]) * gdim[2] + cell[i, 2]
-            nxt[i] = head[c]
+            b = bucket_of((cell[i, 0] * dims[1] + cell[i, 1]) * dims[2] + cell[i, 2], mask)
+            nxt[i] = head[b]
             prv[i] = -1
-            if head[c] >= 0:
-                prv[head[c]] = i
-            head[c] = i
-    for i in range(n):
-        if alive[i]:
-            lag = flown - tloc[i]
-            for axis in range(3):
-                pos[i, axis] += vel[i, axis] * lag
-        tloc[i] = 0.0
-        ev_t[i] -= flown
+            if head[b] >= 0:
+                prv[head[b]] = i
+            head[b] = i
+    finish_flight(pos, vel, alive, flown, state)
     counters[EVENTS] += events
     return flown

@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 
 from .cells import plan_grid
-from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, COUNTER_NAMES
+from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, COUNTER_NAMES, PP, Box, Contacts
 from .discrete import discrete_flight
-from .fast import FastArrays, fast_flight
+from .fast import fast_flight, plan_events
 from .reference import reference_flight
 
 
@@ -31,11 +31,12 @@ class Flight:
             self.high = np.array(scene.get('effects.bounds.max'))
         else:
             self.mode, self.low, self.high = BOUNDS_NONE, np.zeros(3), np.zeros(3)
+        self.box = Box(self.mode, self.low, self.high)
         self.timing_key = ('time.collisions' if self.has_collisions else
                            'time.bounds' if self.has_bounds else None)
         self.counters = np.zeros(len(COUNTER_NAMES), np.int64)
         self.pair_log = np.zeros((0, 2), np.int64)  # rows of particle indices, filled while there is room
-        self.fast = None
+        self.fast = None  # (Grid, EventState) of the fast engine, carried between calls; None: rebuild
         self.configure(scene)
 
     def configure(self, scene):
@@ -47,6 +48,8 @@ class Flight:
             self.discrete_steps = scene.get('effects.collisions.discrete_steps')
         else:
             self.restitution, self.elastic_below, self.budget, self.discrete_steps = 1.0, 0.0, 10**12, 1
+        self.contacts = Contacts(bool(self.collide_pairs), bool(self.collide_obstacle), self.obstacle_c,
+                                 float(self.obstacle_r), float(self.restitution), float(self.elastic_below))
 
     @property
     def interacts(self) -> bool:
@@ -66,26 +69,25 @@ class Flight:
             pos += vel * duration
             return duration, alive
         radius, mass = particles.radius[:n], particles.mass[:n]
-        common = (self.collide_pairs, self.collide_obstacle, self.obstacle_c, self.obstacle_r, self.mode,
-                  self.low, self.high)
         if self.engine == 'reference':
-            flown = reference_flight(pos, vel, radius, mass, alive, duration, *common, self.restitution,
-                                     self.elastic_below, budget, self.counters, self.pair_log)
+            flown = reference_flight(pos, vel, radius, mass, alive, duration, self.contacts, self.box, budget,
+                                     self.counters, self.pair_log)
         elif self.engine == 'discrete':
-            grid = plan_grid(pos, alive, radius, self.mode, self.low, self.high)  # (low corner, widths, dims)
-            flown = discrete_flight(pos, vel, radius, mass, alive, duration, self.discrete_steps,
-                                    self.collide_pairs, self.collide_obstacle, self.obstacle_c, self.obstacle_r,
-                                    self.mode, self.low, self.high, self.restitution, self.elastic_below, *grid,
-                                    self.counters, self.pair_log)
+            flown = discrete_flight(pos, vel, radius, mass, alive, duration, self.discrete_steps, self.contacts,
+                                    self.box, plan_grid(pos, alive, radius, self.box), self.counters, self.pair_log)
         else:
             rebuild = self.fast is None
             if rebuild:
-                self.fast = FastArrays(*plan_grid(pos, alive, radius, self.mode, self.low, self.high), n)
-            f = self.fast
-            flown = fast_flight(pos, vel, radius, mass, alive, duration, rebuild, *common, self.restitution,
-                                self.elastic_below, budget, self.counters, self.pair_log, f.tloc, f.count, f.cell,
-                                f.next, f.prev, f.ev_t, f.ev_kind, f.ev_other, f.ev_count, f.ev_shift, f.heap, f.hpos,
-                                f.head, f.gdim, f.glo, f.gw)
+                self.fast = plan_events(pos, alive, radius, self.box)
+            grid, state = self.fast
+            rows = state.order  # the engine works on rows sorted by cell (the fast module's docstring)
+            pos_e, vel_e, alive_e = pos[rows], vel[rows], alive[rows]
+            logged = self.counters[PP]
+            flown = fast_flight(pos_e, vel_e, radius[rows], mass[rows], alive_e, duration, rebuild, self.contacts,
+                                self.box, grid, state, budget, self.counters, self.pair_log)
+            pos[rows], vel[rows], alive[rows] = pos_e, vel_e, alive_e
+            new_pairs = self.pair_log[logged:min(self.counters[PP], len(self.pair_log))]
+            new_pairs[:] = rows[new_pairs]
             if not alive.all():
                 self.invalidate()
         return flown, alive

@@ -28,9 +28,10 @@ _NONE, _PAIR, _OBSTACLE, _WALL, _FACE = 0, 1, 2, 3, 4
 
 
 @kernel
-def reference_flight(pos, vel, radius, mass, alive, duration, collide_pairs, collide_obstacle, obstacle_c,
-                     obstacle_r, bounds_mode, low, high, restitution, elastic_below, budget, counters, pair_log):
+def reference_flight(pos, vel, radius, mass, alive, duration, contacts, box, budget, counters, pair_log):
     """Fly and collide all alive particles for ``duration`` seconds; returns the time actually flown."""
+    bounds_mode, low, high = box
+    collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below = contacts
     n = pos.shape[0]
     length = high - low
     images = 1 if bounds_mode == BOUNDS_WRAP else 0
