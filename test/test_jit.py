@@ -40,3 +40,26 @@ def test_a_first_run_says_it_compiles_and_a_second_is_silent(tmp_path):
             for _ in range(2)]
     assert 'particle_sim: compiled' in runs[0].stderr and str(tmp_path) in runs[0].stderr, runs[0].stderr
     assert runs[1].stderr == '', runs[1].stderr
+
+
+def test_the_serial_and_parallel_versions_of_a_kernel_keep_their_own_cache_entries(tmp_path):
+    """numba names cache entries after the function: without their own names, the version compiled second
+    would load the first one's code (the serial kicks then ran on the thread pool, or the parallel ones on one
+    core)."""
+    import subprocess
+    import sys
+
+    script = ("import sys, numpy as np\nfrom particle_sim.core.effects.gravity import gravity_kick\n"
+              "pos = np.random.rand(64, 3)\n"
+              "first, second = (gravity_kick.serial, gravity_kick.parallel)[::int(sys.argv[1])]\n"
+              "first(pos, np.zeros_like(pos), np.zeros(3), 1.0, 0.1, 0.01)\n"
+              "second(pos, np.zeros_like(pos), np.zeros(3), 1.0, 0.1, 0.01)\n"
+              "print(second.stats.cache_hits.total(), second.stats.cache_misses.total())\n")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    for order in ('1', '-1'):
+        result = subprocess.run([sys.executable, '-c', script, order], env=env, capture_output=True, text=True,
+                                timeout=300, check=True)
+        hits, misses = map(int, result.stdout.split())
+        assert (hits, misses) == ((0, 1) if order == '1' else (1, 0)), order  # compiled once each, then loaded
+    assert sorted(path.name.split('-')[0] for path in tmp_path.rglob('gravity.gravity_kick*.nbi')) == [
+        'gravity.gravity_kick', 'gravity.gravity_kick_serial']

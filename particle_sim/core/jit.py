@@ -5,6 +5,7 @@ import os
 import sys
 import tempfile
 import time
+import types
 from pathlib import Path
 
 
@@ -56,7 +57,12 @@ class ParallelKernel:
     def __init__(self, function):
         options = dict(cache=True, fastmath=False, nogil=True, error_model='numpy')
         self.parallel = njit(parallel=True, **options)(function)
-        self.serial = njit(**options)(function)
+        # numba names a cache entry after the function's qualified name, whatever the flags: compiled from the
+        # same function, the second version would load the first one's machine code from the cache.
+        serial = types.FunctionType(function.__code__, function.__globals__, function.__name__,
+                                    function.__defaults__, function.__closure__)
+        serial.__qualname__ = f'{function.__qualname__}_serial'
+        self.serial = njit(**options)(serial)
         KERNELS.extend([self.parallel, self.serial])
         self.__name__, self.__doc__ = function.__name__, function.__doc__
 
