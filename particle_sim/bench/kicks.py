@@ -1,4 +1,4 @@
-"""Per-frame cost of the kicks: field (200-point curve), gravity and the generator, one core.
+"""Per-frame cost of the kicks: field (200-point curve), gravity and the generator, on one thread and on all.
 
     python -m particle_sim.bench.kicks
 """
@@ -6,6 +6,7 @@
 import numpy as np
 
 from ..core import Scene, World
+from ..core.jit import PARALLEL_FROM, use_threads
 
 
 def kick_world(n: int) -> World:
@@ -25,20 +26,30 @@ def kick_world(n: int) -> World:
     return world
 
 
+def kick_times(world: World) -> np.ndarray:
+    """Median ms per frame of the field, gravity and generator over 10 frames."""
+    samples = []
+    for _ in range(10):
+        world.step(1)
+        samples.append([world.stats[f'time.{k}'] for k in ('field', 'gravity', 'generator')])
+    return 1e3 * np.median(samples, axis=0)
+
+
 def main():
-    print('(N: a lattice of whole rows filling the box, less the sites inside the obstacle: 10 102, 99 939, ...)')
+    cores = use_threads(0)
+    print('(N: a lattice of whole rows filling the box, less the sites inside the obstacle: 10 102, 99 939, ...;')
+    print(f'"1 / {cores}": one thread / {cores} threads on the same world; parallel kernels from {PARALLEL_FROM} rows)')
     print('| N | field ms | gravity ms | generator ms | kicks total ms |')
     print('|---|---|---|---|---|')
     for n in (10_000, 100_000, 1_000_000):
         world = kick_world(n)
         world.step(1)
-        samples = []
-        for _ in range(10):
-            world.step(1)
-            samples.append([world.stats[f'time.{k}'] for k in ('field', 'gravity', 'generator')])
-        field, gravity, generator = 1e3 * np.median(samples, axis=0)
-        total = field + gravity + generator
-        print(f'| {world.count_alive} | {field:.2f} | {gravity:.2f} | {generator:.2f} | {total:.2f} |')
+        use_threads(1)
+        one = kick_times(world)
+        use_threads(0)
+        every = kick_times(world)
+        cells = ' | '.join(f'{a:.2f} / {b:.2f}' for a, b in zip(one, every))
+        print(f'| {world.count_alive} | {cells} | {one.sum():.2f} / {every.sum():.2f} |', flush=True)
 
 
 if __name__ == '__main__':

@@ -14,6 +14,7 @@ from visualization_msgs.msg import MarkerArray
 
 from ..bag import COMPRESSIONS, BagWriter
 from ..core import Scene, World
+from ..core.jit import use_threads
 from ..ros.cloud import cloud_cdr
 from ..ros.markers import describe, to_cdr, to_message
 from ..ros.memory import keep_freed_memory
@@ -44,18 +45,24 @@ def main():
     node = rclpy.create_node('bench_messages')
     publisher = node.create_publisher(MarkerArray, 'bench_particles', PARTICLES_QOS)
     cloud_publisher = node.create_publisher(PointCloud2, 'bench_particles_cloud', PARTICLES_QOS)
+    cores = use_threads(0)
+    print(f'(PointCloud2 bytes "1 / {cores}": filled on one thread / on {cores}, from 50 000 particles)')
     print('| N | MarkerArray objects: build + publish ms | MarkerArray bytes | speed-up | PointCloud2 bytes |')
     print('|---|---|---|---|---|')
     worlds = {n: lattice_world(n) for n in (1_000, 10_000, 100_000)}
     # All byte-path timings first: the object path leaves millions of objects for the allocator to recycle.
     fast = {n: median_ms(lambda w=w: publisher.publish(to_cdr(describe(w), 'world', 0, 0)), 30)
             for n, w in worlds.items()}
-    cloud = {n: median_ms(lambda w=w: cloud_publisher.publish(cloud_cdr(w, 'world', 0, 0)), 30)
-             for n, w in worlds.items()}
+    cloud = {}
+    for threads in (1, 0):
+        use_threads(threads)
+        for n, w in worlds.items():
+            cloud.setdefault(n, []).append(median_ms(lambda w=w: cloud_publisher.publish(cloud_cdr(w, 'world', 0, 0)),
+                                                     30))
     for n, world in worlds.items():
         slow = median_ms(lambda w=world: publisher.publish(to_message(describe(w), 'world', 0, 0)),
                          3 if n > 10_000 else 10)
-        print(f'| {n} | {slow:.2f} | {fast[n]:.2f} | {slow / fast[n]:.0f}x | {cloud[n]:.2f} |')
+        print(f'| {n} | {slow:.2f} | {fast[n]:.2f} | {slow / fast[n]:.0f}x | {cloud[n][0]:.2f} / {cloud[n][1]:.2f} |')
     node.destroy_node()
     rclpy.shutdown()
     bag_sizes()

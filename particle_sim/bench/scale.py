@@ -21,7 +21,7 @@ import yaml
 from ..core import Scene, World
 from ..core.collisions.contact import EVENTS
 from ..core.collisions.fast import plan_events
-from ..core.jit import PARALLEL_FROM
+from ..core.jit import PARALLEL_FROM, use_threads
 from ..sweep import nested
 
 SCENES = Path(__file__).resolve().parents[2] / 'config' / 'scenes'
@@ -97,7 +97,7 @@ def first_message_seconds(scene: str, env: dict) -> float:
 
 def main(argv=None):
     parser = argparse.ArgumentParser(prog='scale', description=__doc__)
-    parser.add_argument('--threads', type=int, default=1, help='cores for the parallel kernels (0: all; default 1, '
+    parser.add_argument('--threads', type=int, default=0, help='cores for the parallel kernels (0: all, the default, '
                         'as the scenes)')
     parser.add_argument('--scenes', nargs='*', default=list(SHIPPED), help='scenes to time (none: start-up only)')
     args = parser.parse_args(argv)
@@ -113,21 +113,27 @@ def main(argv=None):
     node = rclpy.create_node('bench_scale')
     publishers = (node.create_publisher(MarkerArray, 'bench_particles', PARTICLES_QOS),
                   node.create_publisher(PointCloud2, 'bench_particles_cloud', PARTICLES_QOS))
-    print(f'threads: {args.threads or os.cpu_count()} (of {os.cpu_count()} cores; parallel kernels from '
-          f'{PARALLEL_FROM} particles)\n')
+    cores = use_threads(args.threads)
+    print(f'threads: 1 and {cores} (of {os.cpu_count()} cores; parallel kernels from {PARALLEL_FROM} particles): '
+          f'"1 / {cores}" cells measure the same settled state on one thread, then on {cores}\n')
     print('| scene | alive N | field ms | gravity ms | generator ms | flight ms | events/frame | messages ms | '
           'frame ms | 30 Hz |')
     print('|---|---|---|---|---|---|---|---|---|---|')
     for name in args.scenes:
         world = World(scene_with(name, threads=args.threads))
         settle(world)
-        r = measure(world, publishers)
-        flight = r.get('collisions', r.get('bounds', 0.0))
-        print(f'| {name} | {r["alive"]} | {r.get("field", 0):.2f} | {r.get("gravity", 0):.2f} | '
-              f'{r.get("generator", 0):.2f} | {flight:.2f} | {r["events"]:.0f} | {r["messages"]:.2f} | '
-              f'{r["frame"]:.1f} | {"yes" if r["frame"] <= PERIOD_MS else "no"} |', flush=True)
+        use_threads(1)
+        one = measure(world, publishers)
+        use_threads(args.threads)
+        every = measure(world, publishers)
+        cells = [f'{one.get(key, 0):.2f} / {every.get(key, 0):.2f}' for key in ('field', 'gravity', 'generator')]
+        flight = [r.get('collisions', r.get('bounds', 0.0)) for r in (one, every)]
+        print(f'| {name} | {every["alive"]} | {" | ".join(cells)} | {flight[0]:.2f} / {flight[1]:.2f} | '
+              f'{every["events"]:.0f} | {one["messages"]:.2f} / {every["messages"]:.2f} | '
+              f'{one["frame"]:.1f} / {every["frame"]:.1f} | {"yes" if every["frame"] <= PERIOD_MS else "no"} |',
+              flush=True)
     if 'fountain_large' in args.scenes:
-        print('\nfountain_large at steady state against its generator rate (lifetime 10 s):')
+        print(f'\nfountain_large at steady state against its generator rate (lifetime 10 s), {cores} threads:')
         print('| rate /s | alive N | frame ms | 30 Hz |')
         print('|---|---|---|---|')
         largest = 0
