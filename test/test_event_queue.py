@@ -80,3 +80,24 @@ def test_buckets_shared_by_several_cells_change_nothing(bounds):
     reference, fast = worlds
     assert fast.stats['pp_collisions'] == reference.stats['pp_collisions'] > 5
     np.testing.assert_allclose(fast.positions, reference.positions, atol=1e-9)
+
+
+@pytest.mark.parametrize('bounds', ['reflect', 'remove'])
+def test_crossings_that_scan_only_the_new_cells_find_the_same_collisions_in_the_same_order(bounds):
+    """A crossing re-predicts from the cells it brings in and the earliest pair of the last scan: 250 particles
+    in a box of cells one contact distance wide cross cells thousands of times between their collisions."""
+    positions, velocities = random_layout(21, 250, 0.3)
+    logs = []
+    for engine in ('reference', 'fast'):
+        world = world_of(engine, bounds=bounds, obstacle=0.3)
+        world.add_particles(positions, 3.0 * velocities)
+        world.record_pairs(100_000)
+        world.step(20)
+        logs.append((world.recorded_pairs, world.stats, world.positions))
+    (reference, stats, positions_reference), (fast, fast_stats, positions_fast) = logs
+    assert len(reference) == stats['pp_collisions'] > 80
+    np.testing.assert_array_equal(reference, fast)
+    assert fast_stats['events'] > 5 * stats['pp_collisions'] + stats['po_collisions']  # crossings, mostly
+    # Rounding differences (the reference advances everyone at every event) grow through ~1000 collisions of a
+    # chaotic gas to about 1e-6 m here, with or without the partial scans.
+    np.testing.assert_allclose(positions_fast, positions_reference, atol=1e-4)

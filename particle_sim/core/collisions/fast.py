@@ -18,6 +18,10 @@ cell-list updates are written inline, once each, over a small queue of particles
 ``sift``, four arrays, measured no slower as a helper). What runs once per call (sorting into cells, the pair
 scan of a rebuild, heapify, bringing everyone to the end) is in kernels of its own.
 
+A cell crossing leaves the velocity as it was, so outside periodic boxes it re-predicts from the layer of
+cells it brings in and the earliest pair of the particle's last scan (``pair_partner``), unless that partner
+collided since; partners that collided re-predicted themselves, with this particle among their neighbours.
+
 The engine's rows are the caller's rows sorted by cell (``EventState.order``), so that the partners a
 scan reads sit close together in memory; ``Flight`` gathers and scatters them around each call.
 
@@ -75,6 +79,8 @@ class EventState(NamedTuple):
     event_partner: np.ndarray  # (n,) int64 partner particle, wall axis, or crossing face (2 axis + side)
     partner_collisions: np.ndarray  # (n,) int64 the partner's collision counter when predicted
     event_shift: np.ndarray  # (n, 3) [m] periodic image shift of the partner
+    pair_partner: np.ndarray  # (n,) int64 the earliest pair of the last scan, even when later than the event; -1
+    pair_collisions: np.ndarray  # (n,) int64 that partner's collision counter then
     heap: np.ndarray  # (n,) int64 particles in heap order of event_time
     heap_slot: np.ndarray  # (n,) int64 where each particle sits in the heap
     order: np.ndarray  # (n,) int64 the caller's row of each engine row: the engine works in bucket order
@@ -92,6 +98,7 @@ def plan_events(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box
         head=np.full(buckets, -1, np.int64), bucket_mask=buckets - 1,
         event_time=np.full(n, NEVER), event_kind=np.zeros(n, np.int8), event_partner=np.full(n, -1, np.int64),
         partner_collisions=np.zeros(n, np.int64), event_shift=np.zeros((n, 3)),
+        pair_partner=np.full(n, -1, np.int64), pair_collisions=np.zeros(n, np.int64),
         heap=np.arange(n, dtype=np.int64), heap_slot=np.arange(n, dtype=np.int64),
         order=bucket_order(pos, grid, buckets - 1))
     return grid, state
@@ -155,7 +162,8 @@ def sort_into_cell_lists(pos, alive, grid, state):
 
 @kernel
 def pair_events_by_half_shell(pos, vel, radius, alive, box, grid, state):
-    """Lower every alive particle's event to its earliest pair collision, each neighbouring pair scanned once.
+    """Lower every alive particle's event to its earliest pair collision, each neighbouring pair scanned once;
+    record that pair (``pair_partner``) even where the event stays earlier.
 
     Positions must all refer to time 0 (just after ``sort_into_cell_lists``); needs 3 cells per periodic axis.
     """
@@ -165,7 +173,11 @@ def pair_events_by_half_shell(pos, vel, radius, alive, box, grid, state):
     head, nxt, cell, mask = state.head, state.next_in_cell, state.cell, state.bucket_mask
     ev_t, ev_kind, ev_other, ev_count, ev_shift = (state.event_time, state.event_kind, state.event_partner,
                                                     state.partner_collisions, state.event_shift)
-    count = state.collisions
+    count, partner, partner_count = state.collisions, state.pair_partner, state.pair_collisions
+    n = pos.shape[0]
+    pair_time = np.full(n, NEVER)
+    pair_shift = np.zeros((n, 3))
+    partner[:] = -1
     for b in range(head.shape[0]):  # bucket by bucket: neighbours' rows are then mostly in the cache already
         i = head[b]
         while i >= 0:
@@ -181,14 +193,18 @@ def pair_events_by_half_shell(pos, vel, radius, alive, box, grid, state):
                     dt = time_of_impact(pos[j, 0] + shift_x - pos[i, 0], pos[j, 1] + shift_y - pos[i, 1],
                                         pos[j, 2] + shift_z - pos[i, 2], vel[j, 0] - vel[i, 0],
                                         vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2], radius[i] + radius[j])
-                    if dt < ev_t[i]:
-                        ev_t[i], ev_kind[i], ev_other[i], ev_count[i] = dt, _PAIR, j, count[j]
-                        ev_shift[i, 0], ev_shift[i, 1], ev_shift[i, 2] = shift_x, shift_y, shift_z
-                    if dt < ev_t[j]:
-                        ev_t[j], ev_kind[j], ev_other[j], ev_count[j] = dt, _PAIR, i, count[i]
-                        ev_shift[j, 0], ev_shift[j, 1], ev_shift[j, 2] = -shift_x, -shift_y, -shift_z
+                    if dt < pair_time[i]:
+                        pair_time[i], partner[i], partner_count[i] = dt, j, count[j]
+                        pair_shift[i, 0], pair_shift[i, 1], pair_shift[i, 2] = shift_x, shift_y, shift_z
+                    if dt < pair_time[j]:
+                        pair_time[j], partner[j], partner_count[j] = dt, i, count[i]
+                        pair_shift[j, 0], pair_shift[j, 1], pair_shift[j, 2] = -shift_x, -shift_y, -shift_z
                     j = nxt[j]
             i = nxt[i]
+    for i in range(n):
+        if pair_time[i] < ev_t[i]:
+            ev_t[i], ev_kind[i], ev_other[i], ev_count[i] = pair_time[i], _PAIR, partner[i], partner_count[i]
+            ev_shift[i, 0], ev_shift[i, 1], ev_shift[i, 2] = pair_shift[i, 0], pair_shift[i, 1], pair_shift[i, 2]
 
 
 @helper
@@ -268,6 +284,7 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, contacts, box,
     ev_t, ev_kind, ev_other, ev_count, ev_shift = (state.event_time, state.event_kind, state.event_partner,
                                                     state.partner_collisions, state.event_shift)
     heap, hslot = state.heap, state.heap_slot
+    partner, partner_counts = state.pair_partner, state.pair_collisions
     periodic = bounds_mode == BOUNDS_WRAP
     walls = bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE
     queue = np.empty(max(n, 2), np.int64)
@@ -283,6 +300,7 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, contacts, box,
     t = 0.0
     events = 0
     flown = duration
+    crossed = -1  # a crossing face (2 axis + side) when the one queued particle only needs its new cells scanned
     while True:
         # -- predict the queued particles at time t and put them in their place in the heap --------------------
         for q in range(queued):
@@ -295,6 +313,27 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, contacts, box,
             sy = 0.0
             sz = 0.0
             if alive[i]:
+                pair_best = NEVER
+                pair_other = -1
+                pair_count = 0
+                # Cell offsets to scan per axis: all 27 cells, or after a crossing only the layer it brought in.
+                lo_x, hi_x, lo_y, hi_y, lo_z, hi_z = -1, 1, -1, 1, -1, 1
+                if crossed >= 0:
+                    step = 1 if crossed & 1 else -1
+                    if crossed >> 1 == 0:
+                        lo_x, hi_x = step, step
+                    elif crossed >> 1 == 1:
+                        lo_y, hi_y = step, step
+                    else:
+                        lo_z, hi_z = step, step
+                    j = partner[i]  # the earliest pair among the cells that stay, from the last scan
+                    if j >= 0:
+                        lag = t - tloc[j]
+                        dt = time_of_impact(
+                            pos[j, 0] + vel[j, 0] * lag - pos[i, 0], pos[j, 1] + vel[j, 1] * lag - pos[i, 1],
+                            pos[j, 2] + vel[j, 2] * lag - pos[i, 2], vel[j, 0] - vel[i, 0], vel[j, 1] - vel[i, 1],
+                            vel[j, 2] - vel[i, 2], radius[i] + radius[j])
+                        pair_best, pair_other, pair_count = t + dt, j, count[j]
                 for axis in range(3):
                     v = vel[i, axis]
                     c = cell[i, axis]
@@ -323,15 +362,15 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, contacts, box,
                     if t + dt < best:
                         best, kind = t + dt, _OBSTACLE
                 if collide_pairs and not half_shell:
-                    for dx in range(-1, 2):
+                    for dx in range(lo_x, hi_x + 1):
                         cx, shift_x, inside_x = _neighbour(cell[i, 0], dx, dims[0], high[0] - low[0], periodic)
                         if not inside_x:
                             continue
-                        for dy in range(-1, 2):
+                        for dy in range(lo_y, hi_y + 1):
                             cy, shift_y, inside_y = _neighbour(cell[i, 1], dy, dims[1], high[1] - low[1], periodic)
                             if not inside_y:
                                 continue
-                            for dz in range(-1, 2):
+                            for dz in range(lo_z, hi_z + 1):
                                 cz, shift_z, inside_z = _neighbour(cell[i, 2], dz, dims[2], high[2] - low[2],
                                                                    periodic)
                                 if not inside_z:
@@ -346,10 +385,16 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, contacts, box,
                                             pos[j, 2] + vel[j, 2] * lag + shift_z - pos[i, 2],
                                             vel[j, 0] - vel[i, 0], vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2],
                                             radius[i] + radius[j])
-                                        if t + dt < best:
-                                            best, kind, other, partner_count = t + dt, _PAIR, j, count[j]
+                                        if t + dt < pair_best:
+                                            pair_best, pair_other, pair_count = t + dt, j, count[j]
                                             sx, sy, sz = shift_x, shift_y, shift_z
                                     j = nxt[j]
+                    partner[i] = pair_other
+                    partner_counts[i] = pair_count
+                    if pair_best < best:
+                        best, kind, other, partner_count = pair_best, _PAIR, pair_other, pair_count
+                    else:
+                        sx, sy, sz = 0.0, 0.0, 0.0
             ev_t[i] = best
             ev_kind[i] = kind
             ev_other[i] = other
@@ -360,6 +405,7 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, contacts, box,
             if not rebuild:
                 sift(heap, hslot, ev_t, i)
         queued = 0
+        crossed = -1
         if rebuild:
             rebuild = False
             if half_shell:
@@ -436,6 +482,11 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, contacts, box,
                 c = c % dims[axis]
                 count[i] += 1
             cell[i, axis] = c
+            # Its velocity is unchanged: the pairs of the cells that stay are known from its last scan, while
+            # their earliest partner has not collided since (the partners that did re-predicted themselves).
+            j = partner[i]
+            if not periodic and (j < 0 or (alive[j] and count[j] == partner_counts[i])):
+                crossed = ev_other[i]
             b = bucket_of((cell[i, 0] * dims[1] + cell[i, 1]) * dims[2] + cell[i, 2], mask)
             nxt[i] = head[b]
             prv[i] = -1
