@@ -198,79 +198,113 @@ def band_ratio(energy: dict, integrator: str, fewer: int, more: int) -> float:
     return float(energy[(integrator, fewer)].max() / energy[(integrator, more)].max())
 
 
-def write_markdown(engines, orbits, energy, budgets, agreement, seconds) -> str:
+def markdown_table(header: list[str], rows: list[list]) -> str:
+    return '\n'.join(['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)] +
+                     ['| ' + ' | '.join(str(cell) for cell in row) + ' |' for row in rows])
+
+
+# The page: prose with named fields; ``page_fields`` fills them from the measured rows.
+PAGE = """# What accuracy costs
+
+Made by `make report` (`python -m particle_sim.bench.report`) on {date} in {seconds:.0f} s; machine: {machine}, \
+{system}, Python {python}, one core.
+
+## In short
+
+- Exact events cost {fast_ms:.1f} ms per frame for a gas of 10 000 particles at packing {packing} (30 Hz frames) \
+and miss nothing, overlap nothing, conserve energy to {fast_energy}.
+- `discrete` with 8 steps costs {d8_ms:.1f} ms per frame there and still misses {d8_missed:.1f}% of the colliding \
+pairs (and invents {d8_invented:.1f}%), leaves overlaps of {d8_overlap:.0f}% of a diameter and lets \
+{d8_tunnelled:.0f}% of particles at 30 m/s pass through the obstacle.
+- Kick substeps buy accuracy at second order with the default `strang` integrator (half kick, exact flight, half \
+kick): fitted order {order_strang:.2f} for the orbit radius error, against {order_first:.2f} for `first_order`, for \
+one extra kick a frame ({strang_ms_4:.2f} against {first_ms_4:.2f} ms per frame for 10 000 particles at 4 \
+substeps). The energy error of an eccentric orbit stays bounded over {energy_periods} periods with both; 4 times \
+the substeps shrink its band {strang_2_8:.0f}x and {strang_8_32:.0f}x with strang, {first_2_8:.1f}x and \
+{first_8_32:.1f}x with first_order. The field kick matches its closed form at any substeps.
+- The event budget bounds the work of a frame; when it is hit, flight stops for the rest of that frame (no overlap \
+is ever created), and the table shows how much simulated time that loses.
+
+## Collision engines (hard-sphere gas in a reflecting box, r = 0.05, 15 frames at 30 Hz)
+
+Measured by `particle_sim.sweep.measure`, as `sweep` measures your scenes: ms/frame the median; "missed" / \
+"invented": colliding pairs of the exact engine an engine does not see, and pairs it sees that the exact engine does \
+not, as fractions of the exact count, compared frame by frame from the same exact state over 4 frames; "overlap" \
+the deepest overlap over the frames, as a fraction of the contact distance; "energy" the relative drift of the \
+kinetic energy; "tunnelled" the fraction of 200 particles at 30 m/s that pass through the obstacle. The reference \
+engine is timed on a budgeted frame and scaled to the exact number of events (marked ~). On a gas of {agree_n} it \
+counts {agree_reference} collisions where fast counts {agree_fast}; the first {agree_prefix} colliding pairs are the \
+same, in the same order; final positions agree to {agree_position:.1e} m (differences of rounding grow through the \
+chaos of a gas until trajectories part), deepest overlap {agree_overlap:.1e}.
+
+{engine_table}
+
+## Kick substeps and the integrator
+
+Orbit: one particle on a circular orbit (k = 1, r = 1) for one period; error = |r - 1|. Field: a particle moving \
+along a straight curve for 30 frames against the closed form; relative error. Cost: gravity kick + flight for \
+10 000 particles per frame. Fitted order (4 to 64 substeps): strang {order_strang:.2f}, first_order \
+{order_first:.2f}.
+
+{orbit_table}
+
+Energy of an eccentric orbit (e = 0.5, period 1 s, 30 Hz frames) over {energy_periods} periods: the largest |dE/E| \
+in the first and in the last 100 periods (bounded: no drift).
+
+{energy_table}
+
+![energy error over 1000 periods](energy.png)
+
+## Event budget (gas of 10 000 at packing 0.4, 30 Hz)
+
+{budget_table}
+
+![error against time per frame](accuracy.png)
+"""
+
+
+def page_fields(engines, orbits, energy, budgets, agreement, seconds) -> dict:
+    """Every value the page names, from the measured rows."""
     fast = next(r for r in engines if r['setting'] == 'fast')
     d8 = next(r for r in engines if r['setting'] == 'discrete x8')
-    lines = [
-        '# What accuracy costs', '',
-        f'Made by `make report` (`python -m particle_sim.bench.report`) on {datetime.date.today()} in '
-        f'{seconds:.0f} s; machine: {platform.processor() or platform.machine()}, {platform.system()}, '
-        f'Python {platform.python_version()}, one core.', '',
-        '## In short', '',
-        f'- Exact events cost {fast["ms_10000"]:.1f} ms per frame for a gas of 10 000 particles at packing '
-        f'{PACKING} (30 Hz frames) and miss nothing, overlap nothing, conserve energy to '
-        f'{fmt(fast["energy_10000"], 2)}.',
-        f'- `discrete` with 8 steps costs {d8["ms_10000"]:.1f} ms per frame there and still misses '
-        f'{100 * d8["missed_10000"]:.1f}% of the colliding pairs (and invents {100 * d8["invented_10000"]:.1f}%), '
-        f'leaves overlaps of '
-        f'{100 * d8["overlap_10000"]:.0f}% of a diameter and lets {100 * d8["tunnelled"]:.0f}% of particles at 30 m/s '
-        f'pass through the obstacle.',
-        f'- Kick substeps buy accuracy at second order with the default `strang` integrator (half kick, exact '
-        f'flight, half kick): fitted order {fitted_order(orbits, "strang"):.2f} for the orbit radius error, against '
-        f'{fitted_order(orbits, "first_order"):.2f} for `first_order`, for one extra kick a frame '
-        f'({ms_at(orbits, "strang", 4):.2f} against {ms_at(orbits, "first_order", 4):.2f} ms per frame for 10 000 '
-        f'particles at 4 substeps). The energy error of an eccentric orbit stays bounded over {ENERGY_PERIODS} '
-        f'periods with both; 4 times the substeps shrink its band {band_ratio(energy, "strang", 2, 8):.0f}x and '
-        f'{band_ratio(energy, "strang", 8, 32):.0f}x with strang, {band_ratio(energy, "first_order", 2, 8):.1f}x '
-        f'and {band_ratio(energy, "first_order", 8, 32):.1f}x with first_order. '
-        'The field kick matches its closed form at any substeps.',
-        '- The event budget bounds the work of a frame; when it is hit, flight stops for the rest of that frame '
-        '(no overlap is ever created), and the table shows how much simulated time that loses.', '',
-        '## Collision engines (hard-sphere gas in a reflecting box, r = 0.05, 15 frames at 30 Hz)', '',
-        'Measured by `particle_sim.sweep.measure`, as `sweep` measures your scenes: ms/frame the median; '
-        '"missed" / "invented": colliding pairs of the exact engine an engine does not see, and pairs it sees that '
-        'the exact engine does not, as fractions of the exact count, compared frame by frame from the same exact '
-        'state over 4 frames; '
-        '"overlap" the deepest overlap over the frames, as a fraction of the contact distance; "energy" the '
-        'relative drift of the kinetic energy; "tunnelled" the fraction of 200 particles at 30 m/s that pass '
-        'through the obstacle. '
-        'The reference engine is timed on a budgeted frame and scaled to the exact number of events (marked ~). '
-        f'On a gas of {agreement["n"]} it counts {agreement["reference"]} collisions where fast counts '
-        f'{agreement["fast"]}; the first {agreement["common_prefix"]} colliding pairs are the same, in the same '
-        f'order; final positions agree to {agreement["position_diff"]:.1e} m (differences of rounding grow '
-        'through the chaos of a gas until trajectories part), deepest overlap '
-        f'{agreement["overlap"]:.1e}.', '',
-        '| engine | ms/frame N=1000 | ms/frame N=10000 | missed N=1000 | invented N=1000 | missed N=10000 | '
-        'invented N=10000 | overlap N=10000 | energy N=10000 | tunnelled |',
-        '|---|---|---|---|---|---|---|---|---|---|']
-    for r in engines:
-        ms1 = ('~' if r.get('estimated_1000') else '') + fmt(r['ms_1000'])
-        ms2 = ('~' if r.get('estimated_10000') else '') + fmt(r['ms_10000'])
-        lines.append(f'| {r["setting"]} | {ms1} | {ms2} | {fmt(r["missed_1000"])} | {fmt(r["invented_1000"])} | '
-                     f'{fmt(r["missed_10000"])} | {fmt(r["invented_10000"])} | {fmt(r["overlap_10000"])} | '
-                     f'{fmt(r["energy_10000"])} | {fmt(r["tunnelled"])} |')
-    lines += ['', '## Kick substeps and the integrator', '',
-              'Orbit: one particle on a circular orbit (k = 1, r = 1) for one period; error = |r - 1|. Field: a '
-              'particle moving along a straight curve for 30 frames against the closed form; relative error. '
-              'Cost: gravity kick + flight for 10 000 particles per frame. Fitted order (4 to 64 substeps): '
-              f'strang {fitted_order(orbits, "strang"):.2f}, first_order {fitted_order(orbits, "first_order"):.2f}.',
-              '', '| integrator | substeps | orbit radius error | field velocity error | ms/frame N=10000 |',
-              '|---|---|---|---|---|']
-    for r in orbits:
-        lines.append(f'| {r["integrator"]} | {r["substeps"]} | {fmt(r["orbit_error"])} | {fmt(r["field_error"])} | '
-                     f'{fmt(r["ms_10000"])} |')
-    lines += ['', f'Energy of an eccentric orbit (e = 0.5, period 1 s, 30 Hz frames) over {ENERGY_PERIODS} periods: '
-              'the largest |dE/E| in the first and in the last 100 periods (bounded: no drift).', '',
-              '| integrator | substeps | first 100 periods | last 100 periods |', '|---|---|---|---|']
-    for (integrator, substeps), band in energy.items():
-        lines.append(f'| {integrator} | {substeps} | {fmt(band[:100].max())} | {fmt(band[-100:].max())} |')
-    lines += ['', '![energy error over 1000 periods](energy.png)']
-    lines += ['', '## Event budget (gas of 10 000 at packing 0.4, 30 Hz)', '',
-              '| max_events_per_frame | flight time lost | ms/frame |', '|---|---|---|']
-    for r in budgets:
-        lines.append(f'| {r["setting"]} | {100 * r["cut"]:.1f}% | {fmt(r["ms_10000"])} |')
-    lines += ['', '![error against time per frame](accuracy.png)', '']
-    return '\n'.join(lines)
+
+    def estimated(r, n):  # the reference's times are scaled from budgeted frames
+        return ('~' if r.get(f'estimated_{n}') else '') + fmt(r[f'ms_{n}'])
+
+    engine_table = markdown_table(
+        ['engine', 'ms/frame N=1000', 'ms/frame N=10000', 'missed N=1000', 'invented N=1000', 'missed N=10000',
+         'invented N=10000', 'overlap N=10000', 'energy N=10000', 'tunnelled'],
+        [[r['setting'], estimated(r, 1000), estimated(r, 10000)] +
+         [fmt(r[key]) for key in ('missed_1000', 'invented_1000', 'missed_10000', 'invented_10000', 'overlap_10000',
+                                  'energy_10000', 'tunnelled')] for r in engines])
+    orbit_table = markdown_table(
+        ['integrator', 'substeps', 'orbit radius error', 'field velocity error', 'ms/frame N=10000'],
+        [[r['integrator'], r['substeps'], fmt(r['orbit_error']), fmt(r['field_error']), fmt(r['ms_10000'])]
+         for r in orbits])
+    energy_table = markdown_table(
+        ['integrator', 'substeps', 'first 100 periods', 'last 100 periods'],
+        [[integrator, substeps, fmt(band[:100].max()), fmt(band[-100:].max())]
+         for (integrator, substeps), band in energy.items()])
+    budget_table = markdown_table(['max_events_per_frame', 'flight time lost', 'ms/frame'],
+                                  [[r['setting'], f'{100 * r["cut"]:.1f}%', fmt(r['ms_10000'])] for r in budgets])
+    return dict(
+        date=datetime.date.today(), seconds=seconds, machine=platform.processor() or platform.machine(),
+        system=platform.system(), python=platform.python_version(), packing=PACKING,
+        fast_ms=fast['ms_10000'], fast_energy=fmt(fast['energy_10000'], 2), d8_ms=d8['ms_10000'],
+        d8_missed=100 * d8['missed_10000'], d8_invented=100 * d8['invented_10000'],
+        d8_overlap=100 * d8['overlap_10000'], d8_tunnelled=100 * d8['tunnelled'],
+        order_strang=fitted_order(orbits, 'strang'), order_first=fitted_order(orbits, 'first_order'),
+        strang_ms_4=ms_at(orbits, 'strang', 4), first_ms_4=ms_at(orbits, 'first_order', 4),
+        energy_periods=ENERGY_PERIODS, strang_2_8=band_ratio(energy, 'strang', 2, 8),
+        strang_8_32=band_ratio(energy, 'strang', 8, 32), first_2_8=band_ratio(energy, 'first_order', 2, 8),
+        first_8_32=band_ratio(energy, 'first_order', 8, 32), agree_n=agreement['n'],
+        agree_reference=agreement['reference'], agree_fast=agreement['fast'], agree_prefix=agreement['common_prefix'],
+        agree_position=agreement['position_diff'], agree_overlap=agreement['overlap'], engine_table=engine_table,
+        orbit_table=orbit_table, energy_table=energy_table, budget_table=budget_table)
+
+
+def write_markdown(engines, orbits, energy, budgets, agreement, seconds) -> str:
+    return PAGE.format(**page_fields(engines, orbits, energy, budgets, agreement, seconds))
 
 
 def plot(engines, orbits, budgets, path: Path):
