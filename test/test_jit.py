@@ -62,4 +62,4 @@ def test_the_serial_and_parallel_versions_of_a_kernel_keep_their_own_cache_entri
         hits, misses = map(int, result.stdout.split())
         assert (hits, misses) == ((0, 1) if order == '1' else (1, 0)), order  # compiled once each, then loaded
     assert sorted(path.name.split('-')[0] for path in tmp_path.rglob('gravity.gravity_kick*.nbi')) == [
-        'gravity.gravity_kick', 'gravity.gravity_kick_serial']
+        'gravity.gravity_kick_parallel', 'gravity.gravity_kick_serial']

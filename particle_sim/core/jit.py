@@ -56,15 +56,21 @@ class ParallelKernel:
 
     def __init__(self, function):
         options = dict(cache=True, fastmath=False, nogil=True, error_model='numpy')
-        self.parallel = njit(parallel=True, **options)(function)
         # numba names a cache entry after the function's qualified name, whatever the flags: compiled from the
-        # same function, the second version would load the first one's machine code from the cache.
-        serial = types.FunctionType(function.__code__, function.__globals__, function.__name__,
-                                    function.__defaults__, function.__closure__)
-        serial.__qualname__ = f'{function.__qualname__}_serial'
-        self.serial = njit(**options)(serial)
+        # same function, the second version would load the first one's machine code from the cache. Each gets a
+        # name of its own (new to caches written before, where the plain name may hold either version).
+        self.parallel = njit(parallel=True, **options)(self._renamed(function, 'parallel'))
+        self.serial = njit(**options)(self._renamed(function, 'serial'))
         KERNELS.extend([self.parallel, self.serial])
         self.__name__, self.__doc__ = function.__name__, function.__doc__
+
+    @staticmethod
+    def _renamed(function, suffix: str):
+        """The same function under the qualified name ``<name>_<suffix>``."""
+        renamed = types.FunctionType(function.__code__, function.__globals__, function.__name__,
+                                     function.__defaults__, function.__closure__)
+        renamed.__qualname__ = f'{function.__qualname__}_{suffix}'
+        return renamed
 
     def __call__(self, *args):
         rows = args[0].shape[0]
