@@ -56,7 +56,7 @@ def test_bucket_order_is_a_permutation_sorted_by_bucket():
     positions, _ = random_layout(3, 300)
     box = Box(BOUNDS_REMOVE, np.zeros(3), np.full(3, 2.0))
     grid, state = plan_events(positions, np.ones(300, np.bool_), np.full(300, 0.05), box)
-    order = bucket_order(positions, grid, state.bucket_mask)
+    order = bucket_order(positions, grid, state.bucket_mask, len(state.head))
     np.testing.assert_array_equal(np.sort(order), np.arange(300))
     cells = np.clip(np.floor((positions - grid.low) / grid.width).astype(np.int64), 0, grid.dims - 1)
     flat = (cells[:, 0] * grid.dims[1] + cells[:, 1]) * grid.dims[2] + cells[:, 2]

@@ -46,8 +46,6 @@ def plan_grid(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
         width = max(width, float(np.prod(extent) / (CELLS_PER_PARTICLE * n)) ** (1.0 / 3.0))
     width = max(width, float(extent.max()) / MAX_CELLS_PER_AXIS)  # flat indices stay in int64
     dims = np.maximum(np.floor(extent / width), 1).astype(np.int64)
-    if cell_width is not None:  # odd cells per row and per plane: flat indices of nearby cells differ in low bits
-        dims[1:] -= (dims[1:] > 1) & (dims[1:] % 2 == 0)
     return Grid(np.array(low, float), extent / dims, dims)
 
 

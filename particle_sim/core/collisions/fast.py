@@ -8,7 +8,8 @@ Positions are lazy: particle i is at ``pos[i] + vel[i] * (t - position_time[i])`
 
 Cells are about a contact distance wide wherever the particles are, so a grid spanning a sparse spray
 and a dense pile has far more cells than particles: cell lists hang off a table of buckets (about two per
-particle), a cell's bucket being the low bits of its flat index. A bucket may then hold particles of
+particle), a cell's bucket being the low bits of its flat index (a grid of at most CELLS_PER_PARTICLE cells per
+particle, as a periodic gas has, gets a bucket per cell). A bucket may then hold particles of
 several cells: such a partner is still a real particle (in a periodic box, a real image of one, shifted by
 at most one box length per axis, as the reference engine's images), so scanning it costs work, not exactness.
 
@@ -35,7 +36,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..jit import helper, kernel
-from .cells import Grid, flat_cell, plan_grid
+from .cells import CELLS_PER_PARTICLE, Grid, flat_cell, plan_grid
 from .contact import (
     BOUNDS_REFLECT,
     BOUNDS_REMOVE,
@@ -69,20 +70,20 @@ class EventState(NamedTuple):
 
     position_time: np.ndarray  # (n,) [s] the time each row of pos refers to, within the call
     collisions: np.ndarray  # (n,) int64 per-particle collision counter: events naming an old value are stale
-    cell: np.ndarray  # (n, 3) int64 cell coordinates
-    next_in_cell: np.ndarray  # (n,) int64 doubly linked list of each bucket (-1: none)
-    prev_in_cell: np.ndarray  # (n,) int64
-    head: np.ndarray  # (buckets,) int64 first particle of each bucket, a power of two of them
-    bucket_mask: int  # buckets - 1: a cell's bucket is its flat index & bucket_mask
+    cell: np.ndarray  # (n, 3) int32 cell coordinates (rows: int32, a third less memory than int64)
+    next_in_cell: np.ndarray  # (n,) int32 doubly linked list of each bucket (-1: none)
+    prev_in_cell: np.ndarray  # (n,) int32
+    head: np.ndarray  # (buckets,) int32 first particle of each bucket
+    bucket_mask: int  # a cell's bucket is its flat index & bucket_mask: buckets - 1, or -1 (a bucket per cell)
     event_time: np.ndarray  # (n,) [s] each particle's predicted event
     event_kind: np.ndarray  # (n,) int8 _PAIR, _OBSTACLE, ...
-    event_partner: np.ndarray  # (n,) int64 partner particle, wall axis, or crossing face (2 axis + side)
+    event_partner: np.ndarray  # (n,) int32 partner particle, wall axis, or crossing face (2 axis + side)
     partner_collisions: np.ndarray  # (n,) int64 the partner's collision counter when predicted
     event_shift: np.ndarray  # (n, 3) [m] periodic image shift of the partner
-    pair_partner: np.ndarray  # (n,) int64 the earliest pair of the last scan, even when later than the event; -1
+    pair_partner: np.ndarray  # (n,) int32 the earliest pair of the last scan, even when later than the event; -1
     pair_collisions: np.ndarray  # (n,) int64 that partner's collision counter then
-    heap: np.ndarray  # (n,) int64 particles in heap order of event_time
-    heap_slot: np.ndarray  # (n,) int64 where each particle sits in the heap
+    heap: np.ndarray  # (n,) int32 particles in heap order of event_time
+    heap_slot: np.ndarray  # (n,) int32 where each particle sits in the heap
     order: np.ndarray  # (n,) int64 the caller's row of each engine row: the engine works in bucket order
 
 
@@ -91,30 +92,37 @@ def plan_events(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box
     grid = plan_grid(pos, alive, radius, box, cell_width=CELL_WIDTH)
     n = pos.shape[0]
     cells = int(np.prod(grid.dims))
-    buckets = 1 << max(int(min(2 * n, cells) - 1).bit_length(), 1)  # about two per particle, or one per cell
+    if cells <= CELLS_PER_PARTICLE * n:  # a bucket per cell, none shared
+        buckets, mask = cells, -1
+    else:  # a power of two, two to four per particle
+        buckets = 1 << max(int(2 * n - 1).bit_length(), 1)
+        mask = buckets - 1
+        # Odd cells per row and per plane, so that the flat indices of nearby cells differ in their low bits.
+        dims = grid.dims - np.array([0, 1, 1]) * ((grid.dims > 1) & (grid.dims % 2 == 0))
+        grid = Grid(grid.low, grid.width * grid.dims / dims, dims)
     state = EventState(
-        position_time=np.zeros(n), collisions=np.zeros(n, np.int64), cell=np.zeros((n, 3), np.int64),
-        next_in_cell=np.full(n, -1, np.int64), prev_in_cell=np.full(n, -1, np.int64),
-        head=np.full(buckets, -1, np.int64), bucket_mask=buckets - 1,
-        event_time=np.full(n, NEVER), event_kind=np.zeros(n, np.int8), event_partner=np.full(n, -1, np.int64),
+        position_time=np.zeros(n), collisions=np.zeros(n, np.int64), cell=np.zeros((n, 3), np.int32),
+        next_in_cell=np.full(n, -1, np.int32), prev_in_cell=np.full(n, -1, np.int32),
+        head=np.full(buckets, -1, np.int32), bucket_mask=mask,
+        event_time=np.full(n, NEVER), event_kind=np.zeros(n, np.int8), event_partner=np.full(n, -1, np.int32),
         partner_collisions=np.zeros(n, np.int64), event_shift=np.zeros((n, 3)),
-        pair_partner=np.full(n, -1, np.int64), pair_collisions=np.zeros(n, np.int64),
-        heap=np.arange(n, dtype=np.int64), heap_slot=np.arange(n, dtype=np.int64),
-        order=bucket_order(pos, grid, buckets - 1))
+        pair_partner=np.full(n, -1, np.int32), pair_collisions=np.zeros(n, np.int64),
+        heap=np.arange(n, dtype=np.int32), heap_slot=np.arange(n, dtype=np.int32),
+        order=bucket_order(pos, grid, mask, buckets))
     return grid, state
 
 
 @kernel
-def bucket_order(pos, grid, mask):
+def bucket_order(pos, grid, mask, buckets):
     """Rows sorted by the bucket of their cell (a counting sort): neighbours then sit close in memory, so a
     scan of a cell's neighbourhood reads a few cache lines instead of one per partner."""
     n = pos.shape[0]
     key = np.empty(n, np.int64)
-    start = np.zeros(mask + 2, np.int64)
+    start = np.zeros(buckets + 1, np.int64)
     for i in range(n):
         key[i] = flat_cell(pos, i, grid) & mask
         start[key[i] + 1] += 1
-    for b in range(mask + 1):
+    for b in range(buckets):
         start[b + 1] += start[b]
     order = np.empty(n, np.int64)
     for i in range(n):
@@ -362,15 +370,21 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, contacts, box,
                     if t + dt < best:
                         best, kind = t + dt, _OBSTACLE
                 if collide_pairs and not half_shell:
-                    for dx in range(lo_x, hi_x + 1):
+                    for dx in range(-1, 2):
+                        if dx < lo_x or dx > hi_x:
+                            continue
                         cx, shift_x, inside_x = _neighbour(cell[i, 0], dx, dims[0], high[0] - low[0], periodic)
                         if not inside_x:
                             continue
-                        for dy in range(lo_y, hi_y + 1):
+                        for dy in range(-1, 2):
+                            if dy < lo_y or dy > hi_y:
+                                continue
                             cy, shift_y, inside_y = _neighbour(cell[i, 1], dy, dims[1], high[1] - low[1], periodic)
                             if not inside_y:
                                 continue
-                            for dz in range(lo_z, hi_z + 1):
+                            for dz in range(-1, 2):
+                                if dz < lo_z or dz > hi_z:
+                                    continue
                                 cz, shift_z, inside_z = _neighbour(cell[i, 2], dz, dims[2], high[2] - low[2],
                                                                    periodic)
                                 if not inside_z:
