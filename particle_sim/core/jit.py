@@ -6,7 +6,9 @@ import sys
 import tempfile
 import time
 import types
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 
 def _choose_cache_dir() -> str | None:
@@ -36,7 +38,7 @@ from numba import config, njit, prange, set_num_threads  # noqa: E402, F401
 KERNELS: list = []  # every compiled dispatcher, for the compile counts
 
 
-def kernel(function):
+def kernel(function: Callable) -> Any:
     """Compile a serial kernel with the project's flags (cached, no fastmath: results stay exact)."""
     dispatcher = njit(cache=True, fastmath=False, nogil=True, error_model='numpy')(function)
     KERNELS.append(dispatcher)
@@ -54,13 +56,14 @@ class ParallelKernel:
     one for at least PARALLEL_FROM rows (the first argument's length). Only for loops where each iteration
     writes its own rows, so both give the same result, whatever the thread count."""
 
-    def __init__(self, function):
-        options = dict(cache=True, fastmath=False, nogil=True, error_model='numpy')
+    def __init__(self, function: Callable) -> None:
         # numba names a cache entry after the function's qualified name, whatever the flags: compiled from the
         # same function, the second version would load the first one's machine code from the cache. Each gets a
         # name of its own (new to caches written before, where the plain name may hold either version).
-        self.parallel = njit(parallel=True, **options)(self._renamed(function, 'parallel'))
-        self.serial = njit(**options)(self._renamed(function, 'serial'))
+        self.parallel = njit(parallel=True, cache=True, fastmath=False, nogil=True,
+                             error_model='numpy')(self._renamed(function, 'parallel'))
+        self.serial = njit(cache=True, fastmath=False, nogil=True,
+                           error_model='numpy')(self._renamed(function, 'serial'))
         KERNELS.extend([self.parallel, self.serial])
         self.__name__, self.__doc__ = function.__name__, function.__doc__
 
@@ -89,7 +92,7 @@ def use_threads(threads: int) -> int:
     return count
 
 
-def helper(function):
+def helper(function: Callable) -> Any:
     """A small kernel inlined into its callers (no call overhead, no reference counting per call)."""
     return njit(cache=True, fastmath=False, nogil=True, error_model='numpy', inline='always')(function)
 

@@ -200,7 +200,7 @@ def _number(value, what: str) -> float:
     return value
 
 
-def coerce(param: Param, value):
+def coerce(param: Param, value: Any) -> Any:
     """Return ``value`` checked and normalised for ``param``; ValueError names the key and the reason."""
     what = param.path
     if param.kind == 'bool':

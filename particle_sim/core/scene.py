@@ -5,7 +5,10 @@ kernel sees the values.
 """
 from __future__ import annotations
 
+import os
+from collections.abc import ItemsView
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -27,13 +30,13 @@ class Scene:
     Make one with ``Scene.from_yaml(path)`` or ``Scene.from_dict({...})``.
     """
 
-    def __init__(self, values: dict, sections: frozenset, source: str = '<dict>'):
+    def __init__(self, values: dict, sections: frozenset, source: str = '<dict>') -> None:
         self._values = dict(values)
         self.sections = sections
         self.source = source
 
     @classmethod
-    def from_yaml(cls, path) -> Scene:
+    def from_yaml(cls, path: str | os.PathLike) -> Scene:
         """A scene from a YAML file (the layout of ``from_dict``); errors name the file."""
         path = Path(path)
         try:
@@ -75,13 +78,13 @@ class Scene:
         """Whether the scene names this section (e.g. ``effects.field``, ``obstacle``)."""
         return section in self.sections
 
-    def get(self, path: str):
+    def get(self, path: str) -> Any:
         return self._values[path]
 
-    def items(self):
+    def items(self) -> ItemsView[str, Any]:
         return self._values.items()
 
-    def with_value(self, path: str, value) -> Scene:
+    def with_value(self, path: str, value: Any) -> Scene:
         """A copy with one value changed, validated like a loaded scene; ValueError if it is not allowed."""
         return self.with_values({path: value})
 
@@ -105,7 +108,7 @@ class Scene:
     def dt(self) -> float:
         return 1.0 / self._values['rate']
 
-    def obstacle(self):
+    def obstacle(self) -> tuple[np.ndarray, float] | None:
         """(centre (3,), radius) of the obstacle, or None."""
         if not self.has('obstacle'):
             return None

@@ -11,7 +11,7 @@ from .jit import kernel
 class Particles:
     """Alive particles occupy rows 0..n-1 of every array; removal compacts, keeping order."""
 
-    def __init__(self, capacity: int):
+    def __init__(self, capacity: int) -> None:
         self.capacity = capacity
         self.n = 0
         self.next_id = 0
@@ -22,7 +22,8 @@ class Particles:
         self.birth = np.zeros(capacity)
         self.ids = np.zeros(capacity, np.int64)
 
-    def append(self, pos, vel, radius, mass, birth: float) -> np.ndarray:
+    def append(self, pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray,
+               birth: float) -> np.ndarray:
         """Add rows (caller checked room and validity); returns the new ids."""
         count = len(pos)
         rows = slice(self.n, self.n + count)
@@ -49,7 +50,7 @@ class Particles:
         n = self.n
         return n, self.next_id, [array[:n].copy() for array in self._arrays()]
 
-    def restore(self, snapshot: tuple):
+    def restore(self, snapshot: tuple) -> None:
         self.n, self.next_id, rows = snapshot
         for array, saved in zip(self._arrays(), rows):
             array[:self.n] = saved
@@ -59,7 +60,7 @@ class Particles:
 
 
 @kernel
-def first_unfit(pos, vel, speed_limit):
+def first_unfit(pos: np.ndarray, vel: np.ndarray, speed_limit: float) -> int:
     """Index of the first particle with a non-finite position or velocity or a speed above the limit; -1."""
     limit2 = speed_limit * speed_limit
     for i in range(pos.shape[0]):

@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import time as clock
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .collisions import Flight
 from .collisions.cells import deepest_overlap, plan_grid
@@ -20,7 +22,7 @@ OVERLAP_TOLERANCE = 1e-9  # relative to the contact distance
 class UnstableStep(ValueError):
     """A frame would have left a non-finite or absurd state; the world is back at the frame's start."""
 
-    def __init__(self, section: str, particle_id: int, what: str):
+    def __init__(self, section: str, particle_id: int, what: str) -> None:
         super().__init__(f'{section} {what} (particle id {particle_id}); the frame was refused')
         self.section = section
 
@@ -36,7 +38,7 @@ class World:
 
     speed_limit = 1e6  # [m/s]: 100x the fastest speed a parameter can ask for
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: Scene) -> None:
         self.scene = scene
         self.threads = use_threads(scene.get('threads'))  # numba's thread count is per process
         self.rng = np.random.default_rng(scene.get('seed'))
@@ -99,7 +101,7 @@ class World:
         stats.update(self._timings)
         return stats
 
-    def record_pairs(self, capacity: int):
+    def record_pairs(self, capacity: int) -> None:
         """From now on, note the ids of the first ``capacity`` colliding pairs (for accuracy studies).
 
         Pairs are noted by position in the arrays, so it suits worlds whose population does not change.
@@ -114,11 +116,12 @@ class World:
         rows = self.flight.pair_log[self._pairs_from:min(count, len(self.flight.pair_log))]
         return np.sort(self.particles.ids[rows], axis=1)
 
-    def count(self, name: str, amount: int):
+    def count(self, name: str, amount: int) -> None:
         """Add ``amount`` to the counter ``name`` of ``stats`` (effects report spawns, skips, expiries)."""
         self._stats[name] += amount
 
-    def add_particles(self, positions, velocities, radii=None, masses=None) -> np.ndarray:
+    def add_particles(self, positions: ArrayLike, velocities: ArrayLike, radii: ArrayLike | None = None,
+                      masses: ArrayLike | None = None) -> np.ndarray:
         """Add particles (n, 3) [m] moving at (n, 3) [m/s]; returns their ids.
 
         Refuses, naming the index, non-finite values, wrong shapes, and particles that overlap each other,
@@ -139,7 +142,7 @@ class World:
         self.flight.invalidate()
         return ids
 
-    def step(self, frames: int = 1, seconds: float | None = None):
+    def step(self, frames: int = 1, seconds: float | None = None) -> None:
         """Advance ``frames`` frames of dt = 1/rate each, or as many whole frames as fit in ``seconds``.
 
         Raises ``UnstableStep`` (naming the effect) if a frame would go non-finite; the world then stays at
@@ -229,7 +232,7 @@ class World:
                                       plan_grid(pos, alive, radius, flight.box))
         return float(depth), int(i), int(j)
 
-    def effect(self, name: str):
+    def effect(self, name: str) -> Effect | None:
         """The scene's effect called ``name`` ('field', 'gravity', 'generator'), or None if it has none."""
         return next((effect for effect in self.effects if effect.name == name), None)
 
@@ -239,14 +242,14 @@ class World:
         self.flight.invalidate()
         return removed
 
-    def set(self, path: str, value):
+    def set(self, path: str, value: Any) -> None:
         """Change a runtime parameter, validated like the loader; it applies from the next frame.
 
         A bad value raises ValueError and changes nothing.
         """
         self.set_many({path: value})
 
-    def set_many(self, changes: dict):
+    def set_many(self, changes: dict) -> None:
         """Change several runtime parameters at once: checked together, applied together, or not at all."""
         for path in changes:
             param = BY_PATH.get(path)
@@ -291,7 +294,7 @@ class World:
             raise ValueError(f'positions[{j - old}]: overlaps {first} by {depth:.3g} of the contact distance')
 
 
-def initial_particles(scene: Scene, rng) -> tuple[np.ndarray, np.ndarray]:
+def initial_particles(scene: Scene, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Positions and velocities of the scene's ``particles.initial`` particles."""
     count, radius = scene.get('particles.initial'), scene.get('particles.radius')
     if scene.get('particles.initial_layout') == 'orbits':

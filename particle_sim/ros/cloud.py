@@ -3,12 +3,17 @@ other nodes send, read into numpy arrays."""
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 from sensor_msgs.msg import PointCloud2, PointField
 
 from ..core.jit import parallel_kernel, prange
 from .markers import _Cdr, new_bytes
+
+if TYPE_CHECKING:
+    from ..core import World
 
 # The output cloud: x y z, rgb packed as RViz reads it (0x00RRGGBB in a float32's bits), speed, id.
 CLOUD_FIELDS = (('x', 0, PointField.FLOAT32), ('y', 4, PointField.FLOAT32), ('z', 8, PointField.FLOAT32),
@@ -20,7 +25,8 @@ OPTIONAL_FIELDS = ('radius', 'mass')
 FLOAT_TYPES = {PointField.FLOAT32: '<f4', PointField.FLOAT64: '<f8'}
 
 
-def spawn_cloud(positions, velocities, radii=None, masses=None, frame_id: str = 'world') -> PointCloud2:
+def spawn_cloud(positions: ArrayLike, velocities: ArrayLike, radii: ArrayLike | None = None,
+                masses: ArrayLike | None = None, frame_id: str = 'world') -> PointCloud2:
     """A cloud for the simulator's ``~/spawn``: float32 fields x y z vx vy vz (+ radius, mass if given)."""
     positions, velocities = np.asarray(positions, np.float32), np.asarray(velocities, np.float32)
     names = list(SPAWN_FIELDS) + [name for name, values in (('radius', radii), ('mass', masses))
@@ -69,7 +75,8 @@ def read_spawn_cloud(cloud: PointCloud2) -> dict:
 
 
 @parallel_kernel
-def fill_cloud(pos, vel, ids, full_scale, words, floats):
+def fill_cloud(pos: np.ndarray, vel: np.ndarray, ids: np.ndarray, full_scale: float, words: np.ndarray,
+               floats: np.ndarray) -> None:
     """Write each particle's 24-byte point into ``words`` (uint32, (n, 6)) and its float32 view ``floats``."""
     for i in prange(pos.shape[0]):
         speed = math.sqrt(vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1] + vel[i, 2] * vel[i, 2])
@@ -85,7 +92,7 @@ def fill_cloud(pos, vel, ids, full_scale, words, floats):
         words[i, 5] = ids[i] & 0xFFFFFFFF
 
 
-def cloud_cdr(world, frame_id: str, sec: int, nanosec: int, color_scale: float = 2.0) -> bytes:
+def cloud_cdr(world: World, frame_id: str, sec: int, nanosec: int, color_scale: float = 2.0) -> bytes:
     """The particles as the CDR bytes of a sensor_msgs/PointCloud2 (height 1, one 24-byte point each).
 
     The kernel writes the points straight into the message's bytes: 100 000 points are 2.4 MB, and every

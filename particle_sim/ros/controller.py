@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -17,6 +18,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.task import Future
 
 from .run import run_node
 from .simulator import config_names, resolve_config
@@ -90,26 +92,26 @@ def rotated_curve(animation: dict, t: float) -> list[float]:
     return [float(v) for v in (rotated + center).ravel()]
 
 
-def ros_parameter(name: str, value) -> Parameter:
+def ros_parameter(name: str, value: Any) -> Parameter:
     if isinstance(value, list):
         value = [float(v) for v in np.ravel(value)]
     return Parameter(name, value=value)
 
 
 class ControllerNode(Node):
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('controller', **kwargs)
         self.declare_parameter('schedule', 'auto', ParameterDescriptor(
             description="schedule file or name; auto: the one named after the target's scene", read_only=True))
         self.declare_parameter('target', 'simulator', ParameterDescriptor(description='node to drive',
                                                                           read_only=True))
         self.schedule_name = self.get_parameter('schedule').value
-        self.schedule = None if self.schedule_name == 'auto' else self._load(self.schedule_name)
+        self.schedule: dict | None = None if self.schedule_name == 'auto' else self._load(self.schedule_name)
         self.target = self.get_parameter('target').value
         self.client = AsyncParameterClient(self, self.target)
         self.current: dict[str, object] = {}
-        self.instance = None  # the target's `instance` value once it is known; None: not connected
-        self.seen = None  # the latest `instance` value read, before its parameter list came back
+        self.instance: str | None = None  # the target's `instance` value once it is known; None: not connected
+        self.seen: str | None = None  # the latest `instance` value read, before its parameter list came back
         self.available: set[str] = set()
         self.probing = 0.0  # when the pending `instance` request went out; 0: none pending
         self.start = self.get_clock().now()
@@ -127,7 +129,7 @@ class ControllerNode(Node):
                                f'{", curve animation" if schedule["animation"] else ""})')
         return schedule
 
-    def schedule_time(self) -> tuple[float, float]:
+    def schedule_time(self, schedule: dict) -> tuple[float, float]:
         """(seconds since the start, time within the schedule's loop): simulated seconds under use_sim_time."""
         now = self.get_clock().now()
         sim_time = self.get_parameter('use_sim_time').value
@@ -136,10 +138,10 @@ class ControllerNode(Node):
             self.last_t = -1.0
             self.last_curve = -math.inf
         self.last_elapsed = elapsed
-        period = self.schedule['period']
-        return elapsed, (elapsed % period if self.schedule['loop'] else elapsed)
+        period = schedule['period']
+        return elapsed, (elapsed % period if schedule['loop'] else elapsed)
 
-    def tick_callback(self):
+    def tick_callback(self) -> None:
         if not self.client.services_are_ready():
             if self.instance is not None:
                 self.get_logger().warn(f'/{self.target} went away; waiting for it to come back')
@@ -152,7 +154,7 @@ class ControllerNode(Node):
             self.client.get_parameters(['instance', 'scene']).add_done_callback(self.instance_callback)
         if self.instance is None or self.schedule is None:
             return
-        elapsed, t = self.schedule_time()
+        elapsed, t = self.schedule_time(self.schedule)
         due = {}
         for step in self.schedule['steps']:
             if t >= self.last_t:
@@ -170,7 +172,7 @@ class ControllerNode(Node):
         self.current.update(due)
         self.send(due)
 
-    def instance_callback(self, future):
+    def instance_callback(self, future: Future) -> None:
         self.probing = 0.0
         response = future.result()
         if response is None or len(response.values) < 2:
@@ -197,7 +199,7 @@ class ControllerNode(Node):
             self.schedule = None
             self.get_logger().error(str(error))
 
-    def list_callback(self, future, instance: str):
+    def list_callback(self, future: Future, instance: str) -> None:
         response = future.result()
         if response is None:
             return
@@ -216,12 +218,12 @@ class ControllerNode(Node):
             self.get_logger().info(f'/{self.target} is a new instance: sending the current values')
             self.send({name: value for name, value in self.current.items() if name in self.available})
 
-    def send(self, values: dict):
+    def send(self, values: dict) -> None:
         if values:
             future = self.client.set_parameters([ros_parameter(k, v) for k, v in values.items()])
             future.add_done_callback(lambda f, names=list(values): self.result_callback(f, names))
 
-    def result_callback(self, future, names):
+    def result_callback(self, future: Future, names: list[str]) -> None:
         response = future.result()
         if response is None:
             return
@@ -229,7 +231,7 @@ class ControllerNode(Node):
             if not result.successful:
                 self.get_logger().warn(f'/{self.target} rejected {name}: {result.reason}')
 
-def main(args=None):
+def main(args: list[str] | None = None) -> None:
     raise SystemExit(run_node(ControllerNode, USAGE, args))
 
 

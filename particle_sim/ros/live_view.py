@@ -11,7 +11,7 @@ TOPICS = {'particles': 'visualization_msgs/msg/MarkerArray', 'particles_cloud': 
 class LiveView:
     """A Foxglove WebSocket server with one channel per simulator output; ``log`` sends a frame's bytes."""
 
-    def __init__(self, host: str, port: int, namespace: str = '/'):
+    def __init__(self, host: str, port: int, namespace: str = '/') -> None:
         import foxglove
 
         typestore = get_typestore(Stores.ROS2_JAZZY)
@@ -28,10 +28,10 @@ class LiveView:
     def port(self) -> int:
         return self.server.port
 
-    def log(self, name: str, data: bytes, stamp_ns: int):
+    def log(self, name: str, data: bytes, stamp_ns: int) -> None:
         channel = self.channels[name]
         if channel.has_sinks():  # nobody subscribed: nothing to send
             channel.log(data, log_time=stamp_ns)
 
-    def close(self):
+    def close(self) -> None:
         self.server.stop()

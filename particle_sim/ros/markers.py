@@ -9,11 +9,17 @@ from __future__ import annotations
 import ctypes
 import struct
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from visualization_msgs.msg import Marker
 
 from ..colors import speed_colors
+
+if TYPE_CHECKING:
+    from visualization_msgs.msg import MarkerArray
+
+    from ..core import World
 
 SPHERE, LINE_STRIP, SPHERE_LIST = Marker.SPHERE, Marker.LINE_STRIP, Marker.SPHERE_LIST
 ADD, DELETEALL = Marker.ADD, Marker.DELETEALL
@@ -35,7 +41,7 @@ class MarkerSpec:
     lifetime: tuple = (0, 0)  # (sec, nanosec); 0: forever
 
 
-def describe(world, color_scale: float = 2.0, lifetime: float = 1.0, particles: bool = True) -> list[MarkerSpec]:
+def describe(world: World, color_scale: float = 2.0, lifetime: float = 1.0, particles: bool = True) -> list[MarkerSpec]:
     """Marker specs: DELETEALL first (a radius that left leaves no SPHERE_LIST behind), one SPHERE_LIST per
     particle radius (unless ``particles`` is False: a PointCloud2 carries them), then obstacle, generator and
     curve if present; each lives ``lifetime`` seconds, so a simulator that died does not stay on screen."""
@@ -59,7 +65,8 @@ def describe(world, color_scale: float = 2.0, lifetime: float = 1.0, particles: 
     if obstacle is not None:
         specs.append(MarkerSpec('obstacle', 0, SPHERE, (2 * obstacle[1],) * 3, (0.6, 0.6, 0.65, 1.0),
                                 position=tuple(obstacle[0]), lifetime=life))
-    generator, field_effect = world.effect('generator'), world.effect('field')
+    generator: Any = world.effect('generator')  # Generator or None: its sphere
+    field_effect: Any = world.effect('field')  # Field or None: its vertices
     if generator is not None:
         specs.append(MarkerSpec('generator', 0, SPHERE, (2 * generator.radius,) * 3, (1.0, 0.8, 0.2, 0.3),
                                 position=tuple(generator.center), lifetime=life))
@@ -93,7 +100,7 @@ def new_bytes(size: int) -> tuple[bytes, np.ndarray]:
 class _Cdr:
     """Little-endian CDR (XCDR1) writer; alignment counts from after the 4-byte encapsulation header."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.parts = [bytearray(b'\x00\x01\x00\x00')]  # small fields gather in bytearrays between arrays
         self.offset = 0
 
@@ -104,28 +111,28 @@ class _Cdr:
             self.parts[-1] += data
         self.offset += len(data)
 
-    def align(self, size: int):
+    def align(self, size: int) -> None:
         pad = -self.offset % size
         if pad:
             self._put(b'\x00' * pad)
 
-    def pack(self, fmt: str, *values, alignment: int):
+    def pack(self, fmt: str, *values: Any, alignment: int) -> None:
         self.align(alignment)
         self._put(struct.pack('<' + fmt, *values))
 
-    def string(self, text: str):
+    def string(self, text: str) -> None:
         data = text.encode() + b'\x00'
         self.pack('I', len(data), alignment=4)
         self._put(data)
 
-    def array(self, values: np.ndarray, alignment: int):
+    def array(self, values: np.ndarray, alignment: int) -> None:
         """A sequence of fixed-size elements: count, then the packed rows (a view: copied once, in bytes())."""
         self.pack('I', len(values), alignment=4)
         if len(values):
             self.align(alignment)
             self._put(np.ascontiguousarray(values).reshape(-1).view(np.uint8))
 
-    def header(self, sec: int, nanosec: int, frame_id: str):
+    def header(self, sec: int, nanosec: int, frame_id: str) -> None:
         self.pack('iI', sec, nanosec, alignment=4)
         self.string(frame_id)
 
@@ -177,7 +184,7 @@ def frame_of(data: bytes) -> int | None:
     return struct.unpack_from('<i', data, position)[0]
 
 
-def to_message(specs: list[MarkerSpec], frame_id: str, sec: int, nanosec: int):
+def to_message(specs: list[MarkerSpec], frame_id: str, sec: int, nanosec: int) -> MarkerArray:
     """The same MarkerArray built from rclpy message objects (slow; the reference for ``to_cdr``)."""
     from builtin_interfaces.msg import Duration, Time
     from geometry_msgs.msg import Point

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 import yaml
 
@@ -48,10 +49,10 @@ def parser() -> argparse.ArgumentParser:
 class ParameterCalls:
     """Blocking calls of one node's parameter services."""
 
-    def __init__(self, node, target: str, timeout: float):
+    def __init__(self, node: Any, target: str, timeout: float) -> None:
         self.node, self.target, self.timeout = node, target.rstrip('/') or '/', timeout
 
-    def call(self, srv_type, service: str, request):
+    def call(self, srv_type: type, service: str, request: Any) -> Any:
         import rclpy
 
         client = self.node.create_client(srv_type, f'{self.target}/{service}')
@@ -63,7 +64,7 @@ class ParameterCalls:
             raise LookupError(f'{self.target}/{service}: no answer within {self.timeout:g} s')
         return future.result()
 
-    def set(self, parameters) -> list:
+    def set(self, parameters: list) -> list:
         from rcl_interfaces.srv import SetParameters
 
         return self.call(SetParameters, 'set_parameters', SetParameters.Request(parameters=parameters)).results
@@ -85,7 +86,7 @@ class ParameterCalls:
         return self.call(DescribeParameters, 'describe_parameters', request).descriptors
 
 
-def typed_parameter(name: str, text: str):
+def typed_parameter(name: str, text: str) -> Any:
     """The rcl_interfaces Parameter that `ros2 param set NAME TEXT` sends."""
     from rcl_interfaces.msg import Parameter
     from rclpy.parameter import get_parameter_value
@@ -93,7 +94,7 @@ def typed_parameter(name: str, text: str):
     return Parameter(name=name, value=get_parameter_value(string_value=text))
 
 
-def plain(value):
+def plain(value: Any) -> Any:
     """A parameter value as plain Python (arrays as lists) for printing and YAML."""
     from rclpy.parameter import parameter_value_to_python
 
@@ -101,7 +102,7 @@ def plain(value):
     return list(value) if not isinstance(value, (str, bytes)) and hasattr(value, '__len__') else value
 
 
-def describe_text(d) -> str:
+def describe_text(d: Any) -> str:
     lines = [f'Parameter name: {d.name}', f'  Type: {TYPE_NAMES.get(d.type, "not set")}']
     if d.description:
         lines.append(f'  Description: {d.description}')
@@ -130,7 +131,7 @@ def params_file_values(path: str, node: str) -> dict:
     return values
 
 
-def run(args, calls: ParameterCalls) -> int:
+def run(args: argparse.Namespace, calls: ParameterCalls) -> int:
     if args.verb == 'set':
         result = calls.set([typed_parameter(args.name, args.value)])[0]
         print('Set parameter successful' if result.successful else f'Setting parameter failed: {result.reason}')
@@ -172,7 +173,7 @@ def run(args, calls: ParameterCalls) -> int:
     return status
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     import rclpy
 

@@ -5,10 +5,15 @@ INTEGER_ARRAY; ``widen`` (a pre-set callback) turns them into the declared type 
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.parameter import Parameter
 
 from ..core.params import TABLE, Param
+
+if TYPE_CHECKING:
+    from ..core import Scene
 
 ROS_TYPES = {'float': Parameter.Type.DOUBLE, 'int': Parameter.Type.INTEGER, 'bool': Parameter.Type.BOOL,
              'choice': Parameter.Type.STRING, 'choices': Parameter.Type.STRING_ARRAY, 'string': Parameter.Type.STRING,
@@ -16,7 +21,7 @@ ROS_TYPES = {'float': Parameter.Type.DOUBLE, 'int': Parameter.Type.INTEGER, 'boo
              'points': Parameter.Type.DOUBLE_ARRAY}
 
 
-def runtime_params(scene) -> list[Param]:
+def runtime_params(scene: Scene) -> list[Param]:
     """The runtime rows of the sections this scene has: an absent effect declares nothing, and neither does
     a key that another section makes meaningless (gravity_center beside an obstacle)."""
     return [p for p in TABLE if p.runtime and scene.has(p.section) and not scene.has(p.meaningless_with or '-')]
@@ -39,7 +44,7 @@ def descriptor(param: Param) -> ParameterDescriptor:
     return d
 
 
-def to_ros(param: Param, value):
+def to_ros(param: Param, value: Any) -> Any:
     """Scene value -> ROS parameter value."""
     if param.kind == 'points':
         return [float(c) for point in value for c in point]
@@ -50,7 +55,7 @@ def to_ros(param: Param, value):
     return value
 
 
-def from_ros(param: Param, value):
+def from_ros(param: Param, value: Any) -> Any:
     """ROS parameter value -> scene value; ValueError says what is wrong and what is allowed."""
     if param.kind == 'points':
         flat = [float(c) for c in value]

@@ -1,10 +1,12 @@
 """The recorder node: raw (undeserialized) messages of chosen topics into a rosbag2 bag (MCAP, version 9)."""
 from __future__ import annotations
 
+import functools
 import importlib
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
@@ -36,7 +38,7 @@ Parameters:
 
 def bag_qos(profile: QoSProfile) -> Qos:
     """The rosbags form of a QoS profile, for the bag's metadata."""
-    def duration(d) -> QosTime:
+    def duration(d: Any) -> QosTime:
         sec, nsec = divmod(d.nanoseconds, 10**9)
         return QosTime(sec=sec, nsec=nsec)
 
@@ -57,14 +59,14 @@ def subscription_qos(offered: list[QoSProfile]) -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
-def message_class(type_name: str):
+def message_class(type_name: str) -> type:
     """'pkg/msg/Type' -> the rclpy message class."""
     package, _, name = type_name.split('/')
     return getattr(importlib.import_module(f'{package}.msg'), name)
 
 
 class RecorderNode(Node):
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('recorder', **kwargs)
         self.declare_parameter('topics', ['particles', '/diagnostics'],
                                ParameterDescriptor(description='topics to record', read_only=True))
@@ -81,24 +83,26 @@ class RecorderNode(Node):
             raise FileExistsError(f'output {self.output}: already exists; the recorder never overwrites a bag')
         try:
             self.output.parent.mkdir(parents=True, exist_ok=True)
-            self.writer = BagWriter(self.output, compression)
+            self.writer: BagWriter | None = BagWriter(self.output, compression)  # None once finished or failed
         except OSError as error:
             raise OSError(f'output {self.output}: cannot create the bag: {error.strerror}') from None
         self.topics = [self.resolve_topic_name(t) for t in self.get_parameter('topics').value]
-        self.channels = {}
-        self.subscriptions_by_topic = {}
-        self.counts = {}
-        self.frames = {}  # topic -> last frame number seen (MarkerArray from the simulator)
+        self.channels: dict[str, int] = {}  # topic -> the bag's channel id
+        self.subscriptions_by_topic: dict[str, Any] = {}
+        self.counts: dict[str, int] = {}
+        self.frames: dict[str, int | None] = {}  # topic -> last frame number seen (MarkerArray from the simulator)
         self.discover_callback()
         self.discovery_timer = self.create_timer(0.5, self.discover_callback)
         self.get_logger().info(f'recording {", ".join(self.topics)} into {self.output} ({compression})')
 
-    def discover_callback(self):
+    def discover_callback(self) -> None:
         """Subscribe to each wanted topic once its type and publishers are known from the graph."""
         known = dict(self.get_topic_names_and_types())
         for topic in self.topics:
             if topic in self.subscriptions_by_topic or topic not in known:
                 continue
+            if self.writer is None:
+                return
             offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
             if not offered:
                 continue
@@ -106,14 +110,16 @@ class RecorderNode(Node):
             self.channels[topic] = self.writer.add_topic(topic, type_name, [bag_qos(p) for p in offered])
             self.counts[topic] = 0
             self.subscriptions_by_topic[topic] = self.create_subscription(
-                message_class(type_name), topic, lambda data, t=topic: self.message_callback(t, data),
+                message_class(type_name), topic, functools.partial(self.message_callback, topic),
                 subscription_qos(offered), raw=True)
             if type_name == 'visualization_msgs/msg/MarkerArray':
                 self.frames[topic] = None
             self.get_logger().info(f'subscribed to {topic} [{type_name}]')
 
-    def message_callback(self, topic: str, data: bytes):
+    def message_callback(self, topic: str, data: bytes) -> None:
         # Receive time on the node clock: simulated time under use_sim_time, as `ros2 bag record --use-sim-time`.
+        if self.writer is None:  # finished, or failed (and said so)
+            return
         try:
             self.writer.write(self.channels[topic], self.get_clock().now().nanoseconds, data)
         except OSError as error:  # a full disk, a file-size limit: stop, keeping what is on disk
@@ -135,7 +141,7 @@ class RecorderNode(Node):
         if frame is not None:
             self.frames[topic] = frame
 
-    def destroy_node(self):
+    def destroy_node(self) -> None:
         """Finish the bag (every message received so far is in it), then destroy the node."""
         self._finish_bag()
         super().destroy_node()
@@ -154,7 +160,7 @@ class RecorderNode(Node):
         node_logger(self).info(f'closed bag {self.output} ({summary})')
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> None:
     argv = sys.argv[1:] if args is None else list(args)
     if argv[:1] == ['--reindex']:
         from ..bag import main as reindex_main

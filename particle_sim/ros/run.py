@@ -2,11 +2,16 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 from ..core.scene import SceneError
 
+if TYPE_CHECKING:
+    from rclpy.node import Node
 
-def run_node(node_factory, usage: str, args=None) -> int:
+
+def run_node(node_factory: Callable[..., Node], usage: str, args: list[str] | None = None) -> int:
     """Print ``usage`` for -h/--help; else spin the node until Ctrl-C or SIGTERM and return 0.
 
     A bad scene or parameter at start-up ends with one clear line and exit code 1, no traceback.
@@ -44,7 +49,7 @@ def run_node(node_factory, usage: str, args=None) -> int:
     return 0
 
 
-def node_logger(node):
+def node_logger(node: Node) -> Any:
     """A logger for the last lines of a node: after Ctrl-C /rosout is gone, so this one only prints."""
     import rclpy.logging
 

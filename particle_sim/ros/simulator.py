@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
@@ -110,7 +111,7 @@ def resolve_scene(name_or_path: str) -> Path:
 
 
 class SimulatorNode(Node):
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('simulator', **kwargs)
         self.declare_parameter('scene', 'fountain', ParameterDescriptor(
             description='scene file path, or name in share/particle_sim/config/scenes/', read_only=True))
@@ -142,13 +143,13 @@ class SimulatorNode(Node):
         for verb in ('pause', 'resume', 'step', 'reset', 'clear'):
             self.create_service(Trigger, f'~/{verb}', getattr(self, f'{verb}_callback'))
         self.create_subscription(PointCloud2, '~/spawn', self.spawn_callback, 10)
-        self.frame_seconds = []
+        self.frame_seconds: list[float] = []
         self._start_window()
         wall = Clock(clock_type=ClockType.STEADY_TIME)  # never the ROS clock: under use_sim_time it is ours
         self.timer = self.create_timer(self.world.scene.dt, self.frame_callback, clock=wall)
         self._pace()
         self.diagnostics_timer = self.create_timer(1.0, self.diagnostics_callback, clock=wall)
-        self.live_view = None
+        self.live_view: LiveView | None = None
         if self.get_parameter('foxglove_port').value:
             self.live_view = LiveView(self.get_parameter('foxglove_host').value,
                                       self.get_parameter('foxglove_port').value, self.get_namespace())
@@ -183,7 +184,7 @@ class SimulatorNode(Node):
         except ValueError as error:
             raise ValueError(f'parameter {name}: {error}') from None
 
-    def validate_callback(self, parameters) -> SetParametersResult:
+    def validate_callback(self, parameters: list[Parameter]) -> SetParametersResult:
         """Only validates: against the scene with the changes already waiting, as one file would be."""
         scene = self.world.scene.with_values(self.pending)
         for p in parameters:
@@ -198,7 +199,7 @@ class SimulatorNode(Node):
                 return SetParametersResult(successful=False, reason=f'{p.name}: {reason}')
         return SetParametersResult(successful=True)
 
-    def queue_callback(self, parameters):
+    def queue_callback(self, parameters: list[Parameter]) -> None:
         """After a successful set: scene changes wait for the next frame; the pace changes now."""
         for p in parameters:
             if p.name in self.by_ros_name and not self.reverting:
@@ -253,14 +254,14 @@ class SimulatorNode(Node):
         self.timer.timer_period_ns = int(period * 1e9)
         self.timer.reset()
 
-    def frame_callback(self):
+    def frame_callback(self) -> None:
         if self.paused:
             self._apply_pending()
             self.publish_frame()
         else:
             self.advance()
 
-    def advance(self):
+    def advance(self) -> None:
         """One frame: waiting changes, the physics, then /clock and the markers."""
         started = time.perf_counter()
         old = self._apply_pending()
@@ -275,7 +276,7 @@ class SimulatorNode(Node):
         self.publish_frame()
         self.frame_seconds.append(time.perf_counter() - started)
 
-    def publish_frame(self):
+    def publish_frame(self) -> None:
         stamp_ns = round(self.world.time * 1e9)
         stamp = Time(nanoseconds=stamp_ns).to_msg()
         clock = ClockMessage(clock=stamp)
@@ -297,20 +298,20 @@ class SimulatorNode(Node):
                 self.live_view.log('particles_cloud', cloud_bytes, stamp_ns)
             self.live_view.log('clock', serialize_message(clock), stamp_ns)
 
-    def pause_callback(self, request, response):
+    def pause_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         response.success, response.message = True, 'already paused' if self.paused else 'paused'
         self.paused = True
         self._pace()
         return response
 
-    def resume_callback(self, request, response):
+    def resume_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         response.success, response.message = True, 'resumed' if self.paused else 'already running'
         self.paused = False
         self._start_window()
         self._pace()
         return response
 
-    def step_callback(self, request, response):
+    def step_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if not self.paused:
             response.success, response.message = False, 'running: call ~/pause first; ~/step advances a paused one'
             return response
@@ -318,7 +319,7 @@ class SimulatorNode(Node):
         response.success, response.message = True, f'frame {self.world.frame}, t = {self.world.time:.6f} s'
         return response
 
-    def reset_callback(self, request, response):
+    def reset_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.world = World(self.world.scene)  # the scene as it is now: the current parameter values
         self._start_window()
         self.publish_frame()
@@ -327,14 +328,14 @@ class SimulatorNode(Node):
         self.get_logger().info(response.message)
         return response
 
-    def clear_callback(self, request, response):
+    def clear_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         removed = self.world.clear()
         self.publish_frame()
         response.success, response.message = True, f'removed {removed} particles'
         self.get_logger().info(response.message)
         return response
 
-    def spawn_callback(self, cloud: PointCloud2):
+    def spawn_callback(self, cloud: PointCloud2) -> None:
         try:
             self.spawns.append(read_spawn_cloud(cloud))
         except ValueError as error:
@@ -345,7 +346,7 @@ class SimulatorNode(Node):
     def _start_window(self):
         self.window_start = (time.perf_counter(), self.world.time, self.world.stats['pp_collisions'])
 
-    def diagnostics_callback(self):
+    def diagnostics_callback(self) -> None:
         now = time.perf_counter()
         wall0, sim0, collisions0 = self.window_start
         stats = self.world.stats
@@ -385,17 +386,18 @@ class SimulatorNode(Node):
                                f'{self.world.count_alive} particles, {1 / self.world.scene.dt:g} Hz; '
                                f'parameters: {", ".join(sorted(self.by_ros_name)) or "none"}')
 
-    def destroy_node(self):
+    def destroy_node(self) -> None:
         """Stop the live view and say how far it got, then destroy the node."""
-        if getattr(self, 'live_view', None) is not None:
-            self.live_view.close()
+        live_view = getattr(self, 'live_view', None)
+        if live_view is not None:
+            live_view.close()
             self.live_view = None
         if hasattr(self, 'world'):
             node_logger(self).info(f'stopping after {self.world.frame} frames ({self.world.time:.2f} s simulated)')
         super().destroy_node()
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> None:
     raise SystemExit(run_node(SimulatorNode, USAGE, args))
 
 

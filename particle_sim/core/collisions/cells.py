@@ -1,4 +1,6 @@
 """The cell grid: its plan, cell sorting and overlap search, shared by the engines, input checks and the tests."""
+from __future__ import annotations
+
 import math
 from typing import NamedTuple
 
@@ -50,7 +52,7 @@ def plan_grid(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
 
 
 @helper
-def flat_cell(pos, i, grid):
+def flat_cell(pos: np.ndarray, i: int, grid: Grid) -> int:
     """Flat index of the cell holding particle i (outer cells reach to infinity)."""
     c = 0
     for axis in range(3):
@@ -60,7 +62,7 @@ def flat_cell(pos, i, grid):
 
 
 @kernel
-def sort_into_cells(pos, alive, grid):
+def sort_into_cells(pos: np.ndarray, alive: np.ndarray, grid: Grid) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Counting sort of alive particles by cell: (cell of each particle or -1, start offsets, order)."""
     n = pos.shape[0]
     dims = grid.dims
@@ -86,7 +88,7 @@ def sort_into_cells(pos, alive, grid):
 
 
 @helper
-def separation(pos, i, j, periodic, length, out):
+def separation(pos: np.ndarray, i: int, j: int, periodic: bool, length: np.ndarray, out: np.ndarray) -> None:
     """Position of j relative to i into ``out`` (minimum image in a periodic box)."""
     for axis in range(3):
         d = pos[j, axis] - pos[i, axis]
@@ -96,7 +98,7 @@ def separation(pos, i, j, periodic, length, out):
 
 
 @helper
-def neighbour_cells(c, dims, periodic, out):
+def neighbour_cells(c: int, dims: np.ndarray, periodic: bool, out: np.ndarray) -> int:
     """Flat indices of cell c and the cells around it (wrapped when periodic) into ``out``; returns how many."""
     cz = c % dims[2]
     cy = (c // dims[2]) % dims[1]
@@ -116,7 +118,8 @@ def neighbour_cells(c, dims, periodic, out):
 
 
 @kernel
-def deepest_overlap(pos, radius, alive, first_new, box, grid):
+def deepest_overlap(pos: np.ndarray, radius: np.ndarray, alive: np.ndarray, first_new: int, box: Box,
+                    grid: Grid) -> tuple[float, int, int]:
     """(depth / contact distance, i, j) of the deepest overlapping pair with j >= first_new; (0, -1, -1) if none.
 
     Cells must be at least one contact distance wide.

@@ -3,6 +3,8 @@
 Conventions: r is the position of the second body relative to the first, v its relative velocity,
 sigma the contact distance. A time of 0 means "collide now"; inf means "never".
 """
+from __future__ import annotations
+
 import math
 from typing import NamedTuple
 
@@ -41,7 +43,7 @@ COUNTER_NAMES = ('pp_collisions', 'po_collisions', 'wall_collisions', 'events', 
 
 
 @helper
-def time_of_impact(rx, ry, rz, vx, vy, vz, sigma):
+def time_of_impact(rx: float, ry: float, rz: float, vx: float, vy: float, vz: float, sigma: float) -> float:
     """Earliest s >= 0 with |r + s v| = sigma, by the cancellation-free root c / (-b + sqrt(disc)).
 
     Approaching and overlapping: 0. Receding, at rest, or grazing (disc <= 0): never.
@@ -59,7 +61,7 @@ def time_of_impact(rx, ry, rz, vx, vy, vz, sigma):
 
 
 @helper
-def wall_time(x, v, radius, low, high):
+def wall_time(x: float, v: float, radius: float, low: float, high: float) -> float:
     """Time until a particle's surface meets a reflecting wall on one axis (never if v = 0)."""
     if v > 0.0:
         t = (high - radius - x) / v
@@ -71,7 +73,7 @@ def wall_time(x, v, radius, low, high):
 
 
 @helper
-def face_time(x, v, low, high):
+def face_time(x: float, v: float, low: float, high: float) -> float:
     """Time until a particle's centre crosses a face of the box on one axis (wrap or remove)."""
     if v > 0.0:
         t = (high - x) / v
@@ -83,7 +85,8 @@ def face_time(x, v, low, high):
 
 
 @helper
-def pair_response(vel, mass, i, j, rx, ry, rz, restitution, elastic_below):
+def pair_response(vel: np.ndarray, mass: np.ndarray, i: int, j: int, rx: float, ry: float, rz: float,
+                  restitution: float, elastic_below: float) -> bool:
     """Exchange normal momentum between i and j along r (position of j relative to i, any length).
 
     The approach speed comes from the same b = r.v as ``time_of_impact``, so an event predicted as
@@ -107,7 +110,8 @@ def pair_response(vel, mass, i, j, rx, ry, rz, restitution, elastic_below):
 
 
 @helper
-def obstacle_response(vel, i, rx, ry, rz, restitution, elastic_below):
+def obstacle_response(vel: np.ndarray, i: int, rx: float, ry: float, rz: float, restitution: float,
+                      elastic_below: float) -> bool:
     """Reflect i off the infinitely heavy obstacle; r points from the obstacle's centre to i."""
     norm = math.sqrt(rx * rx + ry * ry + rz * rz)
     b = rx * vel[i, 0] + ry * vel[i, 1] + rz * vel[i, 2]

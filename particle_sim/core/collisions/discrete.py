@@ -2,11 +2,12 @@
 that overlap and approach. Cheap, and wrong in known ways: it misses collisions, tunnels, and leaves
 overlaps.
 """
+from __future__ import annotations
 
 import numpy as np
 
 from ..jit import kernel
-from .cells import neighbour_cells, separation, sort_into_cells
+from .cells import Grid, neighbour_cells, separation, sort_into_cells
 from .contact import (
     BOUNDS_REFLECT,
     BOUNDS_REMOVE,
@@ -16,13 +17,17 @@ from .contact import (
     PP,
     REMOVED,
     WALL,
+    Box,
+    Contacts,
     obstacle_response,
     pair_response,
 )
 
 
 @kernel
-def discrete_flight(pos, vel, radius, mass, alive, duration, steps, contacts, box, grid, counters, pair_log):
+def discrete_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
+                    duration: float, steps: int, contacts: Contacts, box: Box, grid: Grid, counters: np.ndarray,
+                    pair_log: np.ndarray) -> float:
     """``steps`` rounds of move, then bounce what overlaps and approaches; returns the time flown."""
     bounds_mode, low, high = box
     collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below = contacts

@@ -30,6 +30,8 @@ Times are local to one call of ``fast_flight``: the call starts at 0 and, at its
 brought to the time flown and every pending event is shifted back by it, so predictions carry over to
 the next call when nothing else changed the velocities.
 """
+from __future__ import annotations
+
 import math
 from typing import NamedTuple
 
@@ -49,6 +51,7 @@ from .contact import (
     REMOVED,
     WALL,
     Box,
+    Contacts,
     face_time,
     obstacle_response,
     pair_response,
@@ -78,7 +81,7 @@ class EventState(NamedTuple):
     event_time: np.ndarray  # (n,) [s] each particle's predicted event
     event_kind: np.ndarray  # (n,) int8 _PAIR, _OBSTACLE, ...
     event_partner: np.ndarray  # (n,) int32 partner particle, wall axis, or crossing face (2 axis + side)
-    partner_collisions: np.ndarray  # (n,) int64 the partner's collision counter when predicted
+    event_partner_collisions: np.ndarray  # (n,) int64 the partner's collision counter when predicted
     event_shift: np.ndarray  # (n, 3) [m] periodic image shift of the partner
     pair_partner: np.ndarray  # (n,) int32 the earliest pair of the last scan, even when later than the event; -1
     pair_collisions: np.ndarray  # (n,) int64 that partner's collision counter then
@@ -105,7 +108,7 @@ def plan_events(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box
         next_in_cell=np.full(n, -1, np.int32), prev_in_cell=np.full(n, -1, np.int32),
         head=np.full(buckets, -1, np.int32), bucket_mask=mask,
         event_time=np.full(n, NEVER), event_kind=np.zeros(n, np.int8), event_partner=np.full(n, -1, np.int32),
-        partner_collisions=np.zeros(n, np.int64), event_shift=np.zeros((n, 3)),
+        event_partner_collisions=np.zeros(n, np.int64), event_shift=np.zeros((n, 3)),
         pair_partner=np.full(n, -1, np.int32), pair_collisions=np.zeros(n, np.int64),
         heap=np.arange(n, dtype=np.int32), heap_slot=np.arange(n, dtype=np.int32),
         order=bucket_order(pos, grid, mask, buckets))
@@ -113,7 +116,7 @@ def plan_events(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box
 
 
 @kernel
-def bucket_order(pos, grid, mask, buckets):
+def bucket_order(pos: np.ndarray, grid: Grid, mask: int, buckets: int) -> np.ndarray:
     """Rows sorted by the bucket of their cell (a counting sort): neighbours then sit close in memory, so a
     scan of a cell's neighbourhood reads a few cache lines instead of one per partner."""
     n = pos.shape[0]
@@ -132,13 +135,13 @@ def bucket_order(pos, grid, mask, buckets):
 
 
 @helper
-def bucket_of(flat, mask):
+def bucket_of(flat: int, mask: int) -> int:
     """The bucket of a flat cell index: its low bits (odd cells per row and plane spread neighbours apart)."""
     return flat & mask
 
 
 @helper
-def _neighbour(c, step, cells, length, periodic):
+def _neighbour(c: int, step: int, cells: int, length: float, periodic: bool) -> tuple[int, float, bool]:
     """Cell c + step on one axis: (index, image shift of what it holds, whether it exists)."""
     o = c + step
     if 0 <= o < cells:
@@ -149,10 +152,10 @@ def _neighbour(c, step, cells, length, periodic):
 
 
 @kernel
-def sort_into_cell_lists(pos, alive, grid, state):
+def sort_into_cell_lists(pos: np.ndarray, alive: np.ndarray, grid: Grid, state: EventState) -> None:
     """Put every alive particle at the head of its cell's bucket list; every position refers to time 0."""
     dims = grid.dims
-    head, nxt, prv, cell = state.head, state.next_in_cell, state.prev_in_cell, state.cell
+    head, next_in_cell, prev_in_cell, cell = state.head, state.next_in_cell, state.prev_in_cell, state.cell
     head[:] = -1
     for i in range(pos.shape[0]):
         state.position_time[i] = 0.0
@@ -161,15 +164,16 @@ def sort_into_cell_lists(pos, alive, grid, state):
             cell[i, axis] = min(max(c, 0), dims[axis] - 1)
         if alive[i]:
             b = bucket_of((cell[i, 0] * dims[1] + cell[i, 1]) * dims[2] + cell[i, 2], state.bucket_mask)
-            nxt[i] = head[b]
-            prv[i] = -1
+            next_in_cell[i] = head[b]
+            prev_in_cell[i] = -1
             if head[b] >= 0:
-                prv[head[b]] = i
+                prev_in_cell[head[b]] = i
             head[b] = i
 
 
 @kernel
-def pair_events_by_half_shell(pos, vel, radius, alive, box, grid, state):
+def pair_events_by_half_shell(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, alive: np.ndarray, box: Box,
+                              grid: Grid, state: EventState) -> None:
     """Lower every alive particle's event to its earliest pair collision, each neighbouring pair scanned once;
     record that pair (``pair_partner``) even where the event stays earlier.
 
@@ -178,14 +182,14 @@ def pair_events_by_half_shell(pos, vel, radius, alive, box, grid, state):
     dims = grid.dims
     periodic = box.mode == BOUNDS_WRAP
     length = box.high - box.low
-    head, nxt, cell, mask = state.head, state.next_in_cell, state.cell, state.bucket_mask
-    ev_t, ev_kind, ev_other, ev_count, ev_shift = (state.event_time, state.event_kind, state.event_partner,
-                                                    state.partner_collisions, state.event_shift)
-    count, partner, partner_count = state.collisions, state.pair_partner, state.pair_collisions
+    head, next_in_cell, cell, mask = state.head, state.next_in_cell, state.cell, state.bucket_mask
+    event_time, event_kind, event_partner = state.event_time, state.event_kind, state.event_partner
+    event_partner_collisions, event_shift = state.event_partner_collisions, state.event_shift
+    collisions, pair_partner, pair_collisions = state.collisions, state.pair_partner, state.pair_collisions
     n = pos.shape[0]
     pair_time = np.full(n, NEVER)
     pair_shift = np.zeros((n, 3))
-    partner[:] = -1
+    pair_partner[:] = -1
     for b in range(head.shape[0]):  # bucket by bucket: neighbours' rows are then mostly in the cache already
         i = head[b]
         while i >= 0:
@@ -196,27 +200,29 @@ def pair_events_by_half_shell(pos, vel, radius, alive, box, grid, state):
                 if not (inside_x and inside_y and inside_z):
                     continue
                 wanted = (ox * dims[1] + oy) * dims[2] + oz
-                j = nxt[i] if o == 0 else head[bucket_of(wanted, mask)]  # in its own bucket, those after i
+                j = next_in_cell[i] if o == 0 else head[bucket_of(wanted, mask)]  # in its own bucket, those after i
                 while j >= 0:
                     dt = time_of_impact(pos[j, 0] + shift_x - pos[i, 0], pos[j, 1] + shift_y - pos[i, 1],
                                         pos[j, 2] + shift_z - pos[i, 2], vel[j, 0] - vel[i, 0],
                                         vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2], radius[i] + radius[j])
                     if dt < pair_time[i]:
-                        pair_time[i], partner[i], partner_count[i] = dt, j, count[j]
+                        pair_time[i], pair_partner[i], pair_collisions[i] = dt, j, collisions[j]
                         pair_shift[i, 0], pair_shift[i, 1], pair_shift[i, 2] = shift_x, shift_y, shift_z
                     if dt < pair_time[j]:
-                        pair_time[j], partner[j], partner_count[j] = dt, i, count[i]
+                        pair_time[j], pair_partner[j], pair_collisions[j] = dt, i, collisions[i]
                         pair_shift[j, 0], pair_shift[j, 1], pair_shift[j, 2] = -shift_x, -shift_y, -shift_z
-                    j = nxt[j]
-            i = nxt[i]
+                    j = next_in_cell[j]
+            i = next_in_cell[i]
     for i in range(n):
-        if pair_time[i] < ev_t[i]:
-            ev_t[i], ev_kind[i], ev_other[i], ev_count[i] = pair_time[i], _PAIR, partner[i], partner_count[i]
-            ev_shift[i, 0], ev_shift[i, 1], ev_shift[i, 2] = pair_shift[i, 0], pair_shift[i, 1], pair_shift[i, 2]
+        if pair_time[i] < event_time[i]:
+            event_time[i], event_kind[i], event_partner[i] = pair_time[i], _PAIR, pair_partner[i]
+            event_partner_collisions[i] = pair_collisions[i]
+            for axis in range(3):
+                event_shift[i, axis] = pair_shift[i, axis]
 
 
 @helper
-def sift_down(heap, heap_slot, keys, k):
+def sift_down(heap: np.ndarray, heap_slot: np.ndarray, keys: np.ndarray, k: int) -> None:
     """Move the row at heap position k down to its place (the subtrees below k are heaps)."""
     n = heap.shape[0]
     item = heap[k]
@@ -237,7 +243,7 @@ def sift_down(heap, heap_slot, keys, k):
 
 
 @kernel
-def heapify(heap, heap_slot, keys):
+def heapify(heap: np.ndarray, heap_slot: np.ndarray, keys: np.ndarray) -> None:
     """Make ``heap`` a min-heap of all rows by ``keys`` (Floyd's bottom-up build, O(n))."""
     for i in range(heap.shape[0]):
         heap[i] = i
@@ -247,7 +253,7 @@ def heapify(heap, heap_slot, keys):
 
 
 @helper
-def sift(heap, heap_slot, keys, i):
+def sift(heap: np.ndarray, heap_slot: np.ndarray, keys: np.ndarray, i: int) -> None:
     """Move row i to its place in the min-heap after its key changed (up, then down)."""
     key = keys[i]
     k = heap_slot[i]
@@ -264,7 +270,7 @@ def sift(heap, heap_slot, keys, i):
 
 
 @kernel
-def finish_flight(pos, vel, alive, flown, state):
+def finish_flight(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, flown: float, state: EventState) -> None:
     """Bring every alive particle to the time flown and make it the next call's time 0."""
     for i in range(pos.shape[0]):
         if alive[i]:
@@ -276,8 +282,9 @@ def finish_flight(pos, vel, alive, flown, state):
 
 
 @kernel
-def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, contacts, box, grid, state, budget, counters,
-                pair_log):
+def fast_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
+                duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid, state: EventState,
+                budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
     """Process events in time order until ``duration`` or the budget; returns the time flown.
 
     With ``rebuild``, first sort into cells and predict every particle from scratch (O(N)).
@@ -286,13 +293,13 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, contacts, box,
     n = pos.shape[0]
     bounds_mode, low, high = box
     collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below = contacts
-    glo, gw, dims = grid
-    tloc, count, cell = state.position_time, state.collisions, state.cell
-    nxt, prv, head, mask = state.next_in_cell, state.prev_in_cell, state.head, state.bucket_mask
-    ev_t, ev_kind, ev_other, ev_count, ev_shift = (state.event_time, state.event_kind, state.event_partner,
-                                                    state.partner_collisions, state.event_shift)
-    heap, hslot = state.heap, state.heap_slot
-    partner, partner_counts = state.pair_partner, state.pair_collisions
+    grid_low, cell_width, dims = grid
+    pos_time, collisions, cell = state.position_time, state.collisions, state.cell
+    next_in_cell, prev_in_cell, head, mask = state.next_in_cell, state.prev_in_cell, state.head, state.bucket_mask
+    event_time, event_kind, event_partner = state.event_time, state.event_kind, state.event_partner
+    event_partner_collisions, event_shift = state.event_partner_collisions, state.event_shift
+    heap, heap_slot = state.heap, state.heap_slot
+    pair_partner, pair_collisions = state.pair_partner, state.pair_collisions
     periodic = bounds_mode == BOUNDS_WRAP
     walls = bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE
     queue = np.empty(max(n, 2), np.int64)
@@ -316,14 +323,14 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, contacts, box,
             best = NEVER
             kind = _NONE
             other = -1
-            partner_count = 0
+            other_collisions = 0
             sx = 0.0
             sy = 0.0
             sz = 0.0
             if alive[i]:
                 pair_best = NEVER
                 pair_other = -1
-                pair_count = 0
+                pair_other_collisions = 0
                 # Cell offsets to scan per axis: all 27 cells, or after a crossing only the layer it brought in.
                 lo_x, hi_x, lo_y, hi_y, lo_z, hi_z = -1, 1, -1, 1, -1, 1
                 if crossed >= 0:
@@ -334,21 +341,21 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, contacts, box,
                         lo_y, hi_y = step, step
                     else:
                         lo_z, hi_z = step, step
-                    j = partner[i]  # the earliest pair among the cells that stay, from the last scan
+                    j = pair_partner[i]  # the earliest pair among the cells that stay, from the last scan
                     if j >= 0:
-                        lag = t - tloc[j]
+                        lag = t - pos_time[j]
                         dt = time_of_impact(
                             pos[j, 0] + vel[j, 0] * lag - pos[i, 0], pos[j, 1] + vel[j, 1] * lag - pos[i, 1],
                             pos[j, 2] + vel[j, 2] * lag - pos[i, 2], vel[j, 0] - vel[i, 0], vel[j, 1] - vel[i, 1],
                             vel[j, 2] - vel[i, 2], radius[i] + radius[j])
-                        pair_best, pair_other, pair_count = t + dt, j, count[j]
+                        pair_best, pair_other, pair_other_collisions = t + dt, j, collisions[j]
                 for axis in range(3):
                     v = vel[i, axis]
                     c = cell[i, axis]
                     if v > 0.0 and (periodic or c < dims[axis] - 1):
-                        edge = high[axis] if c == dims[axis] - 1 else glo[axis] + (c + 1) * gw[axis]
+                        edge = high[axis] if c == dims[axis] - 1 else grid_low[axis] + (c + 1) * cell_width[axis]
                     elif v < 0.0 and (periodic or c > 0):
-                        edge = low[axis] if c == 0 else glo[axis] + c * gw[axis]
+                        edge = low[axis] if c == 0 else grid_low[axis] + c * cell_width[axis]
                     else:
                         continue
                     dt = (edge - pos[i, axis]) / v
@@ -392,7 +399,7 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, contacts, box,
                                 j = head[bucket_of((cx * dims[1] + cy) * dims[2] + cz, mask)]
                                 while j >= 0:
                                     if j != i:
-                                        lag = t - tloc[j]
+                                        lag = t - pos_time[j]
                                         dt = time_of_impact(
                                             pos[j, 0] + vel[j, 0] * lag + shift_x - pos[i, 0],
                                             pos[j, 1] + vel[j, 1] * lag + shift_y - pos[i, 1],
@@ -400,24 +407,24 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, contacts, box,
                                             vel[j, 0] - vel[i, 0], vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2],
                                             radius[i] + radius[j])
                                         if t + dt < pair_best:
-                                            pair_best, pair_other, pair_count = t + dt, j, count[j]
+                                            pair_best, pair_other, pair_other_collisions = t + dt, j, collisions[j]
                                             sx, sy, sz = shift_x, shift_y, shift_z
-                                    j = nxt[j]
-                    partner[i] = pair_other
-                    partner_counts[i] = pair_count
+                                    j = next_in_cell[j]
+                    pair_partner[i] = pair_other
+                    pair_collisions[i] = pair_other_collisions
                     if pair_best < best:
-                        best, kind, other, partner_count = pair_best, _PAIR, pair_other, pair_count
+                        best, kind, other, other_collisions = pair_best, _PAIR, pair_other, pair_other_collisions
                     else:
                         sx, sy, sz = 0.0, 0.0, 0.0
-            ev_t[i] = best
-            ev_kind[i] = kind
-            ev_other[i] = other
-            ev_count[i] = partner_count
-            ev_shift[i, 0] = sx
-            ev_shift[i, 1] = sy
-            ev_shift[i, 2] = sz
+            event_time[i] = best
+            event_kind[i] = kind
+            event_partner[i] = other
+            event_partner_collisions[i] = other_collisions
+            event_shift[i, 0] = sx
+            event_shift[i, 1] = sy
+            event_shift[i, 2] = sz
             if not rebuild:
-                sift(heap, hslot, ev_t, i)
+                sift(heap, heap_slot, event_time, i)
         queued = 0
         crossed = -1
         if rebuild:
@@ -425,12 +432,12 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, contacts, box,
             if half_shell:
                 half_shell = False
                 pair_events_by_half_shell(pos, vel, radius, alive, box, grid, state)
-            heapify(heap, hslot, ev_t)
+            heapify(heap, heap_slot, event_time)
         # -- the next event -----------------------------------------------------------------------------------
         if n == 0:
             break
         i = heap[0]
-        t = ev_t[i]
+        t = event_time[i]
         if t >= duration:
             break
         if events >= budget:
@@ -438,29 +445,29 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, contacts, box,
             flown = t
             break
         events += 1
-        kind = ev_kind[i]
-        lag = t - tloc[i]
+        kind = event_kind[i]
+        lag = t - pos_time[i]
         for axis in range(3):
             pos[i, axis] += vel[i, axis] * lag
-        tloc[i] = t
+        pos_time[i] = t
         queue[0] = i
         queued = 1
         if kind == _PAIR:
-            j = ev_other[i]
-            if alive[j] and count[j] == ev_count[i]:
-                lag = t - tloc[j]
+            j = event_partner[i]
+            if alive[j] and collisions[j] == event_partner_collisions[i]:
+                lag = t - pos_time[j]
                 for axis in range(3):
                     pos[j, axis] += vel[j, axis] * lag
-                tloc[j] = t
-                if pair_response(vel, mass, i, j, pos[j, 0] + ev_shift[i, 0] - pos[i, 0],
-                                 pos[j, 1] + ev_shift[i, 1] - pos[i, 1], pos[j, 2] + ev_shift[i, 2] - pos[i, 2],
+                pos_time[j] = t
+                if pair_response(vel, mass, i, j, pos[j, 0] + event_shift[i, 0] - pos[i, 0],
+                                 pos[j, 1] + event_shift[i, 1] - pos[i, 1], pos[j, 2] + event_shift[i, 2] - pos[i, 2],
                                  restitution, elastic_below):
                     if counters[PP] < pair_log.shape[0]:  # the pairs, in order, when asked for
                         pair_log[counters[PP], 0] = i
                         pair_log[counters[PP], 1] = j
                     counters[PP] += 1
-                count[i] += 1
-                count[j] += 1
+                collisions[i] += 1
+                collisions[j] += 1
                 queue[0] = j  # j first, so that i's prediction sees j's new counter and velocity
                 queue[1] = i
                 queued = 2
@@ -468,44 +475,44 @@ def fast_flight(pos, vel, radius, mass, alive, duration, rebuild, contacts, box,
             if obstacle_response(vel, i, pos[i, 0] - obstacle_c[0], pos[i, 1] - obstacle_c[1],
                                  pos[i, 2] - obstacle_c[2], restitution, elastic_below):
                 counters[PO] += 1
-            count[i] += 1
+            collisions[i] += 1
         elif kind == _WALL:
-            vel[i, ev_other[i]] = -vel[i, ev_other[i]]
+            vel[i, event_partner[i]] = -vel[i, event_partner[i]]
             counters[WALL] += 1
-            count[i] += 1
+            collisions[i] += 1
         elif kind == _REMOVE or kind == _CROSS:
             # Leave the cell's list (both kinds), then, for a crossing, join the next cell's.
             b = bucket_of((cell[i, 0] * dims[1] + cell[i, 1]) * dims[2] + cell[i, 2], mask)
-            if prv[i] >= 0:
-                nxt[prv[i]] = nxt[i]
+            if prev_in_cell[i] >= 0:
+                next_in_cell[prev_in_cell[i]] = next_in_cell[i]
             else:
-                head[b] = nxt[i]
-            if nxt[i] >= 0:
-                prv[nxt[i]] = prv[i]
+                head[b] = next_in_cell[i]
+            if next_in_cell[i] >= 0:
+                prev_in_cell[next_in_cell[i]] = prev_in_cell[i]
             if kind == _REMOVE:
                 alive[i] = False
-                count[i] += 1
+                collisions[i] += 1
                 counters[REMOVED] += 1
                 continue
-            axis = ev_other[i] >> 1
-            step = 1 if ev_other[i] & 1 else -1
+            axis = event_partner[i] >> 1
+            step = 1 if event_partner[i] & 1 else -1
             c = cell[i, axis] + step
             if c < 0 or c >= dims[axis]:
                 # A periodic face: re-enter through the opposite one. Partners' recorded images change.
                 pos[i, axis] = low[axis] if step > 0 else high[axis]
                 c = c % dims[axis]
-                count[i] += 1
+                collisions[i] += 1
             cell[i, axis] = c
             # Its velocity is unchanged: the pairs of the cells that stay are known from its last scan, while
-            # their earliest partner has not collided since (the partners that did re-predicted themselves).
-            j = partner[i]
-            if not periodic and (j < 0 or (alive[j] and count[j] == partner_counts[i])):
-                crossed = ev_other[i]
+            # their earliest pair_partner has not collided since (the partners that did re-predicted themselves).
+            j = pair_partner[i]
+            if not periodic and (j < 0 or (alive[j] and collisions[j] == pair_collisions[i])):
+                crossed = event_partner[i]
             b = bucket_of((cell[i, 0] * dims[1] + cell[i, 1]) * dims[2] + cell[i, 2], mask)
-            nxt[i] = head[b]
-            prv[i] = -1
+            next_in_cell[i] = head[b]
+            prev_in_cell[i] = -1
             if head[b] >= 0:
-                prv[head[b]] = i
+                prev_in_cell[head[b]] = i
             head[b] = i
     finish_flight(pos, vel, alive, flown, state)
     counters[EVENTS] += events

@@ -1,19 +1,25 @@
 """Flight for the rest of a part: straight lines, and the collisions and walls the scene names."""
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from .cells import plan_grid
+from .cells import Grid, plan_grid
 from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, COUNTER_NAMES, PP, Box, Contacts
 from .discrete import discrete_flight
-from .fast import fast_flight, plan_events
+from .fast import EventState, fast_flight, plan_events
 from .reference import reference_flight
+
+if TYPE_CHECKING:
+    from ..scene import Scene
+    from ..state import Particles
 
 
 class Flight:
     """Moves particles for a duration with the scene's engine; holds the fast engine's carried state."""
 
-    def __init__(self, scene):
+    def __init__(self, scene: Scene) -> None:
         self.has_collisions = scene.has('effects.collisions')
         self.has_bounds = scene.has('effects.bounds')
         obstacle = scene.obstacle()
@@ -24,6 +30,8 @@ class Flight:
         else:
             self.engine = 'fast'
             self.collide_pairs = self.collide_obstacle = False
+        self.obstacle_c: np.ndarray
+        self.obstacle_r: float
         self.obstacle_c, self.obstacle_r = obstacle if obstacle is not None else (np.zeros(3), 0.0)
         if self.has_bounds:
             self.mode = BOUNDS_CODES[scene.get('effects.bounds.mode')]
@@ -36,10 +44,10 @@ class Flight:
                            'time.bounds' if self.has_bounds else None)
         self.counters = np.zeros(len(COUNTER_NAMES), np.int64)
         self.pair_log = np.zeros((0, 2), np.int64)  # rows of particle indices, filled while there is room
-        self.fast = None  # (Grid, EventState) of the fast engine, carried between calls; None: rebuild
+        self.fast: tuple[Grid, EventState] | None = None  # the fast engine's, carried between calls; None: rebuild
         self.configure(scene)
 
-    def configure(self, scene):
+    def configure(self, scene: Scene) -> None:
         """Take the runtime values (restitution, budget, ...) from the scene."""
         if self.has_collisions:
             self.restitution = scene.get('effects.collisions.restitution')
@@ -56,11 +64,11 @@ class Flight:
         """Whether anything but straight flight can happen."""
         return self.collide_pairs or self.collide_obstacle or self.mode != BOUNDS_NONE
 
-    def invalidate(self):
+    def invalidate(self) -> None:
         """Velocities or the population changed outside the engine: predictions must be rebuilt."""
         self.fast = None
 
-    def fly(self, particles, duration: float, budget: int) -> tuple[float, np.ndarray]:
+    def fly(self, particles: Particles, duration: float, budget: int) -> tuple[float, np.ndarray]:
         """Fly particles 0..n-1 for ``duration`` within ``budget`` events; (time flown, alive mask)."""
         n = particles.n
         pos, vel = particles.pos[:n], particles.vel[:n]
@@ -77,7 +85,7 @@ class Flight:
                                     self.box, plan_grid(pos, alive, radius, self.box), self.counters, self.pair_log)
         else:
             rebuild = self.fast is None
-            if rebuild:
+            if self.fast is None:
                 self.fast = plan_events(pos, alive, radius, self.box)
             grid, state = self.fast
             rows = state.order  # the engine works on rows sorted by cell (the fast module's docstring)

@@ -3,6 +3,8 @@ for the earliest time of impact, advance everyone, resolve that one event, repea
 
 It is the oracle of the tests and the baseline of the benchmarks.
 """
+from __future__ import annotations
+
 import numpy as np
 
 from ..jit import kernel
@@ -17,6 +19,8 @@ from .contact import (
     PP,
     REMOVED,
     WALL,
+    Box,
+    Contacts,
     face_time,
     obstacle_response,
     pair_response,
@@ -28,7 +32,9 @@ _NONE, _PAIR, _OBSTACLE, _WALL, _FACE = 0, 1, 2, 3, 4
 
 
 @kernel
-def reference_flight(pos, vel, radius, mass, alive, duration, contacts, box, budget, counters, pair_log):
+def reference_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
+                     duration: float, contacts: Contacts, box: Box, budget: int, counters: np.ndarray,
+                     pair_log: np.ndarray) -> float:
     """Fly and collide all alive particles for ``duration`` seconds; returns the time actually flown."""
     bounds_mode, low, high = box
     collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below = contacts

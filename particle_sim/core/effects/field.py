@@ -9,23 +9,31 @@ frame's total pull does not depend on the number of substeps or on the integrato
 The seed's cos^2(pi d / L) is 1 at d = 0, 0 at L/2 and 1 again at L: it is not a decay, so w uses
 pi d / 2L, which falls monotonically from 1 at the curve to 0 at L and stays continuous there.
 """
+from __future__ import annotations
+
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..jit import kernel, parallel_kernel, prange
 
+if TYPE_CHECKING:
+    from ..scene import Scene
+    from ..world import World
 
-def influence_weight(d, influence):
+
+def influence_weight(d: np.ndarray | float, influence: float) -> np.ndarray | float:
     """w(d) = cos^2(pi d / 2L) for d < L, else 0 (numpy; the kernel inlines the same formula)."""
     d = np.asarray(d, float)
     return np.where(d < influence, np.cos(np.pi * d / (2.0 * influence)) ** 2, 0.0)
 
 
-def curve_vertices(points, closed: bool, smooth: int) -> np.ndarray:
+def curve_vertices(control: ArrayLike, closed: bool, smooth: int) -> np.ndarray:
     """The polyline the field follows: the control points, or a Catmull-Rom spline sampled ``smooth``
     times per span (uniform parametrisation; its tangent is continuous across control points)."""
-    points = np.asarray(points, float)
+    points = np.asarray(control, float)
     if closed:
         points = np.vstack([points, points[:1]])
     if smooth <= 0 or len(points) < 3:
@@ -42,7 +50,9 @@ def curve_vertices(points, closed: bool, smooth: int) -> np.ndarray:
 
 
 @kernel
-def register_segments(start, direction, influence, low, width, dims, offsets, items, last_seen, fill):
+def register_segments(start: np.ndarray, direction: np.ndarray, influence: float, low: np.ndarray, width: np.ndarray,
+                      dims: np.ndarray, offsets: np.ndarray, items: np.ndarray, last_seen: np.ndarray,
+                      fill: bool) -> None:
     """Count (``fill`` False) or write (``fill`` True) the cells each segment's capsule of radius L touches.
 
     Walks each segment in steps of half the smallest cell width and registers the cells of the box of
@@ -81,7 +91,7 @@ class SegmentGrid:
 
     MAX_CELLS_PER_AXIS = 64
 
-    def __init__(self, vertices: np.ndarray, influence: float):
+    def __init__(self, vertices: np.ndarray, influence: float) -> None:
         starts, ends = vertices[:-1], vertices[1:]
         keep = np.linalg.norm(ends - starts, axis=1) > 0.0  # zero-length segments have no tangent
         self.start, self.direction = starts[keep], (ends - starts)[keep]
@@ -103,18 +113,20 @@ class SegmentGrid:
 
 
 @parallel_kernel
-def field_kick(pos, vel, seg_start, seg_dir, seg_inv_len2, glo, gw, gdim, offsets, items, speed, influence,
-               blend, exponent):
+def field_kick(pos: np.ndarray, vel: np.ndarray, seg_start: np.ndarray, seg_dir: np.ndarray,
+               seg_inv_len2: np.ndarray, grid_low: np.ndarray, cell_width: np.ndarray, grid_dims: np.ndarray,
+               offsets: np.ndarray, items: np.ndarray, speed: float, influence: float, blend: float,
+               exponent: float) -> None:
     """Blend each particle's velocity toward speed * tangent of its closest curve point, weighted by w(d)."""
     for i in prange(pos.shape[0]):
         c = 0
         outside = False
         for axis in range(3):
-            k = int(math.floor((pos[i, axis] - glo[axis]) / gw[axis]))
-            if k < 0 or k >= gdim[axis]:
+            k = int(math.floor((pos[i, axis] - grid_low[axis]) / cell_width[axis]))
+            if k < 0 or k >= grid_dims[axis]:
                 outside = True
                 break
-            c = c * gdim[axis] + k
+            c = c * grid_dims[axis] + k
         if outside:
             continue
         best_d2 = influence * influence
@@ -151,11 +163,11 @@ class Field:
     section = 'effects.field'
     kicks = True  # a velocity kick of duration h: the integrator may split it around the flight
 
-    def __init__(self, scene):
-        self.geometry = None
+    def __init__(self, scene: Scene) -> None:
+        self.geometry: tuple | None = None  # (curve, closed, smooth, influence) the segment grid was built for
         self.configure(scene)
 
-    def configure(self, scene):
+    def configure(self, scene: Scene) -> None:
         self.speed = scene.get('effects.field.speed')
         self.blend = scene.get('effects.field.blend')
         self.influence = scene.get('effects.field.influence')
@@ -166,7 +178,7 @@ class Field:
             self.vertices = curve_vertices(*geometry[:3])
             self.grid = SegmentGrid(self.vertices, self.influence)
 
-    def apply(self, world, h: float) -> bool:
+    def apply(self, world: World, h: float) -> bool:
         particles = world.particles
         if self.blend == 0.0 or particles.n == 0:
             return False

@@ -1,13 +1,20 @@
 """The generator: a sphere that emits particles on its surface, moving outward, and retires old ones."""
+from __future__ import annotations
+
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..jit import kernel
 
+if TYPE_CHECKING:
+    from ..scene import Scene
+    from ..world import World
+
 
 @kernel
-def near_surface(pos, center, radius, reach):
+def near_surface(pos: np.ndarray, center: np.ndarray, radius: float, reach: float) -> np.ndarray:
     """Indices of particles whose centre is within ``reach`` of the sphere's surface."""
     found = np.empty(pos.shape[0], np.int64)
     count = 0
@@ -21,7 +28,7 @@ def near_surface(pos, center, radius, reach):
     return found[:count]
 
 
-def sample_directions(rng, count: int, sampling: str) -> np.ndarray:
+def sample_directions(rng: np.random.Generator, count: int, sampling: str) -> np.ndarray:
     """Unit vectors: area-uniform (normalised Gaussians), or the seed's two uniform angles."""
     if sampling == 'seed_angles':
         alpha, beta = rng.uniform(0.0, 2.0 * np.pi, (2, count))
@@ -34,8 +41,9 @@ def sample_directions(rng, count: int, sampling: str) -> np.ndarray:
 
 
 @kernel
-def place_on_sphere(directions, retries, wanted, center, radius, r, others_pos, others_sigma, obstacle_c,
-                    obstacle_r):
+def place_on_sphere(directions: np.ndarray, retries: int, wanted: int, center: np.ndarray, radius: float, r: float,
+                    others_pos: np.ndarray, others_sigma: np.ndarray, obstacle_c: np.ndarray,
+                    obstacle_r: float) -> np.ndarray:
     """Indices into ``directions`` (``retries`` candidates per wanted particle) of the spawns that overlap no
     particle, no earlier spawn and not the obstacle (``obstacle_r`` 0: none)."""
     chosen = np.empty(wanted, np.int64)
@@ -85,14 +93,14 @@ class Generator:
     kicks = False  # emits once at the start of each part
     RETRIES = 8
 
-    def __init__(self, scene):
+    def __init__(self, scene: Scene) -> None:
         self.pending = 0.0
         self.obstacle = scene.obstacle()
         self.default_radius = scene.get('particles.radius')
         self.default_mass = scene.get('particles.mass')
         self.configure(scene)
 
-    def configure(self, scene):
+    def configure(self, scene: Scene) -> None:
         self.center = np.array(scene.get('effects.generator.center'))
         self.radius = scene.get('effects.generator.radius')
         self.rate = scene.get('effects.generator.rate')
@@ -101,7 +109,7 @@ class Generator:
         self.lifetime = scene.get('effects.generator.lifetime')
         self.capacity = sphere_capacity(self.radius, self.default_radius)
 
-    def apply(self, world, h: float) -> bool:
+    def apply(self, world: World, h: float) -> bool:
         particles = world.particles
         changed = False
         if self.lifetime > 0.0 and particles.n:

@@ -1,11 +1,19 @@
 """Point gravity toward the obstacle's centre: a = k (c - p) / (|c - p|^2 + eps^2)^(3/2)."""
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..jit import parallel_kernel, prange
 
+if TYPE_CHECKING:
+    from ..scene import Scene
+    from ..world import World
+
 
 @parallel_kernel
-def gravity_kick(pos, vel, center, k, softening, h):
+def gravity_kick(pos: np.ndarray, vel: np.ndarray, center: np.ndarray, k: float, softening: float, h: float) -> None:
     """v += a h for every particle; the softening keeps a finite at p = c."""
     eps2 = softening * softening
     for i in prange(pos.shape[0]):
@@ -21,7 +29,7 @@ def gravity_kick(pos, vel, center, k, softening, h):
         vel[i, 2] += scale * dz
 
 
-def acceleration(pos, center, k, softening):
+def acceleration(pos: np.ndarray, center: np.ndarray, k: float, softening: float) -> np.ndarray:
     """The field a(p) in numpy, for tests and reports: (n, 3) [m/s^2]."""
     d = np.asarray(center) - np.asarray(pos, float)
     r2 = (d * d).sum(axis=-1, keepdims=True) + softening ** 2
@@ -36,16 +44,16 @@ class Gravity:
     section = 'effects.gravity'
     kicks = True  # a velocity kick of duration h: the integrator may split it around the flight
 
-    def __init__(self, scene):
+    def __init__(self, scene: Scene) -> None:
         self.configure(scene)
 
-    def configure(self, scene):
+    def configure(self, scene: Scene) -> None:
         obstacle = scene.obstacle()
         self.center = obstacle[0] if obstacle is not None else np.array(scene.get('effects.gravity.center'))
         self.k = scene.get('effects.gravity.k')
         self.softening = scene.get('effects.gravity.softening')
 
-    def apply(self, world, h: float) -> bool:
+    def apply(self, world: World, h: float) -> bool:
         particles = world.particles
         if self.k == 0.0 or particles.n == 0:
             return False
