@@ -42,6 +42,7 @@ def test_a_first_run_says_it_compiles_and_a_second_is_silent(tmp_path):
     assert runs[1].stderr == '', runs[1].stderr
 
 
+@pytest.mark.slow
 def test_the_serial_and_parallel_versions_of_a_kernel_keep_their_own_cache_entries(tmp_path):
     """numba names cache entries after the function: without their own names, the version compiled second
     would load the first one's code (the serial kicks then ran on the thread pool, or the parallel ones on one
