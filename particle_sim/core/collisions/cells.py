@@ -30,13 +30,13 @@ def plan_grid(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
     ``cell_width`` (in contact distances): cells that wide however many there are, for cell lists in hashed
     buckets; None: also at most CELLS_PER_PARTICLE cells per particle, for arrays of every cell.
     """
-    live = pos[alive]
-    n = max(len(live), 1)
-    sigma = 2.0 * float(radius[alive].max()) if len(live) else 1.0
+    count, live_low, live_high, largest = alive_extent(pos, alive, radius)
+    n = max(count, 1)
+    sigma = 2.0 * largest if count else 1.0
     low, high = box.low, box.high
     if box.mode != BOUNDS_WRAP:  # a periodic grid must span its box; any other spans the particles
-        if len(live):
-            low, high = live.min(axis=0) - sigma, live.max(axis=0) + sigma
+        if count:
+            low, high = live_low - sigma, live_high + sigma
         else:
             low, high = np.zeros(3), np.ones(3)
     extent = np.maximum(high - low, sigma)
@@ -49,6 +49,23 @@ def plan_grid(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
     width = max(width, float(extent.max()) / MAX_CELLS_PER_AXIS)  # flat indices stay in int64
     dims = np.maximum(np.floor(extent / width), 1).astype(np.int64)
     return Grid(np.array(low, float), extent / dims, dims)
+
+
+@kernel
+def alive_extent(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray) -> tuple[int, np.ndarray, np.ndarray, float]:
+    """(how many are alive, their lowest and highest coordinates (3,) [m], their largest radius [m])."""
+    low = np.full(3, np.inf)
+    high = np.full(3, -np.inf)
+    count = 0
+    largest = 0.0
+    for i in range(pos.shape[0]):
+        if alive[i]:
+            count += 1
+            largest = max(largest, radius[i])
+            for axis in range(3):
+                low[axis] = min(low[axis], pos[i, axis])
+                high[axis] = max(high[axis], pos[i, axis])
+    return count, low, high, largest
 
 
 @helper

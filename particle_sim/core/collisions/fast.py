@@ -88,6 +88,11 @@ class EventState(NamedTuple):
     heap: np.ndarray  # (n,) int32 particles in heap order of event_time
     heap_slot: np.ndarray  # (n,) int32 where each particle sits in the heap
     order: np.ndarray  # (n,) int64 the caller's row of each engine row: the engine works in bucket order
+    pos: np.ndarray  # (n, 3) [m] the particles in engine order: ``gather_rows`` fills these before a call,
+    vel: np.ndarray  # (n, 3) [m/s] ``scatter_rows`` puts pos, vel and alive back after it
+    radius: np.ndarray  # (n,) [m]
+    mass: np.ndarray  # (n,) [kg]
+    alive: np.ndarray  # (n,) bool
 
 
 def plan_events(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box) -> tuple[Grid, EventState]:
@@ -111,8 +116,34 @@ def plan_events(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box
         event_partner_collisions=np.zeros(n, np.int64), event_shift=np.zeros((n, 3)),
         pair_partner=np.full(n, -1, np.int32), pair_collisions=np.zeros(n, np.int64),
         heap=np.arange(n, dtype=np.int32), heap_slot=np.arange(n, dtype=np.int32),
-        order=bucket_order(pos, grid, mask, buckets))
+        order=bucket_order(pos, grid, mask, buckets), pos=np.empty((n, 3)), vel=np.empty((n, 3)),
+        radius=np.empty(n), mass=np.empty(n), alive=np.empty(n, np.bool_))
     return grid, state
+
+
+@kernel
+def gather_rows(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
+                state: EventState) -> None:
+    """Copy the caller's rows into the engine's, in engine order."""
+    for r in range(state.order.shape[0]):
+        i = state.order[r]
+        for axis in range(3):
+            state.pos[r, axis] = pos[i, axis]
+            state.vel[r, axis] = vel[i, axis]
+        state.radius[r] = radius[i]
+        state.mass[r] = mass[i]
+        state.alive[r] = alive[i]
+
+
+@kernel
+def scatter_rows(state: EventState, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray) -> None:
+    """Copy what a call changed (positions, velocities, removals) back into the caller's rows."""
+    for r in range(state.order.shape[0]):
+        i = state.order[r]
+        for axis in range(3):
+            pos[i, axis] = state.pos[r, axis]
+            vel[i, axis] = state.vel[r, axis]
+        alive[i] = state.alive[r]
 
 
 @kernel

@@ -8,7 +8,7 @@ import numpy as np
 from .cells import Grid, plan_grid
 from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, COUNTER_NAMES, PP, Box, Contacts
 from .discrete import discrete_flight
-from .fast import EventState, fast_flight, plan_events
+from .fast import EventState, fast_flight, gather_rows, plan_events, scatter_rows
 from .reference import reference_flight
 
 if TYPE_CHECKING:
@@ -88,14 +88,13 @@ class Flight:
             if self.fast is None:
                 self.fast = plan_events(pos, alive, radius, self.box)
             grid, state = self.fast
-            rows = state.order  # the engine works on rows sorted by cell (the fast module's docstring)
-            pos_e, vel_e, alive_e = pos[rows], vel[rows], alive[rows]
+            gather_rows(pos, vel, radius, mass, alive, state)  # rows sorted by cell (the fast module's docstring)
             logged = self.counters[PP]
-            flown = fast_flight(pos_e, vel_e, radius[rows], mass[rows], alive_e, duration, rebuild, self.contacts,
-                                self.box, grid, state, budget, self.counters, self.pair_log)
-            pos[rows], vel[rows], alive[rows] = pos_e, vel_e, alive_e
+            flown = fast_flight(state.pos, state.vel, state.radius, state.mass, state.alive, duration, rebuild,
+                                self.contacts, self.box, grid, state, budget, self.counters, self.pair_log)
+            scatter_rows(state, pos, vel, alive)
             new_pairs = self.pair_log[logged:min(self.counters[PP], len(self.pair_log))]
-            new_pairs[:] = rows[new_pairs]
+            new_pairs[:] = state.order[new_pairs]
             if not alive.all():
                 self.invalidate()
         return flown, alive
