@@ -37,12 +37,8 @@ class Particles:
 
     def keep(self, mask: np.ndarray) -> int:
         """Keep the rows of ``mask`` (length n), in order; returns how many were removed."""
-        kept = int(mask.sum())
-        removed = self.n - kept
-        if removed:
-            for array in self._arrays():
-                array[:kept] = array[:self.n][mask]
-            self.n = kept
+        kept = compact(mask, self.pos, self.vel, self.radius, self.mass, self.birth, self.ids)
+        removed, self.n = self.n - kept, kept
         return removed
 
     def snapshot(self) -> tuple:
@@ -57,6 +53,25 @@ class Particles:
 
     def _arrays(self) -> tuple:
         return self.pos, self.vel, self.radius, self.mass, self.birth, self.ids
+
+
+@kernel
+def compact(mask: np.ndarray, pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray,
+            birth: np.ndarray, ids: np.ndarray) -> int:
+    """Move the rows where ``mask`` (length n) holds to the front, in order, in one pass; returns how many."""
+    kept = 0
+    for i in range(mask.shape[0]):
+        if mask[i]:
+            if kept != i:
+                for axis in range(3):
+                    pos[kept, axis] = pos[i, axis]
+                    vel[kept, axis] = vel[i, axis]
+                radius[kept] = radius[i]
+                mass[kept] = mass[i]
+                birth[kept] = birth[i]
+                ids[kept] = ids[i]
+            kept += 1
+    return kept
 
 
 @kernel
