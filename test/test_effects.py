@@ -89,6 +89,38 @@ def test_a_long_curve_prunes_segments_by_the_grid():
     assert per_cell.max() < 20  # a particle checks a handful of the 199 segments
 
 
+
+def naive_field_kick(pos, vel, vertices, speed, influence, blend):
+    """The kick of one frame in numpy: the closest point over every segment. At a vertex two segments are
+    equally close up to rounding; the squared distances are computed in the kernel's order of operations, so
+    that the same one (the first of exact ties) wins."""
+    start, direction = vertices[:-1], vertices[1:] - vertices[:-1]
+    inv_len2 = 1.0 / (direction ** 2).sum(axis=1)
+    p = [pos[:, axis, None] - start[None, :, axis] for axis in range(3)]
+    u = np.clip((p[0] * direction[:, 0] + p[1] * direction[:, 1] + p[2] * direction[:, 2]) * inv_len2, 0.0, 1.0)
+    q = [p[axis] - u * direction[:, axis] for axis in range(3)]
+    d2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2]
+    best = d2.argmin(axis=1)
+    d = np.sqrt(d2[np.arange(len(pos)), best])
+    tangent = direction[best] * np.sqrt(inv_len2[best])[:, None]
+    f = (blend * influence_weight(d, influence))[:, None]
+    return vel + f * (speed * tangent - vel)
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_field_kick_matches_a_search_over_every_segment(seed):
+    rng = np.random.default_rng(seed)
+    control = np.cumsum(rng.normal(0, 1.0, (8, 3)), axis=0)
+    world = field_world(blend=0.6, curve=control, influence=0.7, speed=1.5)
+    field = world.effect('field')
+    positions = field.vertices[rng.integers(len(field.vertices), size=3000)] + rng.normal(0, 0.5, (3000, 3))
+    velocities = rng.normal(0, 1, (3000, 3))
+    world.add_particles(positions, velocities, radii=np.full(3000, 1e-4))  # points: no overlaps
+    expected = naive_field_kick(world.positions, world.velocities, field.vertices, 1.5, 0.7, 0.6)
+    assert np.count_nonzero(np.any(expected != world.velocities, axis=1)) > 1000  # most are within reach, some not
+    field.apply(world, world.scene.dt)
+    np.testing.assert_allclose(world.velocities, expected, rtol=0, atol=1e-12)
+
 # -- generator -------------------------------------------------------------------------------------------
 
 def test_uniform_sampling_puts_ten_percent_near_the_poles():
