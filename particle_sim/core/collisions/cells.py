@@ -27,7 +27,7 @@ def plan_grid(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
 
     A periodic grid spans the box; any other spans the particles and its outer cells reach to infinity
     (indices are clamped), which stays exact: particles two cells apart are one cell width apart.
-    ``cell_width`` (in contact distances): cells that wide however many there are, for cell lists in hashed
+    ``cell_width`` (in contact distances): cells that wide however many there are, for cell lists in shared
     buckets; None: also at most CELLS_PER_PARTICLE cells per particle, for arrays of every cell.
     """
     count, live_low, live_high, largest = alive_extent(pos, alive, radius)
