@@ -107,17 +107,19 @@ def naive_field_kick(pos, vel, vertices, speed, influence, blend):
     return vel + f * (speed * tangent - vel)
 
 
-@pytest.mark.parametrize('seed', [0, 1, 2])
-def test_field_kick_matches_a_search_over_every_segment(seed):
+@pytest.mark.parametrize('seed, points, n', [(0, 8, 3000), (1, 8, 3000), (2, 8, 3000), (3, 2500, 800)])
+def test_field_kick_matches_a_search_over_every_segment(seed, points, n):
+    """8 control points: cells of L/2; 2 500 (more segments than FINE_SEGMENTS): cells of L."""
     rng = np.random.default_rng(seed)
-    control = np.cumsum(rng.normal(0, 1.0, (8, 3)), axis=0)
+    control = np.cumsum(rng.normal(0, 1.0, (points, 3)), axis=0)
     world = field_world(blend=0.6, curve=control, influence=0.7, speed=1.5)
     field = world.effect('field')
-    positions = field.vertices[rng.integers(len(field.vertices), size=3000)] + rng.normal(0, 0.5, (3000, 3))
-    velocities = rng.normal(0, 1, (3000, 3))
-    world.add_particles(positions, velocities, radii=np.full(3000, 1e-4))  # points: no overlaps
+    assert (len(field.grid.start) > field.grid.FINE_SEGMENTS) == (points == 2500)
+    positions = field.vertices[rng.integers(len(field.vertices), size=n)] + rng.normal(0, 0.5, (n, 3))
+    velocities = rng.normal(0, 1, (n, 3))
+    world.add_particles(positions, velocities, radii=np.full(n, 1e-4))  # points: no overlaps
     expected = naive_field_kick(world.positions, world.velocities, field.vertices, 1.5, 0.7, 0.6)
-    assert np.count_nonzero(np.any(expected != world.velocities, axis=1)) > 1000  # most are within reach, some not
+    assert np.count_nonzero(np.any(expected != world.velocities, axis=1)) > n // 3  # most are within reach, some not
     field.apply(world, world.scene.dt)
     np.testing.assert_allclose(world.velocities, expected, rtol=0, atol=1e-12)
 

@@ -24,7 +24,9 @@ from particle_sim import Scene, SceneError, World
 from particle_sim.core.params import MAX_CURVE_POINTS, SECTION_KEYS, TABLE
 from particle_sim.ros.simulator import SimulatorNode
 
-FRAME_BUDGET_S = 0.5  # the largest curve (10 000 points over the whole allowed space) takes 0.2-0.3 s (measured)
+# The largest curve (10 000 points over the whole allowed space) takes 0.2-0.3 s (measured). Frames are timed in
+# the thread's CPU seconds: this virtual machine's wall clock also counts the time other work takes the core.
+FRAME_BUDGET_S = 0.5
 REQUESTS = 2000
 
 # What `ros2 param set` users type (YAML-typed), hostile and ordinary alike.
@@ -63,9 +65,9 @@ def test_random_set_requests_never_break_the_running_simulator(ros_context):
     original_advance = simulator.advance
 
     def timed_advance():
-        started = time.perf_counter()
+        started = time.thread_time()
         original_advance()
-        frames.append(time.perf_counter() - started)
+        frames.append(time.thread_time() - started)
         positions = simulator.world.positions
         assert np.isfinite(positions).all() and np.isfinite(simulator.world.velocities).all()
 
@@ -106,13 +108,14 @@ def test_random_set_requests_never_break_the_running_simulator(ros_context):
 def test_the_largest_curve_applies_within_the_frame_budget():
     world = World(Scene.from_dict({'effects': {'field': {}}}))
     curve = np.random.default_rng(0).uniform(-1e4, 1e4, (MAX_CURVE_POINTS, 3)).tolist()
-    started = time.perf_counter()
+    started = time.thread_time()
     world.set('effects.field.curve', curve)
     world.step(1)
-    assert time.perf_counter() - started < FRAME_BUDGET_S
-    started = time.perf_counter()
+    assert time.thread_time() - started < FRAME_BUDGET_S
+    grid = world.effect('field').grid
     world.set('effects.field.blend', 0.5)
-    assert time.perf_counter() - started < 0.01  # an unrelated change does not rebuild the curve
+    world.step(1)
+    assert world.effect('field').grid is grid  # an unrelated change does not rebuild the curve's grid
 
 
 HOSTILE = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-2**70, 2**70), st.booleans(),

@@ -90,6 +90,7 @@ class SegmentGrid:
     """Segments of the curve, registered in the cells of a grid that they pass within L of."""
 
     MAX_CELLS_PER_AXIS = 64
+    FINE_SEGMENTS = 2000
 
     def __init__(self, vertices: np.ndarray, influence: float) -> None:
         starts, ends = vertices[:-1], vertices[1:]
@@ -98,9 +99,11 @@ class SegmentGrid:
         self.inv_len2 = 1.0 / (self.direction ** 2).sum(axis=1)
         low = np.minimum(self.start, self.start + self.direction).min(axis=0) - influence
         high = np.maximum(self.start, self.start + self.direction).max(axis=0) + influence
-        # Cells of L/2: a particle tests about half the segments it would in cells of L (measured on the settled
-        # 96 000 fountain: 13 -> 10 ms a kick); smaller cells register each segment in many more cells.
-        width = np.maximum(influence / 2, (high - low) / self.MAX_CELLS_PER_AXIS)
+        # Cells of L/2 for curves of up to FINE_SEGMENTS segments: a particle tests about half the segments it
+        # would in cells of L (the settled 96 000 fountain: 13 -> 10 ms a kick). Each segment then registers in
+        # about 8x the cells, which the largest curves cannot afford (100 000 segments: 2 s and 29 M entries).
+        fine = len(self.start) <= self.FINE_SEGMENTS
+        width = np.maximum(influence / 2 if fine else influence, (high - low) / self.MAX_CELLS_PER_AXIS)
         self.dims = np.maximum(np.ceil((high - low) / width), 1).astype(np.int64)
         self.low, self.width = low, width
         cells = int(np.prod(self.dims))
