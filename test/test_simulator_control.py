@@ -224,9 +224,9 @@ def test_sim_time_recording_at_full_speed_follows_the_clock(client_node, tmp_pat
             assert time.monotonic() < deadline
             time.sleep(0.2)
         time.sleep(4.0)
-    finally:
-        sim_code, sim_output = interrupt(simulator)
+    finally:  # the recorder first, as a user stops a recording of a running simulation
         code, output = interrupt(recorder, signal.SIGTERM)
+        sim_code, sim_output = interrupt(simulator)
     assert sim_code == 0 and code == 0, sim_output + output
     with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         clocks = [(t, reader.deserialize(raw, c.msgtype).clock) for c, t, raw in reader.messages()
