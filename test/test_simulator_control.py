@@ -122,6 +122,7 @@ def test_reset_restores_the_initial_state_with_the_current_parameters(harness):
     future = AsyncParameterClient(h.probe, 'simulator').set_parameters([Parameter('restitution', value=0.5)])
     h.spin(future.done)
     h.spin(lambda: h.simulator.world.frame >= 10)
+    assert h.trigger('pause').success  # else a frame may run before the answer comes back
     answer = h.trigger('reset')
     assert answer.success and '20 particles' in answer.message
     assert h.simulator.world.frame == 0
