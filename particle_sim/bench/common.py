@@ -1,7 +1,21 @@
-"""Seeded scenes shared by benchmarks, the report and the tests."""
+"""Seeded scenes shared by benchmarks, the report and the tests, and the one-thread / all-threads measurement."""
+from collections.abc import Callable
+from typing import TypeVar
+
 import numpy as np
 
 from ..core import Scene, World
+from ..core.jit import use_threads
+
+Measured = TypeVar('Measured')
+
+
+def on_one_thread_and_all(measure: Callable[[], Measured], threads: int = 0) -> tuple[Measured, Measured]:
+    """``measure()`` on one thread, then on ``threads`` (0: all cores): the "1 / all" pairs the benchmarks print."""
+    use_threads(1)
+    one = measure()
+    use_threads(threads)
+    return one, measure()
 
 
 def gas_box_side(n: int, packing: float, radius: float) -> float:

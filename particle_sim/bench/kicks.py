@@ -7,6 +7,7 @@ import numpy as np
 
 from ..core import Scene, World
 from ..core.jit import PARALLEL_FROM, use_threads
+from .common import on_one_thread_and_all
 
 
 def kick_world(n: int) -> World:
@@ -44,10 +45,7 @@ def main():
     for n in (10_000, 100_000, 1_000_000):
         world = kick_world(n)
         world.step(1)
-        use_threads(1)
-        one = kick_times(world)
-        use_threads(0)
-        every = kick_times(world)
+        one, every = on_one_thread_and_all(lambda world=world: kick_times(world))
         cells = ' | '.join(f'{a:.2f} / {b:.2f}' for a, b in zip(one, every))
         print(f'| {world.count_alive} | {cells} | {one.sum():.2f} / {every.sum():.2f} |', flush=True)
 

@@ -19,6 +19,7 @@ from ..ros.cloud import cloud_cdr
 from ..ros.markers import describe, to_cdr, to_message
 from ..ros.memory import keep_freed_memory
 from ..ros.simulator import PARTICLES_QOS
+from .common import on_one_thread_and_all
 
 
 def median_ms(function, repeat: int) -> float:
@@ -53,12 +54,8 @@ def main():
     # All byte-path timings first: the object path leaves millions of objects for the allocator to recycle.
     fast = {n: median_ms(lambda w=w: publisher.publish(to_cdr(describe(w), 'world', 0, 0)), 30)
             for n, w in worlds.items()}
-    cloud = {}
-    for threads in (1, 0):
-        use_threads(threads)
-        for n, w in worlds.items():
-            cloud.setdefault(n, []).append(median_ms(lambda w=w: cloud_publisher.publish(cloud_cdr(w, 'world', 0, 0)),
-                                                     30))
+    cloud = {n: on_one_thread_and_all(lambda w=w: median_ms(
+        lambda: cloud_publisher.publish(cloud_cdr(w, 'world', 0, 0)), 30)) for n, w in worlds.items()}
     for n, world in worlds.items():
         slow = median_ms(lambda w=world: publisher.publish(to_message(describe(w), 'world', 0, 0)),
                          3 if n > 10_000 else 10)

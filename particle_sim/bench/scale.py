@@ -23,6 +23,7 @@ from ..core.collisions.contact import EVENTS
 from ..core.collisions.fast import plan_events
 from ..core.jit import PARALLEL_FROM, use_threads
 from ..sweep import nested
+from .common import on_one_thread_and_all
 
 SCENES = Path(__file__).resolve().parents[2] / 'config' / 'scenes'
 SHIPPED = ('fountain', 'gas', 'curve_flow', 'orbit', 'fountain_large')
@@ -122,10 +123,7 @@ def main(argv=None):
     for name in args.scenes:
         world = World(scene_with(name, threads=args.threads))
         settle(world)
-        use_threads(1)
-        one = measure(world, publishers)
-        use_threads(args.threads)
-        every = measure(world, publishers)
+        one, every = on_one_thread_and_all(lambda world=world: measure(world, publishers), args.threads)
         cells = [f'{one.get(key, 0):.2f} / {every.get(key, 0):.2f}' for key in ('field', 'gravity', 'generator')]
         flight = [r.get('collisions', r.get('bounds', 0.0)) for r in (one, every)]
         print(f'| {name} | {every["alive"]} | {" | ".join(cells)} | {flight[0]:.2f} / {flight[1]:.2f} | '
