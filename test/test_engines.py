@@ -3,13 +3,13 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from support import BOX, random_layout, world_of
+from support import BOX, engine_keys, random_layout, world_of
 
 from particle_sim.bench.common import gas_world, kinetic_energy
 
 # -- textbook collisions -----------------------------------------------------------------------------------
 
-@pytest.mark.parametrize('engine', ['fast', 'reference', 'discrete'])
+@pytest.mark.parametrize('engine', ['cells', 'lists', 'reference', 'discrete'])
 def test_head_on_equal_masses_exchange_velocities(engine):
     world = world_of(engine)
     world.add_particles([[0, 0, 0], [1, 0, 0]], [[1, 0, 0], [-0.5, 0, 0]])
@@ -60,7 +60,7 @@ def test_unequal_masses_conserve_momentum_and_energy():
 
 # -- the seed's four problems ------------------------------------------------------------------------------
 
-@pytest.mark.parametrize('engine', ['fast', 'reference'])
+@pytest.mark.parametrize('engine', ['cells', 'lists', 'reference'])
 def test_newtons_cradle_passes_velocity_to_last_ball(engine):
     world = world_of(engine)
     row = [[0.1 * k, 0, 0] for k in range(5)]
@@ -72,7 +72,7 @@ def test_newtons_cradle_passes_velocity_to_last_ball(engine):
     assert world.stats['pp_collisions'] == 5
 
 
-@pytest.mark.parametrize('engine', ['fast', 'reference'])
+@pytest.mark.parametrize('engine', ['cells', 'lists', 'reference'])
 def test_simultaneous_pairs_are_all_processed(engine):
     world = world_of(engine)
     world.add_particles([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]],
@@ -82,7 +82,7 @@ def test_simultaneous_pairs_are_all_processed(engine):
     assert world.stats['pp_collisions'] == 2
 
 
-@pytest.mark.parametrize('engine', ['fast', 'reference'])
+@pytest.mark.parametrize('engine', ['cells', 'lists', 'reference'])
 def test_touching_approaching_pair_collides_at_time_zero(engine):
     world = world_of(engine, rate=1e3)
     world.add_particles([[0, 0, 0], [0.1, 0, 0]], [[1, 0, 0], [0, 0, 0]])
@@ -90,9 +90,9 @@ def test_touching_approaching_pair_collides_at_time_zero(engine):
     np.testing.assert_allclose(world.velocities, [[0, 0, 0], [1, 0, 0]], atol=1e-12)
 
 
-@pytest.mark.parametrize('engine', ['fast', 'reference'])
+@pytest.mark.parametrize('engine', ['cells', 'lists', 'reference'])
 def test_storm_hits_the_budget_and_ends_with_no_overlap(engine):
-    world = gas_world(300, 0.4, engine=engine, mode='reflect', budget=200)
+    world = gas_world(300, 0.4, **engine_keys(engine), mode='reflect', budget=200)
     world.step(3)
     stats = world.stats
     assert stats['budget_hits'] == 3
@@ -127,12 +127,13 @@ def test_discrete_tunnels_where_fast_does_not():
 @pytest.mark.parametrize('bounds', ['reflect', 'wrap', 'remove', None])
 @pytest.mark.parametrize('obstacle', [None, 0.4])
 @pytest.mark.parametrize('seed', [0, 1])
-def test_fast_matches_reference(bounds, obstacle, seed):
+@pytest.mark.parametrize('neighbours', ['cells', 'lists'])
+def test_fast_matches_reference(bounds, obstacle, seed, neighbours):
     if bounds == 'wrap' and obstacle:
         obstacle = None  # a periodic box has no single obstacle image
     positions, velocities = random_layout(seed, 40, obstacle)
     results = []
-    for engine in ('reference', 'fast'):
+    for engine in ('reference', neighbours):
         world = world_of(engine, bounds=bounds, obstacle=obstacle)
         world.add_particles(positions, velocities)
         world.step(15)
@@ -147,7 +148,8 @@ def test_fast_matches_reference(bounds, obstacle, seed):
 
 
 @pytest.mark.parametrize('bounds', ['reflect', 'wrap'])
-def test_fast_matches_reference_with_mixed_radii_and_masses(bounds):
+@pytest.mark.parametrize('neighbours', ['cells', 'lists'])
+def test_fast_matches_reference_with_mixed_radii_and_masses(bounds, neighbours):
     rng = np.random.default_rng(11)
     radii = rng.uniform(0.02, 0.12, 80)
     positions = []
@@ -158,7 +160,7 @@ def test_fast_matches_reference_with_mixed_radii_and_masses(bounds):
             positions.append(p)
     velocities, masses = rng.normal(0, 1, (80, 3)), rng.uniform(0.5, 4.0, 80)
     results = []
-    for engine in ('reference', 'fast'):
+    for engine in ('reference', neighbours):
         world = world_of(engine, bounds=bounds)
         world.add_particles(np.array(positions), velocities, radii=radii, masses=masses)
         world.step(30)
@@ -172,10 +174,11 @@ def test_fast_matches_reference_with_mixed_radii_and_masses(bounds):
         np.testing.assert_allclose((fast.masses[:, None] * fast.velocities).sum(axis=0), momentum, atol=1e-9)
 
 
-def test_fast_and_reference_collide_the_same_pairs_in_the_same_order():
+@pytest.mark.parametrize('neighbours', ['cells', 'lists'])
+def test_fast_and_reference_collide_the_same_pairs_in_the_same_order(neighbours):
     positions, velocities = random_layout(5, 80, None)
     logs = []
-    for engine in ('reference', 'fast'):
+    for engine in ('reference', neighbours):
         world = world_of(engine, bounds='reflect')
         world.add_particles(positions, velocities)
         world.record_pairs(10_000)
@@ -189,12 +192,13 @@ def test_fast_and_reference_collide_the_same_pairs_in_the_same_order():
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 10**6), n=st.integers(2, 40), mode=st.sampled_from(['reflect', 'wrap']),
-       obstacle=st.sampled_from([None, 0.3]), rate=st.sampled_from([5.0, 30.0]))
-def test_frames_keep_no_overlap_finite_values_and_energy(seed, n, mode, obstacle, rate):
+       obstacle=st.sampled_from([None, 0.3]), rate=st.sampled_from([5.0, 30.0]),
+       neighbours=st.sampled_from(['cells', 'lists']))
+def test_frames_keep_no_overlap_finite_values_and_energy(seed, n, mode, obstacle, rate, neighbours):
     if mode == 'wrap':
         obstacle = None
     positions, velocities = random_layout(seed, n, obstacle)
-    world = world_of('fast', bounds=mode, obstacle=obstacle, rate=rate)
+    world = world_of(neighbours, bounds=mode, obstacle=obstacle, rate=rate)
     world.add_particles(positions, velocities)
     energy = kinetic_energy(world)
     momentum = velocities.sum(axis=0)
@@ -207,8 +211,9 @@ def test_frames_keep_no_overlap_finite_values_and_energy(seed, n, mode, obstacle
         np.testing.assert_allclose(world.velocities.sum(axis=0), momentum, atol=1e-9)
 
 
-def test_predictions_carry_over_between_frames_without_kicks():
-    carried, rebuilt = gas_world(200, 0.2), gas_world(200, 0.2)
+@pytest.mark.parametrize('neighbours', ['cells', 'lists'])
+def test_predictions_carry_over_between_frames_without_kicks(neighbours):
+    carried, rebuilt = gas_world(200, 0.2, neighbours=neighbours), gas_world(200, 0.2, neighbours=neighbours)
     carried.step(1)
     rebuilt.step(1)
     kept = carried.flight.fast

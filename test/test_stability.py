@@ -91,7 +91,7 @@ def test_huge_k_with_an_obstacle_never_tunnels():
     assert np.isfinite(world.velocities).all()
 
 
-@pytest.mark.parametrize('engine', ['fast', 'reference'])
+@pytest.mark.parametrize('engine', ['cells', 'lists', 'reference'])
 def test_a_particle_many_diameters_per_frame_bounces_off_the_obstacle(engine):
     world = world_of(engine, obstacle=0.3, rate=1.0)
     world.add_particles([[-50.0, 1.0, 1.0]], [[100.0, 0.0, 0.0]])

@@ -105,6 +105,12 @@ TABLE: tuple[Param, ...] = (
       'fast: exact event-driven (cell grid + event queue); reference: exact O(N^2) per event; '
       'discrete: overlap tests per substep (inexact, for comparison)',
       choices=('fast', 'reference', 'discrete')),
+    P('effects.collisions.neighbours', 'choice', 'auto',
+      'fast engine only: how it finds partners. lists: neighbour lists in bounding spheres (fewest partners, '
+      'for dense gases); cells: the 27 cells around each particle, with cell crossings (cheaper to rebuild '
+      'after every kick, faster below packing 0.33); auto: lists in a box filled to packing 0.33 or more '
+      'by a scene without kicks or generator, else cells',
+      choices=('auto', 'lists', 'cells')),
     P('effects.collisions.restitution', 'float', 1.0, 'coefficient of restitution e (1 = elastic)', '',
       0.0, 1.0, low_open=True, runtime=True, ros_name='restitution'),
     P('effects.collisions.elastic_below', 'float', 1e-6,

@@ -33,7 +33,7 @@ the next call when nothing else changed the velocities.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -58,6 +58,9 @@ from .contact import (
     time_of_impact,
     wall_time,
 )
+
+if TYPE_CHECKING:
+    from .lists import ListState
 
 _NONE, _PAIR, _OBSTACLE, _CROSS, _WALL, _REMOVE = 0, 1, 2, 3, 4, 5
 # The cell itself, then the 13 neighbours that come after it: every neighbouring pair of cells once.
@@ -97,17 +100,8 @@ class EventState(NamedTuple):
 
 def plan_events(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box) -> tuple[Grid, EventState]:
     """The fast engine's grid (cells CELL_WIDTH contact distances wide) and fresh state for particles ``pos``."""
-    grid = plan_grid(pos, alive, radius, box, cell_width=CELL_WIDTH)
     n = pos.shape[0]
-    cells = int(np.prod(grid.dims))
-    if cells <= CELLS_PER_PARTICLE * n:  # a bucket per cell, none shared
-        buckets, mask = cells, -1
-    else:  # a power of two, two to four per particle
-        buckets = 1 << max(int(2 * n - 1).bit_length(), 1)
-        mask = buckets - 1
-        # Odd cells per row and per plane, so that the flat indices of nearby cells differ in their low bits.
-        dims = grid.dims - np.array([0, 1, 1]) * ((grid.dims > 1) & (grid.dims % 2 == 0))
-        grid = Grid(grid.low, grid.width * grid.dims / dims, dims)
+    grid, buckets, mask = plan_buckets(plan_grid(pos, alive, radius, box, cell_width=CELL_WIDTH), n)
     state = EventState(
         position_time=np.zeros(n), collisions=np.zeros(n, np.int64), cell=np.zeros((n, 3), np.int32),
         next_in_cell=np.full(n, -1, np.int32), prev_in_cell=np.full(n, -1, np.int32),
@@ -121,14 +115,29 @@ def plan_events(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box
     return grid, state
 
 
+def plan_buckets(grid: Grid, n: int) -> tuple[Grid, int, int]:
+    """(grid, buckets, bucket mask) for cell lists of n particles: a bucket per cell where there are at most
+    CELLS_PER_PARTICLE cells per particle (mask -1), else a power of two, two to four per particle, on a grid
+    with odd cells per row and per plane, so that the flat indices of nearby cells differ in their low bits."""
+    cells = int(np.prod(grid.dims))
+    if cells <= CELLS_PER_PARTICLE * n:
+        return grid, cells, -1
+    buckets = 1 << max(int(2 * n - 1).bit_length(), 1)
+    dims = grid.dims - np.array([0, 1, 1]) * ((grid.dims > 1) & (grid.dims % 2 == 0))
+    return Grid(grid.low, grid.width * grid.dims / dims, dims), buckets, buckets - 1
+
+
 @kernel
 def gather_rows(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
-                state: EventState) -> None:
-    """Copy the caller's rows into the engine's, in engine order."""
+                state: EventState | ListState, rebuild: bool) -> None:
+    """Copy the caller's rows into the engine's, in engine order. Positions only on a rebuild: between calls
+    nothing but the engine moves particles, and the engine's own may lie up to a shell outside a periodic box
+    (the neighbour lists' module docstring), where the caller's are wrapped."""
     for r in range(state.order.shape[0]):
         i = state.order[r]
         for axis in range(3):
-            state.pos[r, axis] = pos[i, axis]
+            if rebuild:
+                state.pos[r, axis] = pos[i, axis]
             state.vel[r, axis] = vel[i, axis]
         state.radius[r] = radius[i]
         state.mass[r] = mass[i]
@@ -136,12 +145,21 @@ def gather_rows(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
 
 
 @kernel
-def scatter_rows(state: EventState, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray) -> None:
-    """Copy what a call changed (positions, velocities, removals) back into the caller's rows."""
+def scatter_rows(state: EventState | ListState, box: Box, pos: np.ndarray, vel: np.ndarray,
+                 alive: np.ndarray) -> None:
+    """Copy what a call changed (positions, velocities, removals) back into the caller's rows, positions
+    wrapped into a periodic box."""
+    periodic = box.mode == BOUNDS_WRAP
     for r in range(state.order.shape[0]):
         i = state.order[r]
         for axis in range(3):
-            pos[i, axis] = state.pos[r, axis]
+            x = state.pos[r, axis]
+            if periodic:  # at most a shell outside: one box length brings it back
+                if x < box.low[axis]:
+                    x += box.high[axis] - box.low[axis]
+                if x >= box.high[axis]:
+                    x = max(x - (box.high[axis] - box.low[axis]), box.low[axis])
+            pos[i, axis] = x
             vel[i, axis] = state.vel[r, axis]
         alive[i] = state.alive[r]
 

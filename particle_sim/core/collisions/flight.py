@@ -6,14 +6,18 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .cells import Grid, plan_grid
-from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, COUNTER_NAMES, PP, Box, Contacts
+from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, COUNTER_NAMES, EVENTS, PP, Box, Contacts
 from .discrete import discrete_flight
 from .fast import EventState, fast_flight, gather_rows, plan_events, scatter_rows
+from .lists import FIRST_CAPACITY, ListState, listed_flight, plan_lists, shell_fraction
 from .reference import reference_flight
 
 if TYPE_CHECKING:
     from ..scene import Scene
     from ..state import Particles
+
+
+LISTS_FROM_PACKING = 0.33
 
 
 class Flight:
@@ -27,9 +31,14 @@ class Flight:
             self.engine = scene.get('effects.collisions.engine')
             self.collide_pairs = scene.get('effects.collisions.particles')
             self.collide_obstacle = obstacle is not None and scene.get('effects.collisions.obstacle')
+            self.neighbours = scene.get('effects.collisions.neighbours')
         else:
             self.engine = 'fast'
             self.collide_pairs = self.collide_obstacle = False
+            self.neighbours = 'cells'
+        # Kicks and a generator make every part predict afresh, which cells do at less cost.
+        self.rebuilt_every_part = any(scene.has(f'effects.{name}') for name in ('gravity', 'field', 'generator'))
+        self.list_capacity = FIRST_CAPACITY  # grows (doubles) when a neighbour list outgrows it
         self.obstacle_c: np.ndarray
         self.obstacle_r: float
         self.obstacle_c, self.obstacle_r = obstacle if obstacle is not None else (np.zeros(3), 0.0)
@@ -44,7 +53,8 @@ class Flight:
                            'time.bounds' if self.has_bounds else None)
         self.counters = np.zeros(len(COUNTER_NAMES), np.int64)
         self.pair_log = np.zeros((0, 2), np.int64)  # rows of particle indices, filled while there is room
-        self.fast: tuple[Grid, EventState] | None = None  # the fast engine's, carried between calls; None: rebuild
+        # The fast engine's, carried between calls; None: rebuild.
+        self.fast: tuple[Grid, EventState | ListState] | None = None
         self.configure(scene)
 
     def configure(self, scene: Scene) -> None:
@@ -84,20 +94,53 @@ class Flight:
             flown = discrete_flight(pos, vel, radius, mass, alive, duration, self.discrete_steps, self.contacts,
                                     self.box, plan_grid(pos, alive, radius, self.box), self.counters, self.pair_log)
         else:
+            flown = self._fly_fast(pos, vel, radius, mass, alive, duration, budget)
+        return flown, alive
+
+    def _plan(self, pos: np.ndarray, alive: np.ndarray, radius: np.ndarray) -> tuple[Grid, EventState | ListState]:
+        """The fast engine's grid and fresh state, with neighbour lists or cells (``neighbours_for``)."""
+        if self.neighbours_for(radius, alive) == 'lists':
+            return plan_lists(pos, alive, radius, self.box, shell_fraction(radius, alive, pos, self.box),
+                              self.list_capacity)
+        return plan_events(pos, alive, radius, self.box)
+
+    def neighbours_for(self, radius: np.ndarray, alive: np.ndarray) -> str:
+        """'lists' or 'cells': the scene's choice, or for 'auto' lists where particles fly on between calls in a
+        box they fill to at least LISTS_FROM_PACKING (measured on the gas benchmark: cells
+        10 % faster at 0.30, lists 10-25 % at 0.35 and 1.4-1.9x at 0.45)."""
+        if self.neighbours != 'auto':
+            return self.neighbours
+        if self.rebuilt_every_part or not self.collide_pairs or self.mode == BOUNDS_NONE:
+            return 'cells'
+        packing = 4.0 / 3.0 * np.pi * float(np.sum(radius[alive] ** 3)) / float(np.prod(self.high - self.low))
+        return 'lists' if packing >= LISTS_FROM_PACKING else 'cells'
+
+    def _fly_fast(self, pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
+                  duration: float, budget: int) -> float:
+        """Fly with the fast engine, on rows sorted by cell (the fast module's docstring); a neighbour list that
+        outgrows its capacity stops a call, which then goes on with twice the capacity."""
+        flown = 0.0
+        while True:
             rebuild = self.fast is None
             if self.fast is None:
-                self.fast = plan_events(pos, alive, radius, self.box)
+                self.fast = self._plan(pos, alive, radius)
             grid, state = self.fast
-            gather_rows(pos, vel, radius, mass, alive, state)  # rows sorted by cell (the fast module's docstring)
-            logged = self.counters[PP]
-            flown = fast_flight(state.pos, state.vel, state.radius, state.mass, state.alive, duration, rebuild,
-                                self.contacts, self.box, grid, state, budget, self.counters, self.pair_log)
-            scatter_rows(state, pos, vel, alive)
+            gather_rows(pos, vel, radius, mass, alive, state, rebuild)
+            logged, events = self.counters[PP], self.counters[EVENTS]
+            fly = listed_flight if isinstance(state, ListState) else fast_flight
+            flown += fly(state.pos, state.vel, state.radius, state.mass, state.alive, duration - flown, rebuild,
+                         self.contacts, self.box, grid, state, budget, self.counters, self.pair_log)
+            budget -= int(self.counters[EVENTS] - events)
+            scatter_rows(state, self.box, pos, vel, alive)
             new_pairs = self.pair_log[logged:min(self.counters[PP], len(self.pair_log))]
             new_pairs[:] = state.order[new_pairs]
-            if not alive.all():
-                self.invalidate()
-        return flown, alive
+            if not (isinstance(state, ListState) and state.overflowed[0]):
+                break
+            self.list_capacity *= 2
+            self.fast = None
+        if not alive.all():
+            self.invalidate()
+        return flown
 
     def stats(self) -> dict:
         return {name: int(value) for name, value in zip(COUNTER_NAMES, self.counters)}

@@ -1,0 +1,390 @@
+"""Event-driven molecular dynamics with neighbour lists: the exact engine for dense gases that fly on.
+
+Each particle owns a bounding sphere, its position when it last registered (``center``) grown by a shell
+delta, and lists the particles whose bounding spheres overlap its own (Donev, Torquato & Stillinger,
+J. Comput. Phys. 202, 2005). Two particles can only touch while each is inside its sphere if they are listed,
+so a prediction reads the list (about 7 partners at packing 0.45 against about 23 in the 27 cells around a
+particle in the cell engine's grid), and a particle's one event besides collisions and walls is leaving its
+sphere: it then registers again (new centre, new list from the 27 cells around it in a grid of cells
+1 + 2 delta / sigma contact distances wide). There are no cell crossings. Lists are symmetric: a registration
+takes the particle out of its old neighbours' lists and puts it into its new ones', so a partner that collides
+later re-predicts with it. Leaving a sphere changes no velocity, so it stales no one's events.
+
+In a periodic box a list names, with each partner, the image of it that is listed (``neighbour_image``, found
+from the centres at registration; the shell keeps the listed range under half the box). A position wraps
+only when its particle registers, so the engine's positions may lie up to delta outside the box; the caller's
+are wrapped (``scatter_rows``). A list that would outgrow its capacity stops the call at that time (``overflowed``); ``Flight`` then plans
+again with twice the capacity and flies the rest. Heap, rows and times work as in the cell engine (``fast``),
+and for the same reason (reference counting) the per-event path is written inline.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from ..jit import helper, kernel
+from .cells import Grid, alive_extent, plan_grid
+from .contact import (
+    BOUNDS_REFLECT,
+    BOUNDS_REMOVE,
+    BOUNDS_WRAP,
+    BUDGET_HITS,
+    EVENTS,
+    NEVER,
+    PO,
+    PP,
+    REMOVED,
+    WALL,
+    Box,
+    Contacts,
+    face_time,
+    obstacle_response,
+    pair_response,
+    time_of_impact,
+    wall_time,
+)
+from .fast import bucket_of, bucket_order, finish_flight, heapify, plan_buckets, sift
+
+_NONE, _PAIR, _OBSTACLE, _EXIT, _WALL, _REMOVE = 0, 1, 2, 3, 4, 5
+# Shell delta in contact distances: thicker shells mean fewer registrations but longer lists.
+SHELL = 0.2
+# Listed when bounding spheres overlap to within this relative margin: rounding cannot lose a touching pair.
+REACH_MARGIN = 1e-9
+FIRST_CAPACITY = 16
+
+
+class ListState(NamedTuple):
+    """What the neighbour-list engine keeps between calls for particles 0..n-1 (structure of arrays)."""
+
+    position_time: np.ndarray  # (n,) [s] the time each row of pos refers to, within the call
+    collisions: np.ndarray  # (n,) int64 per-particle collision counter: events naming an old value are stale
+    center: np.ndarray  # (n, 3) [m] centre of each bounding sphere: the position at its registration
+    cell: np.ndarray  # (n, 3) int32 the cell of each centre
+    next_in_cell: np.ndarray  # (n,) int32 doubly linked list of each bucket (-1: none)
+    prev_in_cell: np.ndarray  # (n,) int32
+    head: np.ndarray  # (buckets,) int32 first particle of each bucket
+    bucket_mask: int  # a cell's bucket is its flat index & bucket_mask: buckets - 1, or -1 (a bucket per cell)
+    shell: float  # [m] delta: bounding sphere radius minus particle radius
+    neighbours: np.ndarray  # (n, capacity) int32 the listed partners, neighbour_count of them per row
+    neighbour_image: np.ndarray  # (n, capacity) int8 which image of each partner (_IMAGE_CODE): 13 = itself
+    neighbour_count: np.ndarray  # (n,) int32
+    overflowed: np.ndarray  # (1,) bool: a list outgrew its capacity, the call stopped there
+    event_time: np.ndarray  # (n,) [s] each particle's predicted event
+    event_kind: np.ndarray  # (n,) int8 _PAIR, _OBSTACLE, ...
+    event_partner: np.ndarray  # (n,) int32 partner particle or wall axis
+    event_partner_collisions: np.ndarray  # (n,) int64 the partner's collision counter when predicted
+    heap: np.ndarray  # (n,) int32 particles in heap order of event_time
+    heap_slot: np.ndarray  # (n,) int32 where each particle sits in the heap
+    order: np.ndarray  # (n,) int64 the caller's row of each engine row: the engine works in bucket order
+    pos: np.ndarray  # (n, 3) [m] the particles in engine order (``gather_rows`` / ``scatter_rows``)
+    vel: np.ndarray  # (n, 3) [m/s]
+    radius: np.ndarray  # (n,) [m]
+    mass: np.ndarray  # (n,) [kg]
+    alive: np.ndarray  # (n,) bool
+
+
+def shell_fraction(radius: np.ndarray, alive: np.ndarray, pos: np.ndarray, box: Box) -> float:
+    """The shell in contact distances for these particles: SHELL, less in a small periodic box, where the
+    listed range (contact distance + 4 delta) must stay under half the box; at least 0.12 in the smallest box
+    the world takes (3 diameters)."""
+    _, _, _, largest = alive_extent(pos, alive, radius)
+    if box.mode != BOUNDS_WRAP or largest == 0.0:
+        return SHELL
+    sigma = 2.0 * largest
+    return min(SHELL, 0.99 * (float(np.min(box.high - box.low)) / 2.0 - sigma) / (4.0 * sigma))
+
+
+def plan_lists(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box, fraction: float,
+               capacity: int) -> tuple[Grid, ListState]:
+    """The engine's grid (cells 1 + 2 ``fraction`` contact distances wide) and fresh state with lists of
+    ``capacity``; ``fraction`` from ``shell_fraction``."""
+    n = pos.shape[0]
+    grid = plan_grid(pos, alive, radius, box, cell_width=1.0 + 2.0 * fraction)
+    _, _, _, largest = alive_extent(pos, alive, radius)
+    grid, buckets, mask = plan_buckets(grid, n)
+    state = ListState(
+        position_time=np.zeros(n), collisions=np.zeros(n, np.int64), center=np.zeros((n, 3)),
+        cell=np.zeros((n, 3), np.int32), next_in_cell=np.full(n, -1, np.int32), prev_in_cell=np.full(n, -1, np.int32),
+        head=np.full(buckets, -1, np.int32), bucket_mask=mask, shell=fraction * 2.0 * largest,
+        neighbours=np.zeros((n, capacity), np.int32), neighbour_image=np.zeros((n, capacity), np.int8),
+        neighbour_count=np.zeros(n, np.int32),
+        overflowed=np.zeros(1, np.bool_), event_time=np.full(n, NEVER), event_kind=np.zeros(n, np.int8),
+        event_partner=np.full(n, -1, np.int32), event_partner_collisions=np.zeros(n, np.int64),
+        heap=np.arange(n, dtype=np.int32), heap_slot=np.arange(n, dtype=np.int32),
+        order=bucket_order(pos, grid, mask, buckets), pos=np.empty((n, 3)), vel=np.empty((n, 3)),
+        radius=np.empty(n), mass=np.empty(n), alive=np.empty(n, np.bool_))
+    return grid, state
+
+
+@helper
+def _nearest(d: float, length: float, periodic: bool) -> tuple[float, int]:
+    """(the nearest image of a separation d on one axis, which image: -1, 0, 1 box lengths); |d| < 1.5 box
+    lengths here, as every position is within a shell of the box."""
+    if periodic:
+        if d > 0.5 * length:
+            return d - length, -1
+        if d < -0.5 * length:
+            return d + length, 1
+    return d, 0
+
+
+@helper
+def _cell_along(c: int, step: int, cells: int, periodic: bool) -> tuple[int, bool]:
+    """(cell c + step on one axis, whether to scan it): outside the grid only when periodic (wrapped), and on
+    a periodic axis of 1 or 2 cells each cell once."""
+    if periodic and (cells == 1 and step != 0 or cells == 2 and step < 0):
+        return c, False
+    o = c + step
+    if 0 <= o < cells:
+        return o, True
+    return o % cells, periodic
+
+
+@kernel
+def listed_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
+                  duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid, state: ListState,
+                  budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
+    """Process events in time order until ``duration``, the budget or a full list; returns the time flown.
+
+    With ``rebuild``, first register every particle (centre, cell, lists) and predict it from scratch.
+    pos, vel: (n, 3) [m, m/s], changed in place; radius, mass: (n,); alive: (n,) bool, cleared on removal.
+    """
+    n = pos.shape[0]
+    bounds_mode, low, high = box
+    collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below = contacts
+    grid_low, cell_width, dims = grid
+    pos_time, collisions, center, cell = state.position_time, state.collisions, state.center, state.cell
+    next_in_cell, prev_in_cell, head, mask = state.next_in_cell, state.prev_in_cell, state.head, state.bucket_mask
+    neighbours, neighbour_image, neighbour_count = state.neighbours, state.neighbour_image, state.neighbour_count
+    shell = state.shell
+    capacity = neighbours.shape[1]
+    event_time, event_kind, event_partner = state.event_time, state.event_kind, state.event_partner
+    event_partner_collisions = state.event_partner_collisions
+    heap, heap_slot = state.heap, state.heap_slot
+    periodic = bounds_mode == BOUNDS_WRAP
+    walls = bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE
+    length = high - low
+    image_shift = np.zeros((27, 3))  # [m] the shift of each image code: 9 (sx + 1) + 3 (sy + 1) + sz + 1
+    if periodic:
+        for code in range(27):
+            image_shift[code, 0] = (code // 9 - 1) * length[0]
+            image_shift[code, 1] = (code // 3 % 3 - 1) * length[1]
+            image_shift[code, 2] = (code % 3 - 1) * length[2]
+    queue = np.empty(max(n, 2), np.int64)
+    queued = 0
+    registering = 0  # queue[:registering] register before they are predicted
+    state.overflowed[0] = False
+    if rebuild:
+        head[:] = -1
+        for i in range(n):
+            pos_time[i] = 0.0
+            neighbour_count[i] = 0
+            queue[i] = i
+        queued = registering = n
+    t = 0.0
+    events = 0
+    flown = duration
+    while True:
+        # -- register the queued particles that left their spheres (on a rebuild: all, one by one) ------------
+        full = False
+        for q in range(registering):
+            i = queue[q]
+            if not alive[i]:
+                continue
+            for axis in range(3):
+                x = pos[i, axis]
+                if periodic:  # at most a shell outside: one box length brings it back
+                    if x < low[axis]:
+                        x += length[axis]
+                    if x >= high[axis]:
+                        x -= length[axis]
+                    pos[i, axis] = x
+                center[i, axis] = x
+                c = int(math.floor((x - grid_low[axis]) / cell_width[axis]))
+                cell[i, axis] = min(max(c, 0), dims[axis] - 1)
+            b = bucket_of((cell[i, 0] * dims[1] + cell[i, 1]) * dims[2] + cell[i, 2], mask)
+            next_in_cell[i] = head[b]
+            prev_in_cell[i] = -1
+            if head[b] >= 0:
+                prev_in_cell[head[b]] = i
+            head[b] = i
+            # List every registered particle whose sphere overlaps i's, from the 27 cells around (each cell once
+            # where a periodic axis has fewer than 3), and add i to their lists.
+            for dx in range(-1, 2):
+                cx, inside = _cell_along(cell[i, 0], dx, dims[0], periodic)
+                if not inside:
+                    continue
+                for dy in range(-1, 2):
+                    cy, inside = _cell_along(cell[i, 1], dy, dims[1], periodic)
+                    if not inside:
+                        continue
+                    for dz in range(-1, 2):
+                        cz, inside = _cell_along(cell[i, 2], dz, dims[2], periodic)
+                        if not inside:
+                            continue
+                        j = head[bucket_of((cx * dims[1] + cy) * dims[2] + cz, mask)]
+                        while j >= 0:
+                            # A shared bucket holds other cells too: take j in the cell asked for only, once.
+                            if j != i and (mask < 0 or (cell[j, 0] == cx and cell[j, 1] == cy and cell[j, 2] == cz)):
+                                rx, sx = _nearest(center[j, 0] - center[i, 0], length[0], periodic)
+                                ry, sy = _nearest(center[j, 1] - center[i, 1], length[1], periodic)
+                                rz, sz = _nearest(center[j, 2] - center[i, 2], length[2], periodic)
+                                reach = (radius[i] + radius[j] + 2.0 * shell) * (1.0 + REACH_MARGIN)
+                                if rx * rx + ry * ry + rz * rz < reach * reach:
+                                    if neighbour_count[i] == capacity or neighbour_count[j] == capacity:
+                                        full = True
+                                        break
+                                    code = 9 * (sx + 1) + 3 * (sy + 1) + sz + 1
+                                    neighbours[i, neighbour_count[i]] = j
+                                    neighbour_image[i, neighbour_count[i]] = code
+                                    neighbour_count[i] += 1
+                                    neighbours[j, neighbour_count[j]] = i
+                                    neighbour_image[j, neighbour_count[j]] = 26 - code
+                                    neighbour_count[j] += 1
+                            j = next_in_cell[j]
+                        if full:
+                            break
+                    if full:
+                        break
+                if full:
+                    break
+            if full:
+                break
+        if full:
+            state.overflowed[0] = True
+            flown = t
+            break
+        registering = 0
+        # -- predict the queued particles at time t and put them in their place in the heap --------------------
+        for q in range(queued):
+            i = queue[q]
+            best = NEVER
+            kind = _NONE
+            other = -1
+            other_collisions = 0
+            if alive[i]:
+                # Leaving the sphere: |d + v s| = shell with |d| <= shell, by the cancellation-free root.
+                rx = pos[i, 0] - center[i, 0]  # both move by a box length together, at a registration only
+                ry = pos[i, 1] - center[i, 1]
+                rz = pos[i, 2] - center[i, 2]
+                vv = vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1] + vel[i, 2] * vel[i, 2]
+                if vv > 0.0:
+                    b = rx * vel[i, 0] + ry * vel[i, 1] + rz * vel[i, 2]
+                    c = min(rx * rx + ry * ry + rz * rz - shell * shell, 0.0)
+                    root = math.sqrt(b * b - vv * c)
+                    dt = -c / (b + root) if b > 0.0 else (root - b) / vv
+                    best, kind = t + dt, _EXIT
+                if walls:
+                    for axis in range(3):
+                        if bounds_mode == BOUNDS_REFLECT:
+                            dt = wall_time(pos[i, axis], vel[i, axis], radius[i], low[axis], high[axis])
+                        else:
+                            dt = face_time(pos[i, axis], vel[i, axis], low[axis], high[axis])
+                        if t + dt < best:
+                            best, kind, other = t + dt, (_WALL if bounds_mode == BOUNDS_REFLECT else _REMOVE), axis
+                if collide_obstacle:
+                    dt = time_of_impact(pos[i, 0] - obstacle_c[0], pos[i, 1] - obstacle_c[1],
+                                        pos[i, 2] - obstacle_c[2], vel[i, 0], vel[i, 1], vel[i, 2],
+                                        obstacle_r + radius[i])
+                    if t + dt < best:
+                        best, kind = t + dt, _OBSTACLE
+                if collide_pairs:
+                    for k in range(neighbour_count[i]):
+                        j = neighbours[i, k]
+                        code = neighbour_image[i, k]
+                        lag = t - pos_time[j]
+                        dt = time_of_impact(
+                            pos[j, 0] + vel[j, 0] * lag + image_shift[code, 0] - pos[i, 0],
+                            pos[j, 1] + vel[j, 1] * lag + image_shift[code, 1] - pos[i, 1],
+                            pos[j, 2] + vel[j, 2] * lag + image_shift[code, 2] - pos[i, 2],
+                            vel[j, 0] - vel[i, 0], vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2], radius[i] + radius[j])
+                        if t + dt < best:
+                            best, kind, other, other_collisions = t + dt, _PAIR, j, collisions[j]
+            event_time[i] = best
+            event_kind[i] = kind
+            event_partner[i] = other
+            event_partner_collisions[i] = other_collisions
+            if not rebuild:
+                sift(heap, heap_slot, event_time, i)
+        queued = 0
+        if rebuild:
+            rebuild = False
+            heapify(heap, heap_slot, event_time)
+        # -- the next event -----------------------------------------------------------------------------------
+        if n == 0:
+            break
+        i = heap[0]
+        t = event_time[i]
+        if t >= duration:
+            break
+        if events >= budget:
+            counters[BUDGET_HITS] += 1
+            flown = t
+            break
+        events += 1
+        kind = event_kind[i]
+        lag = t - pos_time[i]
+        for axis in range(3):
+            pos[i, axis] += vel[i, axis] * lag
+        pos_time[i] = t
+        queue[0] = i
+        queued = 1
+        if kind == _PAIR:
+            j = event_partner[i]
+            if alive[j] and collisions[j] == event_partner_collisions[i]:
+                lag = t - pos_time[j]
+                for axis in range(3):
+                    pos[j, axis] += vel[j, axis] * lag
+                pos_time[j] = t
+                if pair_response(vel, mass, i, j, _nearest(pos[j, 0] - pos[i, 0], length[0], periodic)[0],
+                                 _nearest(pos[j, 1] - pos[i, 1], length[1], periodic)[0],
+                                 _nearest(pos[j, 2] - pos[i, 2], length[2], periodic)[0], restitution,
+                                 elastic_below):
+                    if counters[PP] < pair_log.shape[0]:  # the pairs, in order, when asked for
+                        pair_log[counters[PP], 0] = i
+                        pair_log[counters[PP], 1] = j
+                    counters[PP] += 1
+                collisions[i] += 1
+                collisions[j] += 1
+                queue[0] = j  # j first, so that i's prediction sees j's new counter and velocity
+                queue[1] = i
+                queued = 2
+        elif kind == _OBSTACLE:
+            if obstacle_response(vel, i, pos[i, 0] - obstacle_c[0], pos[i, 1] - obstacle_c[1],
+                                 pos[i, 2] - obstacle_c[2], restitution, elastic_below):
+                counters[PO] += 1
+            collisions[i] += 1
+        elif kind == _WALL:
+            vel[i, event_partner[i]] = -vel[i, event_partner[i]]
+            counters[WALL] += 1
+            collisions[i] += 1
+        elif kind == _REMOVE or kind == _EXIT:
+            # Leave the neighbours' lists and the cell's (both kinds); an exit then registers again.
+            for k in range(neighbour_count[i]):
+                j = neighbours[i, k]
+                last = neighbour_count[j] - 1
+                for m in range(last + 1):
+                    if neighbours[j, m] == i:
+                        neighbours[j, m] = neighbours[j, last]
+                        neighbour_image[j, m] = neighbour_image[j, last]
+                        break
+                neighbour_count[j] = last
+            neighbour_count[i] = 0
+            b = bucket_of((cell[i, 0] * dims[1] + cell[i, 1]) * dims[2] + cell[i, 2], mask)
+            if prev_in_cell[i] >= 0:
+                next_in_cell[prev_in_cell[i]] = next_in_cell[i]
+            else:
+                head[b] = next_in_cell[i]
+            if next_in_cell[i] >= 0:
+                prev_in_cell[next_in_cell[i]] = prev_in_cell[i]
+            if kind == _REMOVE:
+                alive[i] = False
+                collisions[i] += 1
+                counters[REMOVED] += 1
+            else:
+                registering = 1
+    finish_flight(pos, vel, alive, flown, state)
+    counters[EVENTS] += events
+    return flown

@@ -1,0 +1,90 @@
+"""The neighbour-list engine's own invariants: symmetric, complete lists, spheres that hold their particles,
+capacity that grows without changing the physics, and the boxes too small for a shell."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from particle_sim.bench.common import gas_world
+from particle_sim.core import Scene, World
+from particle_sim.core.collisions.lists import ListState
+
+SCENES = Path(__file__).resolve().parents[1] / 'config' / 'scenes'
+
+
+def images(d, length):
+    """Minimum images of separations d (..., 3) in a periodic box of sides ``length`` (None: not periodic)."""
+    return d if length is None else d - length * np.round(d / length)
+
+
+@pytest.mark.parametrize('mode', ['wrap', 'reflect'])
+def test_lists_are_symmetric_complete_and_hold_their_particles(mode):
+    """After frames of a dense gas, j is listed by i exactly when their bounding spheres overlap, both ways,
+    once; and every particle is inside its sphere."""
+    world = gas_world(400, 0.4, mode=mode, neighbours='lists')
+    world.step(3)
+    _, state = world.flight.fast
+    assert isinstance(state, ListState)
+    length = world.flight.high - world.flight.low if mode == 'wrap' else None
+    n = len(state.pos)
+    listed = np.zeros((n, n), bool)
+    for i in range(n):
+        partners = state.neighbours[i, :state.neighbour_count[i]]
+        assert len(set(partners)) == len(partners), f'{i} lists a partner twice'
+        listed[i, partners] = True
+    np.testing.assert_array_equal(listed, listed.T)
+    apart = np.linalg.norm(images(state.center[None, :, :] - state.center[:, None, :], length), axis=-1)
+    reach = state.radius[:, None] + state.radius[None, :] + 2 * state.shell
+    overlapping = (apart < reach) & ~np.eye(n, dtype=bool)
+    assert overlapping.sum(axis=1).mean() > 5
+    np.testing.assert_array_equal(listed, overlapping)
+    strayed = np.linalg.norm(images(state.pos - state.center, length), axis=1)
+    assert strayed.max() <= state.shell * (1 + 1e-9)
+    if mode == 'wrap':
+        assert np.all((world.positions >= world.flight.low) & (world.positions < world.flight.high))
+
+
+def test_lists_that_outgrow_their_capacity_grow_and_change_nothing():
+    """Lists of 8 hold the lattice start (6 partners each) but not the gas it melts into: calls stop mid-flight,
+    plan again with twice the room and fly on, colliding as the reference does."""
+    reference = gas_world(125, 0.45, rate=120.0, engine='reference')
+    listed = gas_world(125, 0.45, rate=120.0, neighbours='lists')
+    listed.flight.list_capacity = 8
+    for world in (reference, listed):
+        world.step(3)
+    assert listed.flight.list_capacity > 8
+    assert listed.stats['pp_collisions'] == reference.stats['pp_collisions'] > 500
+    np.testing.assert_allclose(listed.positions, reference.positions, atol=1e-6)
+
+
+def test_the_smallest_periodic_box_lists_each_partner_once_by_its_nearest_image():
+    """The smallest wrap box the world takes (3 diameters) has 2 cells per axis and a thinner shell: every
+    neighbouring cell is scanned once, and the lists collide as the reference does."""
+    velocities = np.random.default_rng(4).normal(0, 1, (3, 3))
+    results = []
+    for engine in ('reference', 'lists'):
+        world = World(Scene.from_dict({
+            'particles': {'radius': 0.05},
+            'effects': {'collisions': {'engine': 'reference' if engine == 'reference' else 'fast',
+                                       'neighbours': 'lists'},
+                        'bounds': {'min': [0.0] * 3, 'max': [0.31] * 3, 'mode': 'wrap'}}}))
+        world.add_particles([[0.05, 0.05, 0.05], [0.2, 0.2, 0.2], [0.05, 0.2, 0.12]], velocities)
+        world.step(20)  # three particles this close are chaotic: rounding grows ~10x a collision after that
+        results.append(world)
+    reference, listed = results
+    grid, state = listed.flight.fast
+    assert isinstance(state, ListState) and list(grid.dims) == [2, 2, 2]
+    assert listed.stats['pp_collisions'] == reference.stats['pp_collisions'] > 5
+    np.testing.assert_allclose(listed.positions, reference.positions, atol=1e-9)
+
+
+def test_auto_lists_dense_gases_and_leaves_dilute_ones_and_kicked_scenes_to_cells():
+    chosen = {}
+    for packing in (0.1, 0.45):
+        world = gas_world(300, packing)
+        world.step(1)
+        chosen[packing] = type(world.flight.fast[1]).__name__
+    fountain = World(Scene.from_yaml(SCENES / 'fountain.yaml'))
+    fountain.step(3)
+    assert chosen == {0.1: 'EventState', 0.45: 'ListState'}
+    assert fountain.flight.neighbours_for(fountain.radii, np.ones(fountain.count_alive, bool)) == 'cells'
