@@ -26,7 +26,7 @@ def test_lists_are_symmetric_complete_and_hold_their_particles(mode):
     _, state = world.flight.fast
     assert isinstance(state, ListState)
     length = world.flight.high - world.flight.low if mode == 'wrap' else None
-    n = len(state.pos)
+    n = len(state.motion)
     listed = np.zeros((n, n), bool)
     for i in range(n):
         partners = state.neighbours[i, :state.neighbour_count[i]]
@@ -38,7 +38,7 @@ def test_lists_are_symmetric_complete_and_hold_their_particles(mode):
     overlapping = (apart < reach) & ~np.eye(n, dtype=bool)
     assert overlapping.sum(axis=1).mean() > 5
     np.testing.assert_array_equal(listed, overlapping)
-    strayed = np.linalg.norm(images(state.pos - state.center, length), axis=1)
+    strayed = np.linalg.norm(images(state.motion[:, :3] - state.center, length), axis=1)
     assert strayed.max() <= state.shell * (1 + 1e-9)
     if mode == 'wrap':
         assert np.all((world.positions >= world.flight.low) & (world.positions < world.flight.high))

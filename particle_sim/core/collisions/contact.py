@@ -86,41 +86,44 @@ def face_time(x: float, v: float, low: float, high: float) -> float:
 
 @helper
 def pair_response(vel: np.ndarray, mass: np.ndarray, i: int, j: int, rx: float, ry: float, rz: float,
-                  restitution: float, elastic_below: float) -> bool:
+                  restitution: float, elastic_below: float, first: int = 0) -> bool:
     """Exchange normal momentum between i and j along r (position of j relative to i, any length).
 
-    The approach speed comes from the same b = r.v as ``time_of_impact``, so an event predicted as
-    approaching is always resolved. Returns False, changing nothing, when the pair does not approach.
+    Velocities are columns first..first + 2 of ``vel``'s rows. The approach speed comes from the same b = r.v
+    as ``time_of_impact``, so an event predicted as approaching is always resolved. Returns False, changing
+    nothing, when the pair does not approach.
     """
     norm = math.sqrt(rx * rx + ry * ry + rz * rz)
-    b = rx * (vel[j, 0] - vel[i, 0]) + ry * (vel[j, 1] - vel[i, 1]) + rz * (vel[j, 2] - vel[i, 2])
+    b = (rx * (vel[j, first] - vel[i, first]) + ry * (vel[j, first + 1] - vel[i, first + 1])
+         + rz * (vel[j, first + 2] - vel[i, first + 2]))
     if b >= 0.0 or norm == 0.0:
         return False
     approach = -b / norm
     e = restitution if approach > elastic_below else 1.0
     mi, mj = mass[i], mass[j]
     impulse = (1.0 + e) * mi * mj / (mi + mj) * approach / norm
-    vel[i, 0] -= impulse / mi * rx
-    vel[i, 1] -= impulse / mi * ry
-    vel[i, 2] -= impulse / mi * rz
-    vel[j, 0] += impulse / mj * rx
-    vel[j, 1] += impulse / mj * ry
-    vel[j, 2] += impulse / mj * rz
+    vel[i, first] -= impulse / mi * rx
+    vel[i, first + 1] -= impulse / mi * ry
+    vel[i, first + 2] -= impulse / mi * rz
+    vel[j, first] += impulse / mj * rx
+    vel[j, first + 1] += impulse / mj * ry
+    vel[j, first + 2] += impulse / mj * rz
     return True
 
 
 @helper
 def obstacle_response(vel: np.ndarray, i: int, rx: float, ry: float, rz: float, restitution: float,
-                      elastic_below: float) -> bool:
-    """Reflect i off the infinitely heavy obstacle; r points from the obstacle's centre to i."""
+                      elastic_below: float, first: int = 0) -> bool:
+    """Reflect i off the infinitely heavy obstacle; r points from the obstacle's centre to i; velocities are
+    columns first..first + 2 of ``vel``'s rows."""
     norm = math.sqrt(rx * rx + ry * ry + rz * rz)
-    b = rx * vel[i, 0] + ry * vel[i, 1] + rz * vel[i, 2]
+    b = rx * vel[i, first] + ry * vel[i, first + 1] + rz * vel[i, first + 2]
     if b >= 0.0 or norm == 0.0:
         return False
     vn = b / norm
     e = restitution if -vn > elastic_below else 1.0
     scale = (1.0 + e) * vn / norm
-    vel[i, 0] -= scale * rx
-    vel[i, 1] -= scale * ry
-    vel[i, 2] -= scale * rz
+    vel[i, first] -= scale * rx
+    vel[i, first + 1] -= scale * ry
+    vel[i, first + 2] -= scale * rz
     return True

@@ -33,7 +33,7 @@ the next call when nothing else changed the velocities.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
@@ -58,9 +58,6 @@ from .contact import (
     time_of_impact,
     wall_time,
 )
-
-if TYPE_CHECKING:
-    from .lists import ListState
 
 _NONE, _PAIR, _OBSTACLE, _CROSS, _WALL, _REMOVE = 0, 1, 2, 3, 4, 5
 # The cell itself, then the 13 neighbours that come after it: every neighbouring pair of cells once.
@@ -129,15 +126,12 @@ def plan_buckets(grid: Grid, n: int) -> tuple[Grid, int, int]:
 
 @kernel
 def gather_rows(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
-                state: EventState | ListState, rebuild: bool) -> None:
-    """Copy the caller's rows into the engine's, in engine order. Positions only on a rebuild: between calls
-    nothing but the engine moves particles, and the engine's own may lie up to a shell outside a periodic box
-    (the neighbour lists' module docstring), where the caller's are wrapped."""
+                state: EventState) -> None:
+    """Copy the caller's rows into the engine's, in engine order."""
     for r in range(state.order.shape[0]):
         i = state.order[r]
         for axis in range(3):
-            if rebuild:
-                state.pos[r, axis] = pos[i, axis]
+            state.pos[r, axis] = pos[i, axis]
             state.vel[r, axis] = vel[i, axis]
         state.radius[r] = radius[i]
         state.mass[r] = mass[i]
@@ -145,21 +139,12 @@ def gather_rows(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
 
 
 @kernel
-def scatter_rows(state: EventState | ListState, box: Box, pos: np.ndarray, vel: np.ndarray,
-                 alive: np.ndarray) -> None:
-    """Copy what a call changed (positions, velocities, removals) back into the caller's rows, positions
-    wrapped into a periodic box."""
-    periodic = box.mode == BOUNDS_WRAP
+def scatter_rows(state: EventState, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray) -> None:
+    """Copy what a call changed (positions, velocities, removals) back into the caller's rows."""
     for r in range(state.order.shape[0]):
         i = state.order[r]
         for axis in range(3):
-            x = state.pos[r, axis]
-            if periodic:  # at most a shell outside: one box length brings it back
-                if x < box.low[axis]:
-                    x += box.high[axis] - box.low[axis]
-                if x >= box.high[axis]:
-                    x = max(x - (box.high[axis] - box.low[axis]), box.low[axis])
-            pos[i, axis] = x
+            pos[i, axis] = state.pos[r, axis]
             vel[i, axis] = state.vel[r, axis]
         alive[i] = state.alive[r]
 

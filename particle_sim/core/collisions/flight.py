@@ -9,7 +9,7 @@ from .cells import Grid, plan_grid
 from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, COUNTER_NAMES, EVENTS, PP, Box, Contacts
 from .discrete import discrete_flight
 from .fast import EventState, fast_flight, gather_rows, plan_events, scatter_rows
-from .lists import FIRST_CAPACITY, ListState, listed_flight, plan_lists, shell_fraction
+from .lists import FIRST_CAPACITY, ListState, gather_motion, listed_flight, plan_lists, scatter_motion, shell_fraction
 from .reference import reference_flight
 
 if TYPE_CHECKING:
@@ -125,13 +125,19 @@ class Flight:
             if self.fast is None:
                 self.fast = self._plan(pos, alive, radius)
             grid, state = self.fast
-            gather_rows(pos, vel, radius, mass, alive, state, rebuild)
             logged, events = self.counters[PP], self.counters[EVENTS]
-            fly = listed_flight if isinstance(state, ListState) else fast_flight
-            flown += fly(state.pos, state.vel, state.radius, state.mass, state.alive, duration - flown, rebuild,
-                         self.contacts, self.box, grid, state, budget, self.counters, self.pair_log)
+            if isinstance(state, ListState):
+                gather_motion(pos, vel, radius, mass, alive, state, rebuild)
+                flown += listed_flight(duration - flown, rebuild, self.contacts, self.box, grid, state, budget,
+                                       self.counters, self.pair_log)
+                scatter_motion(state, self.box, pos, vel, alive)
+            else:
+                gather_rows(pos, vel, radius, mass, alive, state)
+                flown += fast_flight(state.pos, state.vel, state.radius, state.mass, state.alive, duration - flown,
+                                     rebuild, self.contacts, self.box, grid, state, budget, self.counters,
+                                     self.pair_log)
+                scatter_rows(state, pos, vel, alive)
             budget -= int(self.counters[EVENTS] - events)
-            scatter_rows(state, self.box, pos, vel, alive)
             new_pairs = self.pair_log[logged:min(self.counters[PP], len(self.pair_log))]
             new_pairs[:] = state.order[new_pairs]
             if not (isinstance(state, ListState) and state.overflowed[0]):

@@ -13,9 +13,12 @@ later re-predicts with it. Leaving a sphere changes no velocity, so it stales no
 In a periodic box a list names, with each partner, the image of it that is listed (``neighbour_image``, found
 from the centres at registration; the shell keeps the listed range under half the box). A position wraps
 only when its particle registers, so the engine's positions may lie up to delta outside the box; the caller's
-are wrapped (``scatter_rows``). A list that would outgrow its capacity stops the call at that time (``overflowed``); ``Flight`` then plans
-again with twice the capacity and flies the rest. Heap, rows and times work as in the cell engine (``fast``),
-and for the same reason (reference counting) the per-event path is written inline.
+are wrapped (``scatter_motion``). A list that would outgrow its capacity stops the call at that time
+(``overflowed``); ``Flight`` then plans again with twice the capacity and flies the rest.
+
+A particle's position, its time and its velocity are one row of ``motion``, so a partner costs one cache line
+(measured 1.1x at N = 32 000 against three arrays). Heap and times work as in the cell engine (``fast``), and
+for the same reason (reference counting) the per-event path is written inline.
 """
 from __future__ import annotations
 
@@ -45,7 +48,7 @@ from .contact import (
     time_of_impact,
     wall_time,
 )
-from .fast import bucket_of, bucket_order, finish_flight, heapify, plan_buckets, sift
+from .fast import bucket_of, bucket_order, heapify, plan_buckets, sift
 
 _NONE, _PAIR, _OBSTACLE, _EXIT, _WALL, _REMOVE = 0, 1, 2, 3, 4, 5
 # Shell delta in contact distances: thicker shells mean fewer registrations but longer lists.
@@ -58,7 +61,7 @@ FIRST_CAPACITY = 16
 class ListState(NamedTuple):
     """What the neighbour-list engine keeps between calls for particles 0..n-1 (structure of arrays)."""
 
-    position_time: np.ndarray  # (n,) [s] the time each row of pos refers to, within the call
+    motion: np.ndarray  # (n, 8) each particle's x, y, z [m] at time t [s] (within the call), vx, vy, vz [m/s], unused
     collisions: np.ndarray  # (n,) int64 per-particle collision counter: events naming an old value are stale
     center: np.ndarray  # (n, 3) [m] centre of each bounding sphere: the position at its registration
     cell: np.ndarray  # (n, 3) int32 the cell of each centre
@@ -78,9 +81,7 @@ class ListState(NamedTuple):
     heap: np.ndarray  # (n,) int32 particles in heap order of event_time
     heap_slot: np.ndarray  # (n,) int32 where each particle sits in the heap
     order: np.ndarray  # (n,) int64 the caller's row of each engine row: the engine works in bucket order
-    pos: np.ndarray  # (n, 3) [m] the particles in engine order (``gather_rows`` / ``scatter_rows``)
-    vel: np.ndarray  # (n, 3) [m/s]
-    radius: np.ndarray  # (n,) [m]
+    radius: np.ndarray  # (n,) [m] the particles in engine order (``gather_motion`` / ``scatter_motion``)
     mass: np.ndarray  # (n,) [kg]
     alive: np.ndarray  # (n,) bool
 
@@ -105,7 +106,7 @@ def plan_lists(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
     _, _, _, largest = alive_extent(pos, alive, radius)
     grid, buckets, mask = plan_buckets(grid, n)
     state = ListState(
-        position_time=np.zeros(n), collisions=np.zeros(n, np.int64), center=np.zeros((n, 3)),
+        motion=np.zeros((n, 8)), collisions=np.zeros(n, np.int64), center=np.zeros((n, 3)),
         cell=np.zeros((n, 3), np.int32), next_in_cell=np.full(n, -1, np.int32), prev_in_cell=np.full(n, -1, np.int32),
         head=np.full(buckets, -1, np.int32), bucket_mask=mask, shell=fraction * 2.0 * largest,
         neighbours=np.zeros((n, capacity), np.int32), neighbour_image=np.zeros((n, capacity), np.int8),
@@ -113,9 +114,46 @@ def plan_lists(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
         overflowed=np.zeros(1, np.bool_), event_time=np.full(n, NEVER), event_kind=np.zeros(n, np.int8),
         event_partner=np.full(n, -1, np.int32), event_partner_collisions=np.zeros(n, np.int64),
         heap=np.arange(n, dtype=np.int32), heap_slot=np.arange(n, dtype=np.int32),
-        order=bucket_order(pos, grid, mask, buckets), pos=np.empty((n, 3)), vel=np.empty((n, 3)),
-        radius=np.empty(n), mass=np.empty(n), alive=np.empty(n, np.bool_))
+        order=bucket_order(pos, grid, mask, buckets), radius=np.empty(n), mass=np.empty(n),
+        alive=np.empty(n, np.bool_))
     return grid, state
+
+
+@kernel
+def gather_motion(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
+                  state: ListState, rebuild: bool) -> None:
+    """Copy the caller's rows into the engine's, in engine order. Positions only on a rebuild: between calls
+    nothing but the engine moves particles, and the engine's may lie up to a shell outside a periodic box."""
+    motion = state.motion
+    for r in range(state.order.shape[0]):
+        i = state.order[r]
+        for axis in range(3):
+            if rebuild:
+                motion[r, axis] = pos[i, axis]
+            motion[r, 4 + axis] = vel[i, axis]
+        state.radius[r] = radius[i]
+        state.mass[r] = mass[i]
+        state.alive[r] = alive[i]
+
+
+@kernel
+def scatter_motion(state: ListState, box: Box, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray) -> None:
+    """Copy what a call changed (positions, wrapped into a periodic box; velocities; removals) back into the
+    caller's rows."""
+    motion = state.motion
+    for r in range(state.order.shape[0]):
+        i = state.order[r]
+        for axis in range(3):
+            x = motion[r, axis]
+            if box.mode == BOUNDS_WRAP:  # at most a shell outside: one box length brings it back
+                length = box.high[axis] - box.low[axis]
+                if x < box.low[axis]:
+                    x += length
+                if x >= box.high[axis]:
+                    x = max(x - length, box.low[axis])
+            pos[i, axis] = x
+            vel[i, axis] = motion[r, 4 + axis]
+        alive[i] = state.alive[r]
 
 
 @helper
@@ -143,19 +181,19 @@ def _cell_along(c: int, step: int, cells: int, periodic: bool) -> tuple[int, boo
 
 
 @kernel
-def listed_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
-                  duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid, state: ListState,
+def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid, state: ListState,
                   budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
     """Process events in time order until ``duration``, the budget or a full list; returns the time flown.
 
-    With ``rebuild``, first register every particle (centre, cell, lists) and predict it from scratch.
-    pos, vel: (n, 3) [m, m/s], changed in place; radius, mass: (n,); alive: (n,) bool, cleared on removal.
+    With ``rebuild``, first register every particle (centre, cell, lists) and predict it from scratch. Moves
+    the state's rows (``gather_motion`` fills them); clears ``alive`` on removal.
     """
-    n = pos.shape[0]
+    motion, radius, mass, alive = state.motion, state.radius, state.mass, state.alive
+    n = motion.shape[0]
     bounds_mode, low, high = box
     collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below = contacts
     grid_low, cell_width, dims = grid
-    pos_time, collisions, center, cell = state.position_time, state.collisions, state.center, state.cell
+    collisions, center, cell = state.collisions, state.center, state.cell
     next_in_cell, prev_in_cell, head, mask = state.next_in_cell, state.prev_in_cell, state.head, state.bucket_mask
     neighbours, neighbour_image, neighbour_count = state.neighbours, state.neighbour_image, state.neighbour_count
     shell = state.shell
@@ -179,7 +217,7 @@ def listed_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np
     if rebuild:
         head[:] = -1
         for i in range(n):
-            pos_time[i] = 0.0
+            motion[i, 3] = 0.0
             neighbour_count[i] = 0
             queue[i] = i
         queued = registering = n
@@ -194,13 +232,13 @@ def listed_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np
             if not alive[i]:
                 continue
             for axis in range(3):
-                x = pos[i, axis]
+                x = motion[i, axis]
                 if periodic:  # at most a shell outside: one box length brings it back
                     if x < low[axis]:
                         x += length[axis]
                     if x >= high[axis]:
                         x -= length[axis]
-                    pos[i, axis] = x
+                    motion[i, axis] = x
                 center[i, axis] = x
                 c = int(math.floor((x - grid_low[axis]) / cell_width[axis]))
                 cell[i, axis] = min(max(c, 0), dims[axis] - 1)
@@ -266,12 +304,12 @@ def listed_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np
             other_collisions = 0
             if alive[i]:
                 # Leaving the sphere: |d + v s| = shell with |d| <= shell, by the cancellation-free root.
-                rx = pos[i, 0] - center[i, 0]  # both move by a box length together, at a registration only
-                ry = pos[i, 1] - center[i, 1]
-                rz = pos[i, 2] - center[i, 2]
-                vv = vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1] + vel[i, 2] * vel[i, 2]
+                rx = motion[i, 0] - center[i, 0]  # both move by a box length together, at a registration only
+                ry = motion[i, 1] - center[i, 1]
+                rz = motion[i, 2] - center[i, 2]
+                vv = motion[i, 4] * motion[i, 4] + motion[i, 5] * motion[i, 5] + motion[i, 6] * motion[i, 6]
                 if vv > 0.0:
-                    b = rx * vel[i, 0] + ry * vel[i, 1] + rz * vel[i, 2]
+                    b = rx * motion[i, 4] + ry * motion[i, 5] + rz * motion[i, 6]
                     c = min(rx * rx + ry * ry + rz * rz - shell * shell, 0.0)
                     root = math.sqrt(b * b - vv * c)
                     dt = -c / (b + root) if b > 0.0 else (root - b) / vv
@@ -279,14 +317,14 @@ def listed_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np
                 if walls:
                     for axis in range(3):
                         if bounds_mode == BOUNDS_REFLECT:
-                            dt = wall_time(pos[i, axis], vel[i, axis], radius[i], low[axis], high[axis])
+                            dt = wall_time(motion[i, axis], motion[i, 4 + axis], radius[i], low[axis], high[axis])
                         else:
-                            dt = face_time(pos[i, axis], vel[i, axis], low[axis], high[axis])
+                            dt = face_time(motion[i, axis], motion[i, 4 + axis], low[axis], high[axis])
                         if t + dt < best:
                             best, kind, other = t + dt, (_WALL if bounds_mode == BOUNDS_REFLECT else _REMOVE), axis
                 if collide_obstacle:
-                    dt = time_of_impact(pos[i, 0] - obstacle_c[0], pos[i, 1] - obstacle_c[1],
-                                        pos[i, 2] - obstacle_c[2], vel[i, 0], vel[i, 1], vel[i, 2],
+                    dt = time_of_impact(motion[i, 0] - obstacle_c[0], motion[i, 1] - obstacle_c[1],
+                                        motion[i, 2] - obstacle_c[2], motion[i, 4], motion[i, 5], motion[i, 6],
                                         obstacle_r + radius[i])
                     if t + dt < best:
                         best, kind = t + dt, _OBSTACLE
@@ -294,12 +332,19 @@ def listed_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np
                     for k in range(neighbour_count[i]):
                         j = neighbours[i, k]
                         code = neighbour_image[i, k]
-                        lag = t - pos_time[j]
-                        dt = time_of_impact(
-                            pos[j, 0] + vel[j, 0] * lag + image_shift[code, 0] - pos[i, 0],
-                            pos[j, 1] + vel[j, 1] * lag + image_shift[code, 1] - pos[i, 1],
-                            pos[j, 2] + vel[j, 2] * lag + image_shift[code, 2] - pos[i, 2],
-                            vel[j, 0] - vel[i, 0], vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2], radius[i] + radius[j])
+                        lag = t - motion[j, 3]
+                        rx = motion[j, 0] + motion[j, 4] * lag + image_shift[code, 0] - motion[i, 0]
+                        ry = motion[j, 1] + motion[j, 5] * lag + image_shift[code, 1] - motion[i, 1]
+                        rz = motion[j, 2] + motion[j, 6] * lag + image_shift[code, 2] - motion[i, 2]
+                        vx = motion[j, 4] - motion[i, 4]
+                        vy = motion[j, 5] - motion[i, 5]
+                        vz = motion[j, 6] - motion[i, 6]
+                        b = rx * vx + ry * vy + rz * vz
+                        sigma = radius[i] + radius[j]
+                        # Receding, or its time c / (-b + sqrt(disc)) >= c / (-2 b) is no earlier: no root needed.
+                        if b >= 0.0 or rx * rx + ry * ry + rz * rz - sigma * sigma >= (best - t) * (-2.0 * b):
+                            continue
+                        dt = time_of_impact(rx, ry, rz, vx, vy, vz, sigma)
                         if t + dt < best:
                             best, kind, other, other_collisions = t + dt, _PAIR, j, collisions[j]
             event_time[i] = best
@@ -325,23 +370,23 @@ def listed_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np
             break
         events += 1
         kind = event_kind[i]
-        lag = t - pos_time[i]
+        lag = t - motion[i, 3]
         for axis in range(3):
-            pos[i, axis] += vel[i, axis] * lag
-        pos_time[i] = t
+            motion[i, axis] += motion[i, 4 + axis] * lag
+        motion[i, 3] = t
         queue[0] = i
         queued = 1
         if kind == _PAIR:
             j = event_partner[i]
             if alive[j] and collisions[j] == event_partner_collisions[i]:
-                lag = t - pos_time[j]
+                lag = t - motion[j, 3]
                 for axis in range(3):
-                    pos[j, axis] += vel[j, axis] * lag
-                pos_time[j] = t
-                if pair_response(vel, mass, i, j, _nearest(pos[j, 0] - pos[i, 0], length[0], periodic)[0],
-                                 _nearest(pos[j, 1] - pos[i, 1], length[1], periodic)[0],
-                                 _nearest(pos[j, 2] - pos[i, 2], length[2], periodic)[0], restitution,
-                                 elastic_below):
+                    motion[j, axis] += motion[j, 4 + axis] * lag
+                motion[j, 3] = t
+                if pair_response(motion, mass, i, j, _nearest(motion[j, 0] - motion[i, 0], length[0], periodic)[0],
+                                 _nearest(motion[j, 1] - motion[i, 1], length[1], periodic)[0],
+                                 _nearest(motion[j, 2] - motion[i, 2], length[2], periodic)[0], restitution,
+                                 elastic_below, 4):
                     if counters[PP] < pair_log.shape[0]:  # the pairs, in order, when asked for
                         pair_log[counters[PP], 0] = i
                         pair_log[counters[PP], 1] = j
@@ -352,12 +397,12 @@ def listed_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np
                 queue[1] = i
                 queued = 2
         elif kind == _OBSTACLE:
-            if obstacle_response(vel, i, pos[i, 0] - obstacle_c[0], pos[i, 1] - obstacle_c[1],
-                                 pos[i, 2] - obstacle_c[2], restitution, elastic_below):
+            if obstacle_response(motion, i, motion[i, 0] - obstacle_c[0], motion[i, 1] - obstacle_c[1],
+                                 motion[i, 2] - obstacle_c[2], restitution, elastic_below, 4):
                 counters[PO] += 1
             collisions[i] += 1
         elif kind == _WALL:
-            vel[i, event_partner[i]] = -vel[i, event_partner[i]]
+            motion[i, 4 + event_partner[i]] = -motion[i, 4 + event_partner[i]]
             counters[WALL] += 1
             collisions[i] += 1
         elif kind == _REMOVE or kind == _EXIT:
@@ -385,6 +430,12 @@ def listed_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np
                 counters[REMOVED] += 1
             else:
                 registering = 1
-    finish_flight(pos, vel, alive, flown, state)
+    for i in range(n):  # everyone to the time flown, which becomes the next call's time 0
+        if alive[i]:
+            lag = flown - motion[i, 3]
+            for axis in range(3):
+                motion[i, axis] += motion[i, 4 + axis] * lag
+        motion[i, 3] = 0.0
+        event_time[i] -= flown
     counters[EVENTS] += events
     return flown
