@@ -7,7 +7,7 @@ import pytest
 
 from particle_sim.bench.common import gas_world
 from particle_sim.core import Scene, World
-from particle_sim.core.collisions.lists import ListState
+from particle_sim.core.collisions.lists import IMAGE_BITS, ListState
 
 SCENES = Path(__file__).resolve().parents[1] / 'config' / 'scenes'
 
@@ -29,7 +29,7 @@ def test_lists_are_symmetric_complete_and_hold_their_particles(mode):
     n = len(state.motion)
     listed = np.zeros((n, n), bool)
     for i in range(n):
-        partners = state.neighbours[i, :state.neighbour_count[i]]
+        partners = state.neighbours[i, :state.neighbour_count[i]] >> IMAGE_BITS
         assert len(set(partners)) == len(partners), f'{i} lists a partner twice'
         listed[i, partners] = True
     np.testing.assert_array_equal(listed, listed.T)
@@ -46,7 +46,7 @@ def test_lists_are_symmetric_complete_and_hold_their_particles(mode):
 
 def test_lists_that_outgrow_their_capacity_grow_and_change_nothing():
     """Lists of 8 hold the lattice start (6 partners each) but not the gas it melts into: calls stop mid-flight,
-    plan again with twice the room and fly on, colliding as the reference does."""
+    plan again with more room and fly on, colliding as the reference does."""
     reference = gas_world(125, 0.45, rate=120.0, engine='reference')
     listed = gas_world(125, 0.45, rate=120.0, neighbours='lists')
     listed.flight.list_capacity = 8

@@ -38,7 +38,7 @@ class Flight:
             self.neighbours = 'cells'
         # Kicks and a generator make every part predict afresh, which cells do at less cost.
         self.rebuilt_every_part = any(scene.has(f'effects.{name}') for name in ('gravity', 'field', 'generator'))
-        self.list_capacity = FIRST_CAPACITY  # grows (doubles) when a neighbour list outgrows it
+        self.list_capacity = FIRST_CAPACITY  # grows by half when a neighbour list outgrows it
         self.obstacle_c: np.ndarray
         self.obstacle_r: float
         self.obstacle_c, self.obstacle_r = obstacle if obstacle is not None else (np.zeros(3), 0.0)
@@ -118,7 +118,7 @@ class Flight:
     def _fly_fast(self, pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
                   duration: float, budget: int) -> float:
         """Fly with the fast engine, on rows sorted by cell (the fast module's docstring); a neighbour list that
-        outgrows its capacity stops a call, which then goes on with twice the capacity."""
+        outgrows its capacity stops a call, which then goes on with 1.5 times the capacity."""
         flown = 0.0
         while True:
             rebuild = self.fast is None
@@ -142,7 +142,7 @@ class Flight:
             new_pairs[:] = state.order[new_pairs]
             if not (isinstance(state, ListState) and state.overflowed[0]):
                 break
-            self.list_capacity *= 2
+            self.list_capacity += self.list_capacity // 2
             self.fast = None
         if not alive.all():
             self.invalidate()

@@ -10,11 +10,11 @@ sphere: it then registers again (new centre, new list from the 27 cells around i
 takes the particle out of its old neighbours' lists and puts it into its new ones', so a partner that collides
 later re-predicts with it. Leaving a sphere changes no velocity, so it stales no one's events.
 
-In a periodic box a list names, with each partner, the image of it that is listed (``neighbour_image``, found
-from the centres at registration; the shell keeps the listed range under half the box). A position wraps
+In a periodic box a list names, with each partner, the image of it that is listed (in the entry's low bits,
+found from the centres at registration; the shell keeps the listed range under half the box). A position wraps
 only when its particle registers, so the engine's positions may lie up to delta outside the box; the caller's
 are wrapped (``scatter_motion``). A list that would outgrow its capacity stops the call at that time
-(``overflowed``); ``Flight`` then plans again with twice the capacity and flies the rest.
+(``overflowed``); ``Flight`` then plans again with 1.5 times the capacity and flies the rest.
 
 A particle's position, its time and its velocity are one row of ``motion``, so a partner costs one cache line
 (measured 1.1x at N = 32 000 against three arrays). Heap and times work as in the cell engine (``fast``), and
@@ -56,6 +56,7 @@ SHELL = 0.2
 # Listed when bounding spheres overlap to within this relative margin: rounding cannot lose a touching pair.
 REACH_MARGIN = 1e-9
 FIRST_CAPACITY = 16
+IMAGE_BITS, IMAGE_MASK = 5, 31  # a list entry's low bits name the partner's image (27 codes); rows < 2**26
 
 
 class ListState(NamedTuple):
@@ -70,8 +71,8 @@ class ListState(NamedTuple):
     head: np.ndarray  # (buckets,) int32 first particle of each bucket
     bucket_mask: int  # a cell's bucket is its flat index & bucket_mask: buckets - 1, or -1 (a bucket per cell)
     shell: float  # [m] delta: bounding sphere radius minus particle radius
-    neighbours: np.ndarray  # (n, capacity) int32 the listed partners, neighbour_count of them per row
-    neighbour_image: np.ndarray  # (n, capacity) int8 which image of each partner (_IMAGE_CODE): 13 = itself
+    neighbours: np.ndarray  # (n, capacity) int32 the listed partners, neighbour_count of them per row, each as
+    # partner << IMAGE_BITS | which image of it: 9 (sx + 1) + 3 (sy + 1) + sz + 1 for a shift of s box lengths
     neighbour_count: np.ndarray  # (n,) int32
     overflowed: np.ndarray  # (1,) bool: a list outgrew its capacity, the call stopped there
     event_time: np.ndarray  # (n,) [s] each particle's predicted event
@@ -109,8 +110,7 @@ def plan_lists(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
         motion=np.zeros((n, 8)), collisions=np.zeros(n, np.int64), center=np.zeros((n, 3)),
         cell=np.zeros((n, 3), np.int32), next_in_cell=np.full(n, -1, np.int32), prev_in_cell=np.full(n, -1, np.int32),
         head=np.full(buckets, -1, np.int32), bucket_mask=mask, shell=fraction * 2.0 * largest,
-        neighbours=np.zeros((n, capacity), np.int32), neighbour_image=np.zeros((n, capacity), np.int8),
-        neighbour_count=np.zeros(n, np.int32),
+        neighbours=np.zeros((n, capacity), np.int32), neighbour_count=np.zeros(n, np.int32),
         overflowed=np.zeros(1, np.bool_), event_time=np.full(n, NEVER), event_kind=np.zeros(n, np.int8),
         event_partner=np.full(n, -1, np.int32), event_partner_collisions=np.zeros(n, np.int64),
         heap=np.arange(n, dtype=np.int32), heap_slot=np.arange(n, dtype=np.int32),
@@ -195,7 +195,7 @@ def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, 
     grid_low, cell_width, dims = grid
     collisions, center, cell = state.collisions, state.center, state.cell
     next_in_cell, prev_in_cell, head, mask = state.next_in_cell, state.prev_in_cell, state.head, state.bucket_mask
-    neighbours, neighbour_image, neighbour_count = state.neighbours, state.neighbour_image, state.neighbour_count
+    neighbours, neighbour_count = state.neighbours, state.neighbour_count
     shell = state.shell
     capacity = neighbours.shape[1]
     event_time, event_kind, event_partner = state.event_time, state.event_kind, state.event_partner
@@ -204,7 +204,7 @@ def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, 
     periodic = bounds_mode == BOUNDS_WRAP
     walls = bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE
     length = high - low
-    image_shift = np.zeros((27, 3))  # [m] the shift of each image code: 9 (sx + 1) + 3 (sy + 1) + sz + 1
+    image_shift = np.zeros((27, 3))  # [m] the shift of each image code
     if periodic:
         for code in range(27):
             image_shift[code, 0] = (code // 9 - 1) * length[0]
@@ -275,11 +275,9 @@ def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, 
                                         full = True
                                         break
                                     code = 9 * (sx + 1) + 3 * (sy + 1) + sz + 1
-                                    neighbours[i, neighbour_count[i]] = j
-                                    neighbour_image[i, neighbour_count[i]] = code
+                                    neighbours[i, neighbour_count[i]] = j << IMAGE_BITS | code
                                     neighbour_count[i] += 1
-                                    neighbours[j, neighbour_count[j]] = i
-                                    neighbour_image[j, neighbour_count[j]] = 26 - code
+                                    neighbours[j, neighbour_count[j]] = i << IMAGE_BITS | (26 - code)
                                     neighbour_count[j] += 1
                             j = next_in_cell[j]
                         if full:
@@ -330,8 +328,8 @@ def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, 
                         best, kind = t + dt, _OBSTACLE
                 if collide_pairs:
                     for k in range(neighbour_count[i]):
-                        j = neighbours[i, k]
-                        code = neighbour_image[i, k]
+                        j = neighbours[i, k] >> IMAGE_BITS
+                        code = neighbours[i, k] & IMAGE_MASK
                         lag = t - motion[j, 3]
                         rx = motion[j, 0] + motion[j, 4] * lag + image_shift[code, 0] - motion[i, 0]
                         ry = motion[j, 1] + motion[j, 5] * lag + image_shift[code, 1] - motion[i, 1]
@@ -408,12 +406,11 @@ def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, 
         elif kind == _REMOVE or kind == _EXIT:
             # Leave the neighbours' lists and the cell's (both kinds); an exit then registers again.
             for k in range(neighbour_count[i]):
-                j = neighbours[i, k]
+                j = neighbours[i, k] >> IMAGE_BITS
                 last = neighbour_count[j] - 1
                 for m in range(last + 1):
-                    if neighbours[j, m] == i:
+                    if neighbours[j, m] >> IMAGE_BITS == i:
                         neighbours[j, m] = neighbours[j, last]
-                        neighbour_image[j, m] = neighbour_image[j, last]
                         break
                 neighbour_count[j] = last
             neighbour_count[i] = 0
