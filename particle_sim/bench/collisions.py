@@ -1,4 +1,4 @@
-"""Collision engine speed: hard-sphere gas in a wrap box, no kicks, one core.
+"""Collision engine speed: hard-sphere gas in a wrap box, no kicks, one core; neighbour lists against cells.
 
     python -m particle_sim.bench.collisions [--quick]
 """
@@ -6,6 +6,7 @@ import argparse
 import time
 import tracemalloc
 
+from ..core.collisions.lists import ListState
 from .common import gas_world
 
 REFERENCE_C = {(0.10, 4000): 2.4e5, (0.25, 4000): 5.7e5, (0.25, 32000): 3.3e5, (0.45, 4000): 9.4e5,
@@ -24,6 +25,11 @@ def collisions_per_second(world, seconds: float) -> tuple[float, int]:
     return (world.stats['pp_collisions'] - before) / elapsed, frames
 
 
+def neighbours_of(world) -> str:
+    """'lists' or 'cells': what the fast engine of ``world`` flies with now."""
+    return 'lists' if isinstance(world.flight.fast[1], ListState) else 'cells'
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument('--quick', action='store_true', help='shorter runs')
@@ -32,9 +38,10 @@ def main(argv=None):
     collisions_per_second(gas_world(500, 0.10), 0.1)  # compile (or load) first: the rows measure the engine
     print('## fast engine: hard-sphere gas, wrap box, r = 0.05, 30 Hz frames')
     print('(C EDMD code: a compiled C event-driven MD code with neighbour lists and an event calendar, measured on')
-    print('this machine in the same way; ratio = ours / theirs; bytes/particle: peak traced memory / N)')
-    print('| packing | N | collisions/s | C EDMD code | ratio | bytes/particle |')
-    print('|---|---|---|---|---|---|')
+    print('this machine in the same way; ratio = ours / theirs; neighbours: what `auto` chose; bytes/particle: peak')
+    print('traced memory / N)')
+    print('| packing | N | neighbours | collisions/s | C EDMD code | ratio | bytes/particle |')
+    print('|---|---|---|---|---|---|---|')
     for packing in (0.10, 0.25, 0.45):
         for n in (4000, 32000):
             tracemalloc.start()
@@ -44,7 +51,26 @@ def main(argv=None):
             tracemalloc.stop()
             reference = REFERENCE_C.get((packing, n))
             ratio = f'{rate / reference:.2f}' if reference else '-'
-            print(f'| {packing:.2f} | {n} | {rate:.3g} | {reference or "-":} | {ratio} | {peak / n:.0f} |')
+            print(f'| {packing:.2f} | {n} | {neighbours_of(world)} | {rate:.3g} | {reference or "-":} | {ratio} | '
+                  f'{peak / n:.0f} |')
+    print()
+    print('## neighbour lists against cells (same run, alternating), wrap box, N = 4 000')
+    print('(`auto` takes lists from packing 0.3 on; events/collision: collisions, stale predictions, and cell')
+    print('crossings or sphere exits)')
+    print('| packing | cells collisions/s | lists collisions/s | lists / cells | cells events/collision | '
+          'lists events/collision |')
+    print('|---|---|---|---|---|---|')
+    for packing in (0.10, 0.25, 0.30, 0.35, 0.45):
+        rates = {'cells': [], 'lists': []}
+        ratios = {}
+        for _ in range(2):
+            for neighbours in rates:
+                world = gas_world(4000, packing, neighbours=neighbours)
+                rates[neighbours].append(collisions_per_second(world, seconds / 4)[0])
+                ratios[neighbours] = world.stats['events'] / max(world.stats['pp_collisions'], 1)
+        cells, lists = max(rates['cells']), max(rates['lists'])
+        print(f'| {packing:.2f} | {cells:.3g} | {lists:.3g} | {lists / cells:.2f} | {ratios["cells"]:.2f} | '
+              f'{ratios["lists"]:.2f} |')
     print()
     print('## fast against reference (same run), packing 0.10, reflecting box')
     print('(the reference runs with a budget of 50 events per frame: its rate is per wall second all the same)')

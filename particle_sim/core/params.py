@@ -108,7 +108,7 @@ TABLE: tuple[Param, ...] = (
     P('effects.collisions.neighbours', 'choice', 'auto',
       'fast engine only: how it finds partners. lists: neighbour lists in bounding spheres (fewest partners, '
       'for dense gases); cells: the 27 cells around each particle, with cell crossings (cheaper to rebuild '
-      'after every kick, faster below packing 0.33); auto: lists in a box filled to packing 0.33 or more '
+      'after every kick, faster below packing 0.3); auto: lists in a box filled to packing 0.3 or more '
       'by a scene without kicks or generator, else cells',
       choices=('auto', 'lists', 'cells')),
     P('effects.collisions.restitution', 'float', 1.0, 'coefficient of restitution e (1 = elastic)', '',

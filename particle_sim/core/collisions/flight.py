@@ -17,7 +17,7 @@ if TYPE_CHECKING:
     from ..state import Particles
 
 
-LISTS_FROM_PACKING = 0.33
+LISTS_FROM_PACKING = 0.3
 
 
 class Flight:
@@ -106,8 +106,8 @@ class Flight:
 
     def neighbours_for(self, radius: np.ndarray, alive: np.ndarray) -> str:
         """'lists' or 'cells': the scene's choice, or for 'auto' lists where particles fly on between calls in a
-        box they fill to at least LISTS_FROM_PACKING (measured on the gas benchmark: cells
-        10 % faster at 0.30, lists 10-25 % at 0.35 and 1.4-1.9x at 0.45)."""
+        box they fill to at least LISTS_FROM_PACKING (the collisions benchmark, cells against lists at N = 4 000:
+        lists 0.8x at packing 0.25, 0.9-1.0x at 0.30, 1.4x at 0.35, 1.9x at 0.45)."""
         if self.neighbours != 'auto':
             return self.neighbours
         if self.rebuilt_every_part or not self.collide_pairs or self.mode == BOUNDS_NONE:
