@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import world_of
 
 from particle_sim.bench.common import gas_world
 from particle_sim.core import Scene, World
@@ -88,3 +89,28 @@ def test_auto_lists_dense_gases_and_leaves_dilute_ones_and_kicked_scenes_to_cell
     fountain.step(3)
     assert chosen == {0.1: 'EventState', 0.45: 'ListState'}
     assert fountain.flight.neighbours_for(fountain.radii, np.ones(fountain.count_alive, bool)) == 'cells'
+
+
+def test_lists_too_long_for_their_limit_hand_the_flight_to_cells_and_stay_exact():
+    """One sphere ten times larger than the 90 small ones around it would list them all, more than
+    LONGEST_LISTS allows: the flight goes on with cells, colliding as the reference does."""
+    rng = np.random.default_rng(8)
+    radii = np.full(91, 0.02)
+    radii[0] = 0.2
+    positions = [np.full(3, 1.0)]
+    while len(positions) < len(radii):
+        p = 1.0 + rng.uniform(-0.38, 0.38, 3)
+        if 0.23 < np.linalg.norm(p - 1.0) < 0.38 and all(np.linalg.norm(p - q) > 0.045 for q in positions[1:]):
+            positions.append(p)
+    velocities = rng.normal(0, 1, (len(radii), 3))
+    worlds = []
+    for engine in ('reference', 'lists'):
+        world = world_of(engine, bounds='reflect')
+        world.add_particles(np.array(positions), velocities, radii=radii)
+        world.flight.list_capacity = 8
+        world.step(10)
+        worlds.append(world)
+    reference, listed = worlds
+    assert listed.flight.lists_outgrown and type(listed.flight.fast[1]).__name__ == 'EventState'
+    assert listed.stats['pp_collisions'] == reference.stats['pp_collisions'] > 20
+    np.testing.assert_allclose(listed.positions, reference.positions, atol=1e-9)

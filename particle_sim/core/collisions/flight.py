@@ -18,6 +18,9 @@ if TYPE_CHECKING:
 
 
 LISTS_FROM_PACKING = 0.3
+# Slots a neighbour list may grow to (256 bytes a particle); a monodisperse gas at packing 0.45 needs 24, one
+# large sphere in a crowd of small ones would need thousands.
+LONGEST_LISTS = 64
 
 
 class Flight:
@@ -39,6 +42,7 @@ class Flight:
         # Kicks and a generator make every part predict afresh, which cells do at less cost.
         self.rebuilt_every_part = any(scene.has(f'effects.{name}') for name in ('gravity', 'field', 'generator'))
         self.list_capacity = FIRST_CAPACITY  # grows by half when a neighbour list outgrows it
+        self.lists_outgrown = False  # a list needed more than LONGEST_LISTS slots: cells from then on
         self.obstacle_c: np.ndarray
         self.obstacle_r: float
         self.obstacle_c, self.obstacle_r = obstacle if obstacle is not None else (np.zeros(3), 0.0)
@@ -108,6 +112,8 @@ class Flight:
         """'lists' or 'cells': the scene's choice, or for 'auto' lists where particles fly on between calls in a
         box they fill to at least LISTS_FROM_PACKING (the collisions benchmark, cells against lists at N = 4 000:
         lists 0.8x at packing 0.25, 0.9-1.0x at 0.30, 1.4x at 0.35, 1.9x at 0.45)."""
+        if self.lists_outgrown:
+            return 'cells'
         if self.neighbours != 'auto':
             return self.neighbours
         if self.rebuilt_every_part or not self.collide_pairs or self.mode == BOUNDS_NONE:
@@ -118,7 +124,8 @@ class Flight:
     def _fly_fast(self, pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
                   duration: float, budget: int) -> float:
         """Fly with the fast engine, on rows sorted by cell (the fast module's docstring); a neighbour list that
-        outgrows its capacity stops a call, which then goes on with 1.5 times the capacity."""
+        outgrows its capacity stops a call, which then goes on with 1.5 times the capacity, or with cells from
+        there on where that would pass LONGEST_LISTS (particles of very different sizes)."""
         flown = 0.0
         while True:
             rebuild = self.fast is None
@@ -143,6 +150,7 @@ class Flight:
             if not (isinstance(state, ListState) and state.overflowed[0]):
                 break
             self.list_capacity += self.list_capacity // 2
+            self.lists_outgrown = self.list_capacity > LONGEST_LISTS
             self.fast = None
         if not alive.all():
             self.invalidate()
