@@ -107,11 +107,13 @@ def test_discrete_tunnels_through_the_obstacle_at_that_speed():
     assert world.stats['po_collisions'] == 0  # the known fault the exact engines fix
 
 
-def test_jammed_packing_pressed_onto_the_obstacle_hits_the_budget_without_overlap():
+@pytest.mark.parametrize('neighbours', ['cells', 'lists'])
+def test_jammed_packing_pressed_onto_the_obstacle_hits_the_budget_without_overlap(neighbours):
     scene = Scene.from_dict({'rate': 30.0, 'substeps': 2, 'particles': {'radius': 0.05, 'max_count': 500},
                              'obstacle': {'center': [0, 0, 0], 'radius': 0.5},
                              'effects': {'gravity': {'k': 1000.0},
-                                         'collisions': {'max_events_per_frame': 300, 'restitution': 0.5}}})
+                                         'collisions': {'max_events_per_frame': 300, 'restitution': 0.5,
+                                                        'neighbours': neighbours}}})
     world = World(scene)
     directions = np.random.default_rng(0).standard_normal((3000, 3))
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
@@ -128,8 +130,9 @@ def test_jammed_packing_pressed_onto_the_obstacle_hits_the_budget_without_overla
 
 
 @pytest.mark.slow
-def test_a_million_collisions_of_an_elastic_gas_keep_energy():
-    world = gas_world(2000, 0.3, mode='wrap')
+@pytest.mark.parametrize('neighbours', ['cells', 'lists'])
+def test_a_million_collisions_of_an_elastic_gas_keep_energy(neighbours):
+    world = gas_world(2000, 0.3, mode='wrap', neighbours=neighbours)
     energy = kinetic_energy(world)
     while world.stats['pp_collisions'] < 1_000_000:
         world.step(5)
@@ -169,11 +172,12 @@ def test_awkward_curves_give_finite_kicks(curve, closed):
 @settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 10**6), n=st.integers(1, 30), k=st.sampled_from([0.0, 1.0, 50.0]),
        blend=st.sampled_from([0.0, 0.3, 1.0]), restitution=st.sampled_from([0.5, 1.0]),
-       substeps=st.sampled_from([1, 3]))
-def test_random_scenes_stay_sound_every_frame(seed, n, k, blend, restitution, substeps):
+       substeps=st.sampled_from([1, 3]), neighbours=st.sampled_from(['cells', 'lists']))
+def test_random_scenes_stay_sound_every_frame(seed, n, k, blend, restitution, substeps, neighbours):
     scene = Scene.from_dict({
         'rate': 30.0, 'substeps': substeps, 'obstacle': {'center': [1, 1, 1], 'radius': 0.3},
-        'effects': {'gravity': {'k': k}, 'collisions': {'restitution': restitution, 'max_events_per_frame': 20000},
+        'effects': {'gravity': {'k': k}, 'collisions': {'restitution': restitution, 'max_events_per_frame': 20000,
+                                                        'neighbours': neighbours},
                     'field': {'curve': [[0, 0, 0], [2, 2, 2]], 'blend': blend, 'influence': 0.5, 'speed': 2.0},
                     'bounds': {'min': [0, 0, 0], 'max': [2, 2, 2], 'mode': 'reflect'}}})
     world = World(scene)
