@@ -3,7 +3,7 @@
 Each particle owns a bounding sphere, its position when it last registered (``center``) grown by a shell
 delta, and lists the particles whose bounding spheres overlap its own (Donev, Torquato & Stillinger,
 J. Comput. Phys. 202, 2005). Two particles can only touch while each is inside its sphere if they are listed,
-so a prediction reads the list (about 7 partners at packing 0.45 against about 23 in the 27 cells around a
+so a prediction reads the list (10 partners at packing 0.45 against about 23 in the 27 cells around a
 particle in the cell engine's grid), and a particle's one event besides collisions and walls is leaving its
 sphere: it then registers again (new centre, new list from the 27 cells around it in a grid of cells
 1 + 2 delta / sigma contact distances wide). There are no cell crossings. Lists are symmetric: a registration
@@ -60,7 +60,8 @@ IMAGE_BITS, IMAGE_MASK = 5, 31  # a list entry's low bits name the partner's ima
 
 
 class ListState(NamedTuple):
-    """What the neighbour-list engine keeps between calls for particles 0..n-1 (structure of arrays)."""
+    """What the neighbour-list engine keeps between calls for particles 0..n-1 (an array per field; ``motion``
+    a row per particle)."""
 
     motion: np.ndarray  # (n, 8) each particle's x, y, z [m] at time t [s] (within the call), vx, vy, vz [m/s], unused
     collisions: np.ndarray  # (n,) int64 per-particle collision counter: events naming an old value are stale
