@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from support import world_of
 
-from particle_sim.bench.common import gas_world
+from particle_sim.bench.common import gas_box_side, gas_world
 from particle_sim.core import Scene, World
 from particle_sim.core.collisions.lists import IMAGE_BITS, ListState
 
@@ -79,12 +79,22 @@ def test_the_smallest_periodic_box_lists_each_partner_once_by_its_nearest_image(
     np.testing.assert_allclose(listed.positions, reference.positions, atol=1e-9)
 
 
-def test_auto_lists_dense_gases_and_leaves_dilute_ones_and_kicked_scenes_to_cells():
+def test_auto_lists_dense_gases_kicked_or_not_and_leaves_dilute_scenes_to_cells():
     chosen = {}
     for packing in (0.1, 0.45):
         world = gas_world(300, packing)
         world.step(1)
         chosen[packing] = type(world.flight.fast[1]).__name__
+    side = gas_box_side(300, 0.45, 0.05)
+    kicked = World(Scene.from_dict({
+        'particles': {'radius': 0.05}, 'obstacle': {'center': [side / 2] * 3, 'radius': 0.05},
+        'effects': {'gravity': {'k': 1.0}, 'bounds': {'min': [0.0] * 3, 'max': [side] * 3}, 'collisions': {}}}))
+    lattice = gas_world(300, 0.45, mode='reflect').positions
+    lattice = lattice[np.linalg.norm(lattice - side / 2, axis=1) > 0.11]
+    kicked.add_particles(lattice, np.random.default_rng(2).normal(0, 1, lattice.shape))
+    kicked.step(2)
+    everyone = np.ones(kicked.count_alive, bool)
+    assert kicked.flight.neighbours_for(kicked.radii, everyone) == 'lists' and kicked.stats['pp_collisions'] > 100
     fountain = World(Scene.from_yaml(SCENES / 'fountain.yaml'))
     fountain.step(3)
     assert chosen == {0.1: 'EventState', 0.45: 'ListState'}

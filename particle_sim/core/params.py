@@ -108,9 +108,8 @@ TABLE: tuple[Param, ...] = (
     P('effects.collisions.neighbours', 'choice', 'auto',
       'fast engine only: how it finds partners. lists: neighbour lists in bounding spheres (fewest partners, '
       'for dense gases; cells instead once a list would need over 64 slots, as with very unequal radii); '
-      'cells: the 27 cells around each particle, with cell crossings (cheaper to rebuild after every kick, '
-      'faster below packing 0.3); auto: lists in a box filled to packing 0.3 or more by a scene without kicks '
-      'or generator, else cells',
+      'cells: the 27 cells around each particle, with cell crossings (faster below packing 0.3, and in a '
+      'sparse spray); auto: lists in a box filled to packing 0.3 or more, else cells',
       choices=('auto', 'lists', 'cells')),
     P('effects.collisions.restitution', 'float', 1.0, 'coefficient of restitution e (1 = elastic)', '',
       0.0, 1.0, low_open=True, runtime=True, ros_name='restitution'),

@@ -39,8 +39,6 @@ class Flight:
             self.engine = 'fast'
             self.collide_pairs = self.collide_obstacle = False
             self.neighbours = 'cells'
-        # Kicks and a generator make every part predict afresh, which cells do at less cost.
-        self.rebuilt_every_part = any(scene.has(f'effects.{name}') for name in ('gravity', 'field', 'generator'))
         self.list_capacity = FIRST_CAPACITY  # grows by half when a neighbour list outgrows it
         self.lists_outgrown = False  # a list needed more than LONGEST_LISTS slots: cells from then on
         self.obstacle_c: np.ndarray
@@ -109,14 +107,14 @@ class Flight:
         return plan_events(pos, alive, radius, self.box)
 
     def neighbours_for(self, radius: np.ndarray, alive: np.ndarray) -> str:
-        """'lists' or 'cells': the scene's choice, or for 'auto' lists where particles fly on between calls in a
-        box they fill to at least LISTS_FROM_PACKING (the collisions benchmark, cells against lists at N = 4 000:
-        lists 0.8x at packing 0.25, 0.9-1.0x at 0.30, 1.4x at 0.35, 1.9x at 0.45)."""
+        """'lists' or 'cells': the scene's choice, or for 'auto' lists where particles fill a box to at least
+        LISTS_FROM_PACKING (the collisions benchmark, cells against lists at N = 4 000: lists 0.8x at packing 0.25,
+        0.9-1.0x at 0.30, 1.4x at 0.35, 1.9x at 0.45; kicks do not change that: 1.8x at 0.4 under gravity)."""
         if self.lists_outgrown:
             return 'cells'
         if self.neighbours != 'auto':
             return self.neighbours
-        if self.rebuilt_every_part or not self.collide_pairs or self.mode == BOUNDS_NONE:
+        if not self.collide_pairs or self.mode == BOUNDS_NONE:
             return 'cells'
         packing = 4.0 / 3.0 * np.pi * float(np.sum(radius[alive] ** 3)) / float(np.prod(self.high - self.low))
         return 'lists' if packing >= LISTS_FROM_PACKING else 'cells'
