@@ -175,7 +175,7 @@ def bucket_of(flat: int, mask: int) -> int:
 
 
 @helper
-def _neighbour(c: int, step: int, cells: int, length: float, periodic: bool) -> tuple[int, float, bool]:
+def neighbour_along(c: int, step: int, cells: int, length: float, periodic: bool) -> tuple[int, float, bool]:
     """Cell c + step on one axis: (index, image shift of what it holds, whether it exists)."""
     o = c + step
     if 0 <= o < cells:
@@ -228,9 +228,9 @@ def pair_events_by_half_shell(pos: np.ndarray, vel: np.ndarray, radius: np.ndarr
         i = head[b]
         while i >= 0:
             for o in range(14):
-                ox, shift_x, inside_x = _neighbour(cell[i, 0], HALF_SHELL[o, 0], dims[0], length[0], periodic)
-                oy, shift_y, inside_y = _neighbour(cell[i, 1], HALF_SHELL[o, 1], dims[1], length[1], periodic)
-                oz, shift_z, inside_z = _neighbour(cell[i, 2], HALF_SHELL[o, 2], dims[2], length[2], periodic)
+                ox, shift_x, inside_x = neighbour_along(cell[i, 0], HALF_SHELL[o, 0], dims[0], length[0], periodic)
+                oy, shift_y, inside_y = neighbour_along(cell[i, 1], HALF_SHELL[o, 1], dims[1], length[1], periodic)
+                oz, shift_z, inside_z = neighbour_along(cell[i, 2], HALF_SHELL[o, 2], dims[2], length[2], periodic)
                 if not (inside_x and inside_y and inside_z):
                     continue
                 wanted = (ox * dims[1] + oy) * dims[2] + oz
@@ -414,19 +414,19 @@ def fast_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                     for dx in range(-1, 2):
                         if dx < lo_x or dx > hi_x:
                             continue
-                        cx, shift_x, inside_x = _neighbour(cell[i, 0], dx, dims[0], high[0] - low[0], periodic)
+                        cx, shift_x, inside_x = neighbour_along(cell[i, 0], dx, dims[0], high[0] - low[0], periodic)
                         if not inside_x:
                             continue
                         for dy in range(-1, 2):
                             if dy < lo_y or dy > hi_y:
                                 continue
-                            cy, shift_y, inside_y = _neighbour(cell[i, 1], dy, dims[1], high[1] - low[1], periodic)
+                            cy, shift_y, inside_y = neighbour_along(cell[i, 1], dy, dims[1], high[1] - low[1], periodic)
                             if not inside_y:
                                 continue
                             for dz in range(-1, 2):
                                 if dz < lo_z or dz > hi_z:
                                     continue
-                                cz, shift_z, inside_z = _neighbour(cell[i, 2], dz, dims[2], high[2] - low[2],
+                                cz, shift_z, inside_z = neighbour_along(cell[i, 2], dz, dims[2], high[2] - low[2],
                                                                    periodic)
                                 if not inside_z:
                                     continue

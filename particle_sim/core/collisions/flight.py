@@ -9,7 +9,7 @@ from .cells import Grid, plan_grid
 from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, COUNTER_NAMES, EVENTS, PP, Box, Contacts
 from .discrete import discrete_flight
 from .fast import EventState, fast_flight, gather_rows, plan_events, scatter_rows
-from .lists import FIRST_CAPACITY, ListState, gather_motion, listed_flight, plan_lists, scatter_motion, shell_fraction
+from .lists import FIRST_CAPACITY, ListState, gather_motion, listed_flight, plan_lists, scatter_motion
 from .reference import reference_flight
 
 if TYPE_CHECKING:
@@ -102,8 +102,7 @@ class Flight:
     def _plan(self, pos: np.ndarray, alive: np.ndarray, radius: np.ndarray) -> tuple[Grid, EventState | ListState]:
         """The fast engine's grid and fresh state, with neighbour lists or cells (``neighbours_for``)."""
         if self.neighbours_for(radius, alive) == 'lists':
-            return plan_lists(pos, alive, radius, self.box, shell_fraction(radius, alive, pos, self.box),
-                              self.list_capacity)
+            return plan_lists(pos, alive, radius, self.box, self.list_capacity)
         return plan_events(pos, alive, radius, self.box)
 
     def neighbours_for(self, radius: np.ndarray, alive: np.ndarray) -> str:

@@ -48,7 +48,7 @@ from .contact import (
     time_of_impact,
     wall_time,
 )
-from .fast import bucket_of, bucket_order, heapify, plan_buckets, sift
+from .fast import bucket_of, bucket_order, heapify, neighbour_along, plan_buckets, sift
 
 _NONE, _PAIR, _OBSTACLE, _EXIT, _WALL, _REMOVE = 0, 1, 2, 3, 4, 5
 # Shell delta in contact distances: thicker shells mean fewer registrations but longer lists.
@@ -88,25 +88,24 @@ class ListState(NamedTuple):
     alive: np.ndarray  # (n,) bool
 
 
-def shell_fraction(radius: np.ndarray, alive: np.ndarray, pos: np.ndarray, box: Box) -> float:
-    """The shell in contact distances for these particles: SHELL, less in a small periodic box, where the
-    listed range (contact distance + 4 delta) must stay under half the box; at least 0.12 in the smallest box
-    the world takes (3 diameters)."""
-    _, _, _, largest = alive_extent(pos, alive, radius)
+def shell_fraction(largest: float, box: Box) -> float:
+    """The shell in contact distances for particles of radius up to ``largest``: SHELL, less in a small periodic
+    box, where the listed range (contact distance + 4 delta) must stay under half the box; at least 0.12 in the
+    smallest box the world takes (3 diameters)."""
     if box.mode != BOUNDS_WRAP or largest == 0.0:
         return SHELL
     sigma = 2.0 * largest
     return min(SHELL, 0.99 * (float(np.min(box.high - box.low)) / 2.0 - sigma) / (4.0 * sigma))
 
 
-def plan_lists(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box, fraction: float,
+def plan_lists(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
                capacity: int) -> tuple[Grid, ListState]:
-    """The engine's grid (cells 1 + 2 ``fraction`` contact distances wide) and fresh state with lists of
-    ``capacity``; ``fraction`` from ``shell_fraction``."""
+    """The engine's grid (cells 1 + 2 ``shell_fraction`` contact distances wide) and fresh state with lists of
+    ``capacity``."""
     n = pos.shape[0]
-    grid = plan_grid(pos, alive, radius, box, cell_width=1.0 + 2.0 * fraction)
     _, _, _, largest = alive_extent(pos, alive, radius)
-    grid, buckets, mask = plan_buckets(grid, n)
+    fraction = shell_fraction(largest, box)
+    grid, buckets, mask = plan_buckets(plan_grid(pos, alive, radius, box, cell_width=1.0 + 2.0 * fraction), n)
     state = ListState(
         motion=np.zeros((n, 8)), collisions=np.zeros(n, np.int64), center=np.zeros((n, 3)),
         cell=np.zeros((n, 3), np.int32), next_in_cell=np.full(n, -1, np.int32), prev_in_cell=np.full(n, -1, np.int32),
@@ -171,14 +170,12 @@ def _nearest(d: float, length: float, periodic: bool) -> tuple[float, int]:
 
 @helper
 def _cell_along(c: int, step: int, cells: int, periodic: bool) -> tuple[int, bool]:
-    """(cell c + step on one axis, whether to scan it): outside the grid only when periodic (wrapped), and on
-    a periodic axis of 1 or 2 cells each cell once."""
+    """(cell c + step on one axis, whether to scan it): the cell engine's ``neighbour_along``, but on a periodic axis
+    of 1 or 2 cells each cell once (a list must not name a partner twice)."""
     if periodic and (cells == 1 and step != 0 or cells == 2 and step < 0):
         return c, False
-    o = c + step
-    if 0 <= o < cells:
-        return o, True
-    return o % cells, periodic
+    o, _, inside = neighbour_along(c, step, cells, 0.0, periodic)
+    return o, inside
 
 
 @kernel
@@ -273,20 +270,14 @@ def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, 
                                 reach = (radius[i] + radius[j] + 2.0 * shell) * (1.0 + REACH_MARGIN)
                                 if rx * rx + ry * ry + rz * rz < reach * reach:
                                     if neighbour_count[i] == capacity or neighbour_count[j] == capacity:
-                                        full = True
-                                        break
-                                    code = 9 * (sx + 1) + 3 * (sy + 1) + sz + 1
-                                    neighbours[i, neighbour_count[i]] = j << IMAGE_BITS | code
-                                    neighbour_count[i] += 1
-                                    neighbours[j, neighbour_count[j]] = i << IMAGE_BITS | (26 - code)
-                                    neighbour_count[j] += 1
+                                        full = True  # the call stops after this scan; its lists are not kept
+                                    else:
+                                        code = 9 * (sx + 1) + 3 * (sy + 1) + sz + 1
+                                        neighbours[i, neighbour_count[i]] = j << IMAGE_BITS | code
+                                        neighbour_count[i] += 1
+                                        neighbours[j, neighbour_count[j]] = i << IMAGE_BITS | (26 - code)
+                                        neighbour_count[j] += 1
                             j = next_in_cell[j]
-                        if full:
-                            break
-                    if full:
-                        break
-                if full:
-                    break
             if full:
                 break
         if full:
