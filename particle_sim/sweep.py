@@ -26,6 +26,7 @@ import yaml
 from .core import Scene, SceneError, World
 from .core.collisions.contact import PP
 from .core.params import BY_PATH
+from .core.yaml_file import load_yaml
 
 REFERENCE = {'substeps': 64, 'integrator': 'strang', 'effects.collisions.engine': 'fast',
              'effects.collisions.max_events_per_frame': 10**12}
@@ -317,7 +318,7 @@ def main(argv=None) -> int:
     if not path.is_file():
         path = Path(__file__).resolve().parents[1] / 'config' / 'scenes' / f'{args.scene.removesuffix(".yaml")}.yaml'
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        data = load_yaml(path, 'scene') or {}
         Scene.from_dict(data, source=str(path))
         vary = parse_settings(args.vary)
         reference_settings = dict(REFERENCE, **{k: v[0] for k, v in parse_settings(args.reference).items()})

@@ -49,7 +49,7 @@ def test_cloud_bytes_deserialize_to_the_reference_cloud(count):
 
 def test_spawn_cloud_round_trip_with_float64_fields_and_rows():
     cloud = spawn_cloud([[1, 2, 3], [4, 5, 6]], [[0, 0, 1], [0, 1, 0]], masses=[2.0, 3.0])
-    table = read_spawn_cloud(cloud)
+    table = read_spawn_cloud(cloud, 1000)
     np.testing.assert_array_equal(table['positions'], [[1, 2, 3], [4, 5, 6]])
     np.testing.assert_array_equal(table['masses'], [2.0, 3.0])
     assert 'radii' not in table
@@ -57,7 +57,7 @@ def test_spawn_cloud_round_trip_with_float64_fields_and_rows():
     wide = PointCloud2(height=2, width=2, point_step=48, row_step=96, data=points.tobytes(),
                        fields=[PointField(name=n, offset=8 * i, datatype=PointField.FLOAT64, count=1)
                                for i, n in enumerate(['x', 'y', 'z', 'vx', 'vy', 'vz'])])
-    assert read_spawn_cloud(wide)['velocities'].shape == (4, 3)
+    assert read_spawn_cloud(wide, 1000)['velocities'].shape == (4, 3)
     wide.data = wide.data[:100]
     with pytest.raises(ValueError, match='too few'):
-        read_spawn_cloud(wide)
+        read_spawn_cloud(wide, 1000)

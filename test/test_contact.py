@@ -46,7 +46,7 @@ def test_grazing_and_coincident_centres_give_no_event_and_no_nan():
     assert time_of_impact(0.0, 0.1, 0.0, -1.0, 0.0, 0.0, 0.1) == NEVER  # disc == 0: grazing
     assert time_of_impact(0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.1) == NEVER  # coincident centres
     vel = np.array([[1.0, 0, 0], [0.0, 0, 0]])
-    assert not pair_response(vel, np.ones(2), 0, 1, 0.0, 0.0, 0.0, 1.0, 0.0)
+    assert not pair_response(vel, np.ones(2), 0, 1, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, np.full(2, -np.inf), 0.0)
     assert np.isfinite(vel).all()
 
 
@@ -64,5 +64,5 @@ def test_tiny_and_huge_speeds(speed):
 
 def test_equal_masses_exchange_normal_components():
     vel = np.array([[1.0, 0.3, 0.0], [-0.5, 0.0, 0.2]])
-    pair_response(vel, np.ones(2), 0, 1, 0.1, 0.0, 0.0, 1.0, 0.0)
+    pair_response(vel, np.ones(2), 0, 1, 0.1, 0.0, 0.0, 1.0, 0.0, 0.0, np.full(2, -np.inf), 0.0)
     np.testing.assert_allclose(vel, [[-0.5, 0.3, 0.0], [1.0, 0.0, 0.2]])

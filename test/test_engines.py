@@ -232,7 +232,7 @@ def test_predictions_carry_over_between_frames_without_kicks(neighbours):
     ([[0, 0, 0], [0.05, 0, 0]], [[0, 0, 0]] * 2, None, r'positions\[1\]: overlaps positions\[0\]'),
     ([[0, 0, 0]], [[np.nan, 0, 0]], None, r'velocities\[0\]: non-finite'),
     ([[0, 0]], [[0, 0]], None, r'positions: expected shape \(n, 3\)'),
-    ([[0, 0, 0]], [[0, 0, 0]], [-1.0], r'radii\[0\]: must be a positive'),
+    ([[0, 0, 0]], [[0, 0, 0]], [-1.0], r'radii\[0\]: -1 is outside \(0, 100\]'),
 ])
 def test_add_particles_refuses_bad_input(positions, velocities, radii, message):
     world = world_of()

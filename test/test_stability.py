@@ -55,14 +55,23 @@ def test_many_bodies_at_once_a_cluster_hit_from_two_sides():
     assert_sound(world)
 
 
-@pytest.mark.parametrize('offset', [0.0, 1e3, 1e6])
+@pytest.mark.parametrize('offset', [0.0, 1e3, 1e4 - 0.2])  # 1e4 m: the limit of every coordinate
 def test_floating_point_near_contact_far_from_the_origin(offset):
     world = world_of()
     base = np.array([offset, offset, offset])
     world.add_particles([base, base + [0.1 + 1e-13, 0, 0], base + [0.0, 0.1, 0.0]],
                         [[1e-9, 0, 0], [-1e-9, 0, 0], [0, -1e-6, 0]])
     world.step(30)
-    assert_sound(world, tolerance=1e-9 if offset < 1e6 else 1e-6)
+    assert_sound(world, tolerance=1e-9)
+
+
+def test_particles_beyond_the_coordinate_and_speed_limits_are_refused():
+    world = world_of()
+    with pytest.raises(ValueError, match=r'positions\[0\]: a coordinate beyond \+-10000 m'):
+        world.add_particles([[1e39, 0, 0]], [[0, 0, 0]])
+    with pytest.raises(ValueError, match=r'velocities\[0\]: faster than 10000 m/s'):
+        world.add_particles([[0, 0, 0]], [[2e6, 0, 0]])
+    assert world.count_alive == 0
 
 
 def test_grazing_contacts_change_nothing():

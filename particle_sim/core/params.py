@@ -7,6 +7,7 @@ meaning. ``runtime`` rows can be changed while a world runs (``World.set``, ``ro
 from __future__ import annotations
 
 import math
+import reprlib
 from dataclasses import dataclass
 from typing import Any
 
@@ -111,11 +112,15 @@ TABLE: tuple[Param, ...] = (
       'cells: the 27 cells around each particle, with cell crossings (faster below packing 0.3, and in a '
       'sparse spray); auto: lists in a box filled to packing 0.3 or more, else cells',
       choices=('auto', 'lists', 'cells')),
-    P('effects.collisions.restitution', 'float', 1.0, 'coefficient of restitution e (1 = elastic)', '',
-      0.0, 1.0, low_open=True, runtime=True, ros_name='restitution'),
+    P('effects.collisions.restitution', 'float', 1.0, 'coefficient of restitution e (1 = elastic, 0 = perfectly '
+      'inelastic)', '', 0.0, 1.0, runtime=True, ros_name='restitution'),
     P('effects.collisions.elastic_below', 'float', 1e-6,
       'normal speeds below this collide elastically (guards against inelastic collapse when e < 1)',
       'm/s', 0.0, MAX_SPEED, runtime=True, ros_name='elastic_below'),
+    P('effects.collisions.contact_time', 'float', 1e-4,
+      'TC model (Luding and McNamara 1998): a collision within this time of either body\'s previous collision is '
+      'elastic, so restitution < 1 cannot collapse into infinitely many collisions (0: off)', 's', 0.0, 1.0,
+      runtime=True, ros_name='contact_time'),
     P('effects.collisions.max_events_per_frame', 'int', 1000000,
       'event budget per frame; when hit, flight stops for the rest of the frame (no overlap)', '',
       1, 10**12, runtime=True, ros_name='max_events_per_frame'),
@@ -261,10 +266,15 @@ def _bounded(param: Param, number, what: str):
     return number
 
 
+_SHORT = reprlib.Repr()  # attributes, not keywords: Python 3.10 and 3.11 take none
+_SHORT.maxlevel, _SHORT.maxlist, _SHORT.maxtuple, _SHORT.maxdict, _SHORT.maxstring = 3, 6, 6, 4, 40
+
+
 def _short(value) -> str:
-    """A value for an error message, cut to a readable length (a curve may hold thousands of numbers)."""
-    text = repr(value)
-    return text if len(text) <= 80 else f'{text[:70]} ... ({len(value)} items)'
+    """A value for an error message, cut to a readable length without formatting all of it (a curve may hold
+    thousands of numbers; an alias tree read from YAML, millions)."""
+    text = _SHORT.repr(value)
+    return text if not isinstance(value, (list, tuple)) or len(value) <= 6 else f'{text} ({len(value)} items)'
 
 
 def markdown_reference() -> str:

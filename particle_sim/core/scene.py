@@ -7,13 +7,12 @@ from __future__ import annotations
 
 import os
 from collections.abc import ItemsView
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from .params import BY_PATH, MAX_CURVE_VERTICES, OPTIONAL_SECTIONS, RENAMED, SECTION_KEYS, TABLE, coerce
+from .yaml_file import load_yaml
 
 ALWAYS_SECTIONS = ('', 'particles')
 
@@ -38,15 +37,10 @@ class Scene:
     @classmethod
     def from_yaml(cls, path: str | os.PathLike) -> Scene:
         """A scene from a YAML file (the layout of ``from_dict``); errors name the file."""
-        path = Path(path)
         try:
-            text = path.read_text()
-        except OSError as error:
-            raise SceneError(f'{path}: cannot read scene: {error.strerror}') from None
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as error:
-            raise SceneError(f'{path}: not valid YAML: {error}') from None
+            data = load_yaml(path, 'scene')
+        except ValueError as error:
+            raise SceneError(str(error)) from None
         return cls.from_dict(data if data is not None else {}, source=str(path))
 
     @classmethod

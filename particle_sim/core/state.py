@@ -21,6 +21,8 @@ class Particles:
         self.mass = np.zeros(capacity)
         self.birth = np.zeros(capacity)
         self.ids = np.zeros(capacity, np.int64)
+        # [s] each particle's last collision, on the clock of the flight that comes next (Flight keeps it so)
+        self.last_hit = np.full(capacity, -np.inf)
 
     def append(self, pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray,
                birth: float) -> np.ndarray:
@@ -31,13 +33,14 @@ class Particles:
         self.radius[rows], self.mass[rows], self.birth[rows] = radius, mass, birth
         ids = np.arange(self.next_id, self.next_id + count, dtype=np.int64)
         self.ids[rows] = ids
+        self.last_hit[rows] = -np.inf
         self.next_id += count
         self.n += count
         return ids
 
     def keep(self, mask: np.ndarray) -> int:
         """Keep the rows of ``mask`` (length n), in order; returns how many were removed."""
-        kept = compact(mask, self.pos, self.vel, self.radius, self.mass, self.birth, self.ids)
+        kept = compact(mask, self.pos, self.vel, self.radius, self.mass, self.birth, self.ids, self.last_hit)
         removed, self.n = self.n - kept, kept
         return removed
 
@@ -52,12 +55,12 @@ class Particles:
             array[:self.n] = saved
 
     def _arrays(self) -> tuple:
-        return self.pos, self.vel, self.radius, self.mass, self.birth, self.ids
+        return self.pos, self.vel, self.radius, self.mass, self.birth, self.ids, self.last_hit
 
 
 @kernel
 def compact(mask: np.ndarray, pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray,
-            birth: np.ndarray, ids: np.ndarray) -> int:
+            birth: np.ndarray, ids: np.ndarray, last_hit: np.ndarray) -> int:
     """Move the rows where ``mask`` (length n) holds to the front, in order, in one pass; returns how many."""
     kept = 0
     for i in range(mask.shape[0]):
@@ -70,6 +73,7 @@ def compact(mask: np.ndarray, pos: np.ndarray, vel: np.ndarray, radius: np.ndarr
                 mass[kept] = mass[i]
                 birth[kept] = birth[i]
                 ids[kept] = ids[i]
+                last_hit[kept] = last_hit[i]
             kept += 1
     return kept
 

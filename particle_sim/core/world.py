@@ -1,6 +1,7 @@
 """A running simulation of one scene: particles, the effects the scene names, and exact flight."""
 from __future__ import annotations
 
+import math
 import time as clock
 from typing import Any
 
@@ -12,7 +13,7 @@ from .collisions.cells import deepest_overlap, plan_grid
 from .collisions.contact import BOUNDS_NONE, BOUNDS_REFLECT, BOUNDS_WRAP, COUNTER_NAMES, EVENTS, PP
 from .effects import REGISTRY, Effect
 from .jit import CompileNotice, use_threads
-from .params import BY_PATH
+from .params import BY_PATH, MAX_COORDINATE, MAX_SPEED, Param
 from .scene import Scene, SceneError
 from .state import Particles, first_unfit
 
@@ -25,6 +26,7 @@ class UnstableStep(ValueError):
     def __init__(self, section: str, particle_id: int, what: str) -> None:
         super().__init__(f'{section} {what} (particle id {particle_id}); the frame was refused')
         self.section = section
+        self.particle_id = particle_id
 
 
 class World:
@@ -38,8 +40,12 @@ class World:
 
     speed_limit = 1e6  # [m/s]: 100x the fastest speed a parameter can ask for
 
-    def __init__(self, scene: Scene) -> None:
+    def __init__(self, scene: Scene, flight_time_limit: float | None = None) -> None:
+        """``flight_time_limit`` [s]: wall time the flights of one frame may take (None: no limit); past it,
+        flight stops for the rest of the frame, as at the end of the event budget (the simulator sets one so
+        that no value makes a frame endless)."""
         self.scene = scene
+        self.flight_time_limit = flight_time_limit
         self.threads = use_threads(scene.get('threads'))  # numba's thread count is per process
         self.rng = np.random.default_rng(scene.get('seed'))
         self.particles = Particles(scene.get('particles.max_count'))
@@ -124,16 +130,25 @@ class World:
                       masses: ArrayLike | None = None) -> np.ndarray:
         """Add particles (n, 3) [m] moving at (n, 3) [m/s]; returns their ids.
 
-        Refuses, naming the index, non-finite values, wrong shapes, and particles that overlap each other,
-        the obstacle, or lie outside the bounds.
+        Refuses, naming the index, non-finite values, wrong shapes, values beyond the scene's limits (coordinates
+        +-1e4 m, speeds 1e4 m/s, the ranges of particles.radius and particles.mass), and particles that overlap
+        each other, the obstacle, or lie outside the bounds.
         """
         pos = _rows(positions, 'positions')
         vel = _rows(velocities, 'velocities')
         n = len(pos)
         if len(vel) != n:
             raise ValueError(f'velocities: {len(vel)} rows for {n} positions')
-        radius = _per_particle(radii, n, self.scene.get('particles.radius'), 'radii')
-        mass = _per_particle(masses, n, self.scene.get('particles.mass'), 'masses')
+        radius = _per_particle(radii, n, BY_PATH['particles.radius'], self.scene.get('particles.radius'), 'radii')
+        mass = _per_particle(masses, n, BY_PATH['particles.mass'], self.scene.get('particles.mass'), 'masses')
+        far = np.abs(pos).max(axis=1, initial=0.0) > MAX_COORDINATE
+        if far.any():
+            raise ValueError(f'positions[{int(np.argmax(far))}]: a coordinate beyond +-{MAX_COORDINATE:g} m '
+                             '(the limit of every scene length)')
+        fast = np.linalg.norm(vel, axis=1) > MAX_SPEED
+        if fast.any():
+            raise ValueError(f'velocities[{int(np.argmax(fast))}]: faster than {MAX_SPEED:g} m/s (the limit of every '
+                             'speed a scene sets)')
         if self.particles.n + n > self.particles.capacity:
             raise ValueError(f'add_particles: {n} more would exceed particles.max_count = '
                              f'{self.particles.capacity} ({self.particles.n} alive)')
@@ -156,20 +171,36 @@ class World:
 
     def _step(self, frames: int):
         for _ in range(frames):
-            saved = (self.particles.snapshot(), self.flight.counters.copy(), dict(self._stats),
-                     self.rng.bit_generator.state)
+            saved = self.snapshot()
             try:
                 self._frame()
             except UnstableStep:
-                particles, counters, stats, rng_state = saved
-                self.particles.restore(particles)
-                self.flight.counters[:] = counters
-                self._stats = stats
-                self.rng.bit_generator.state = rng_state
-                self.flight.invalidate()
-                self.time_now = self.time
+                self.restore(saved)
                 raise
             self.frame += 1
+
+    def snapshot(self) -> tuple:
+        """The state as it is now (particles, counters, random generator), for ``restore``: a caller that adds
+        particles before a frame can take them back with the frame, as ``step`` does with its own changes."""
+        return (self.frame, self.particles.snapshot(), self.flight.counters.copy(), dict(self._stats),
+                self.rng.bit_generator.state)
+
+    def restore(self, saved: tuple) -> None:
+        """Put back the state of a ``snapshot`` of this world (the parameters stay as they are)."""
+        self.frame, particles, counters, stats, rng_state = saved
+        self.particles.restore(particles)
+        self.flight.counters[:] = counters
+        self._stats = stats
+        self.rng.bit_generator.state = rng_state
+        self.flight.invalidate()
+        self.time_now = self.time
+
+    def remove(self, ids: ArrayLike) -> int:
+        """Remove the alive particles with these ids; returns how many were removed."""
+        removed = self.particles.keep(~np.isin(self.particles.ids[:self.particles.n], np.asarray(ids)))
+        if removed:
+            self.flight.invalidate()
+        return removed
 
     def _frame(self):
         substeps = self.scene.get('substeps')
@@ -179,6 +210,7 @@ class World:
         if self.flight.timing_key:
             timings[self.flight.timing_key] = 0.0
         events_before = int(self.flight.counters[EVENTS])
+        deadline = None if self.flight_time_limit is None else clock.perf_counter() + self.flight_time_limit
         # Leapfrog: the closing half kick of a part and the opening half kick of the next are one kick of h,
         # so strang costs one kick a frame more than first_order. A particle emitted at a part boundary gets
         # that whole kick (half a part too much, once); the frame ends on the synchronised state.
@@ -188,7 +220,7 @@ class World:
         for part_index in range(substeps):
             started = clock.perf_counter()
             used = int(self.flight.counters[EVENTS]) - events_before
-            flown, alive = self.flight.fly(self.particles, h, max(self.flight.budget - used, 0))
+            flown, alive = self.flight.fly(self.particles, h, max(self.flight.budget - used, 0), deadline)
             if flown < h:
                 self._stats['flight_cut'] += h - flown
             if not alive.all():
@@ -313,18 +345,46 @@ def initial_particles(scene: Scene, rng: np.random.Generator) -> tuple[np.ndarra
         high = np.array(scene.get('effects.bounds.max')) - radius
     else:
         low, high = np.full(3, -2.0), np.full(3, 2.0)
-    spacing = 2.0 * radius * 1.05
-    axes = [np.arange(lo, hi + 1e-12, spacing) for lo, hi in zip(low, high)]
-    grid = np.stack(np.meshgrid(*axes, indexing='ij'), axis=-1).reshape(-1, 3)
-    obstacle = scene.obstacle()
-    if obstacle is not None:
-        grid = grid[np.linalg.norm(grid - obstacle[0], axis=1) >= obstacle[1] + radius * 1.05]
-    if len(grid) < count:
-        raise SceneError(f'{scene.source}: particles.initial: room for only {len(grid)} particles')
-    positions = grid[rng.permutation(len(grid))[:count]]
+    positions = lattice_sites(low, high, 2.0 * radius * 1.05, count, scene.obstacle(), rng)
+    if len(positions) < count:
+        raise SceneError(f'{scene.source}: particles.initial: room for only {len(positions)} particles')
     directions = rng.standard_normal((count, 3))
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
     return positions, scene.get('particles.initial_speed') * directions
+
+
+ENUMERATED_SITES = 2_000_000  # lattices up to this many sites are listed whole (48 MB), larger ones sampled
+
+
+def lattice_sites(low: np.ndarray, high: np.ndarray, spacing: float, count: int, obstacle: tuple | None,
+                  rng: np.random.Generator) -> np.ndarray:
+    """``count`` random sites (or as many as there are) of the lattice of ``spacing`` [m] from ``low`` to
+    ``high``, clear of the obstacle. A lattice of up to ENUMERATED_SITES sites is listed and shuffled; a larger
+    one is sampled site by site, so the cost follows ``count``, not the box (one particle in a box 80 m wide
+    once allocated 3.8 GB)."""
+    # Sites per axis, at most 2^62 (a radius of 1e-300 m): numpy draws indices below 2^63.
+    per_axis = [min(int((hi - lo + 1e-12) // spacing) + 1, 2**62) if hi >= lo else 0 for lo, hi in zip(low, high)]
+    total = math.prod(per_axis)
+
+    def clear(sites: np.ndarray) -> np.ndarray:
+        if obstacle is None:
+            return sites
+        return sites[np.linalg.norm(sites - obstacle[0], axis=1) >= obstacle[1] + spacing / 2]
+
+    if total <= max(ENUMERATED_SITES, 4 * count):
+        axes = [lo + spacing * np.arange(k) for lo, k in zip(low, per_axis)]
+        grid = clear(np.stack(np.meshgrid(*axes, indexing='ij'), axis=-1).reshape(-1, 3))
+        return grid[rng.permutation(len(grid))[:count]]
+    chosen: dict[tuple, None] = {}  # a site drawn twice counts once; insertion order keeps runs reproducible
+    for _ in range(64):  # total > 4 count: each round finds most of what is missing, unless the obstacle fills the box
+        missing = count - len(chosen)
+        if missing <= 0:
+            break
+        index = np.column_stack([rng.integers(0, k, 2 * missing) for k in per_axis])
+        chosen.update(dict.fromkeys(map(tuple, index.tolist())))
+        sites = clear(low + spacing * np.array(list(chosen), float))
+        chosen = dict.fromkeys(map(tuple, np.rint((sites - low) / spacing).astype(np.int64).tolist()))
+    return (low + spacing * np.array(list(chosen), float).reshape(-1, 3))[:count]
 
 
 def _read_only(rows: np.ndarray) -> np.ndarray:
@@ -343,15 +403,14 @@ def _rows(values, what: str) -> np.ndarray:
     return array
 
 
-def _per_particle(values, n: int, default: float, what: str) -> np.ndarray:
+def _per_particle(values, n: int, param: Param, default: float, what: str) -> np.ndarray:
     if values is None:
         return np.full(n, default)
     array = np.full(n, values, dtype=float) if np.ndim(values) == 0 else np.asarray(values, dtype=float)
     if array.shape != (n,):
         raise ValueError(f'{what}: expected shape ({n},), got {array.shape}')
-    bad = ~(np.isfinite(array) & (array > 0))
+    bad = ~(np.isfinite(array) & (array > param.low) & (array <= param.high))
     if bad.any():
-        raise ValueError(f'{what}[{int(np.argmax(bad))}]: must be a positive finite number, got '
-                         f'{array[int(np.argmax(bad))]}')
+        raise ValueError(f'{what}[{int(np.argmax(bad))}]: {array[int(np.argmax(bad))]:g} is outside '
+                         f'{param.range_text()} (the range of {param.path})')
     return array
-

@@ -19,6 +19,7 @@ if TYPE_CHECKING:
 CLOUD_FIELDS = (('x', 0, PointField.FLOAT32), ('y', 4, PointField.FLOAT32), ('z', 8, PointField.FLOAT32),
                 ('rgb', 12, PointField.FLOAT32), ('speed', 16, PointField.FLOAT32), ('id', 20, PointField.UINT32))
 CLOUD_POINT_STEP = 24
+FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 SPAWN_FIELDS = ('x', 'y', 'z', 'vx', 'vy', 'vz')
 OPTIONAL_FIELDS = ('radius', 'mass')
@@ -42,10 +43,11 @@ def spawn_cloud(positions: ArrayLike, velocities: ArrayLike, radii: ArrayLike | 
     return cloud
 
 
-def read_spawn_cloud(cloud: PointCloud2) -> dict:
+def read_spawn_cloud(cloud: PointCloud2, max_points: int) -> dict:
     """{'positions', 'velocities', and 'radii', 'masses' when present} as float64 arrays.
 
-    ValueError says what is missing or malformed (fields, types, sizes).
+    ValueError says what is missing or malformed (fields, types, sizes). The header is checked against the
+    data's length and ``max_points`` before any point is read, so a hostile header costs nothing.
     """
     fields = {f.name: f for f in cloud.fields}
     missing = [name for name in SPAWN_FIELDS if name not in fields]
@@ -58,14 +60,26 @@ def read_spawn_cloud(cloud: PointCloud2) -> dict:
     for name in wanted:
         if fields[name].datatype not in FLOAT_TYPES or fields[name].count != 1:
             raise ValueError(f'field {name}: expected one FLOAT32 or FLOAT64 value per point')
-    count = cloud.width * cloud.height
+    width, height, point_step, row_step = cloud.width, cloud.height, cloud.point_step, cloud.row_step
+    count = width * height
+    if count > max_points:
+        raise ValueError(f'{width} x {height} points: more than the {max_points} the simulator has room for')
+    end = max(fields[n].offset + np.dtype(FLOAT_TYPES[fields[n].datatype]).itemsize for n in wanted)
+    if point_step < end:
+        raise ValueError(f'point_step {point_step}: the fields need {end} bytes a point')
+    if height > 1 and row_step < point_step * width:
+        raise ValueError(f'row_step {row_step}: a row of {width} points of {point_step} bytes needs '
+                         f'{point_step * width}')
     data = np.frombuffer(cloud.data, np.uint8)
-    if cloud.height > 0 and len(data) < cloud.row_step * (cloud.height - 1) + cloud.point_step * cloud.width:
-        raise ValueError(f'{len(data)} data bytes are too few for {count} points of {cloud.point_step} bytes')
+    needed = row_step * (height - 1) + point_step * width if count else 0
+    if len(data) < needed:
+        raise ValueError(f'{len(data)} data bytes are too few for {count} points of {point_step} bytes '
+                         f'({height} rows of {row_step} bytes)')
     dtype = np.dtype({'names': wanted, 'formats': [FLOAT_TYPES[fields[n].datatype] for n in wanted],
-                      'offsets': [fields[n].offset for n in wanted], 'itemsize': cloud.point_step})
-    rows = [np.frombuffer(data[r * cloud.row_step:], dtype, count=cloud.width) for r in range(cloud.height)]
-    points = np.concatenate(rows) if rows else np.zeros(0, dtype)
+                      'offsets': [fields[n].offset for n in wanted], 'itemsize': point_step})
+    rows = np.lib.stride_tricks.as_strided(data, (height, point_step * width), (row_step, 1)) if count else \
+        np.zeros((0, 0), np.uint8)
+    points = np.ascontiguousarray(rows).reshape(-1).view(dtype) if count else np.zeros(0, dtype)
     table = {'positions': np.column_stack([points[n] for n in 'xyz']).astype(float),
              'velocities': np.column_stack([points[n] for n in ('vx', 'vy', 'vz')]).astype(float)}
     for name, key in (('radius', 'radii'), ('mass', 'masses')):
@@ -84,11 +98,10 @@ def fill_cloud(pos: np.ndarray, vel: np.ndarray, ids: np.ndarray, full_scale: fl
         red = int(255.0 * min(max(2.0 * s - 1.0, 0.0), 1.0) + 0.5)
         green = int(255.0 * (1.0 - abs(2.0 * s - 1.0)) + 0.5)
         blue = int(255.0 * min(max(1.0 - 2.0 * s, 0.0), 1.0) + 0.5)
-        floats[i, 0] = pos[i, 0]
-        floats[i, 1] = pos[i, 1]
-        floats[i, 2] = pos[i, 2]
+        for axis in range(3):  # a particle past float32's range (1e38 m, an unbounded scene) stays finite
+            floats[i, axis] = min(max(pos[i, axis], -FLOAT32_MAX), FLOAT32_MAX)
         words[i, 3] = (red << 16) | (green << 8) | blue
-        floats[i, 4] = speed
+        floats[i, 4] = min(speed, FLOAT32_MAX)
         words[i, 5] = ids[i] & 0xFFFFFFFF
 
 

@@ -13,13 +13,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.task import Future
 
+from ..core.params import MAX_CURVE_POINTS
+from ..core.yaml_file import load_yaml
 from .run import run_node
 from .simulator import config_names, resolve_config
 
@@ -52,40 +53,84 @@ SCHEDULE_KEYS = {'loop', 'period', 'steps', 'curve_animation'}
 ANIMATION_KEYS = {'points', 'axis', 'center', 'angular_speed', 'update_rate'}
 
 
+MAX_UPDATE_RATE = 100.0  # [Hz] curve updates: more would outrun the simulator's frames and its parameter service
+
+
 def load_schedule(path: Path) -> dict:
-    """Read and check a schedule; ValueError names the file, the key and the reason."""
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except (OSError, yaml.YAMLError) as error:
-        raise ValueError(f'{path}: cannot read schedule: {error}') from None
-    if not isinstance(data, dict) or set(data) - SCHEDULE_KEYS:
-        raise ValueError(f'{path}: unknown keys {sorted(set(data) - SCHEDULE_KEYS)} (known: {sorted(SCHEDULE_KEYS)})')
+    """Read and check a schedule, every value at once; ValueError names the file, the key and the reason."""
+    data = load_yaml(path, 'schedule') or {}
+    if not isinstance(data, dict):
+        raise ValueError(f'{path}: a schedule is a mapping of keys ({", ".join(sorted(SCHEDULE_KEYS))}), '
+                         f'got {type(data).__name__}')
+    if set(data) - SCHEDULE_KEYS:
+        raise ValueError(f'{path}: unknown keys {sorted(map(str, set(data) - SCHEDULE_KEYS))} '
+                         f'(known: {sorted(SCHEDULE_KEYS)})')
     steps = data.get('steps', [])
+    if not isinstance(steps, list):
+        raise ValueError(f'{path}: steps: expected a list of {{time: seconds, set: {{name: value}}}}')
     for index, step in enumerate(steps):
-        if not isinstance(step, dict) or not isinstance(step.get('time'), (int, float)) or \
-                not isinstance(step.get('set'), dict):
+        if not isinstance(step, dict) or not isinstance(step.get('set'), dict) or \
+                not all(isinstance(name, str) for name in step['set']):
             raise ValueError(f'{path}: steps[{index}]: expected {{time: seconds, set: {{name: value}}}}')
+        _seconds(step.get('time'), f'{path}: steps[{index}].time', low=0.0)
     animation = data.get('curve_animation')
     if animation is not None:
-        if set(animation) - ANIMATION_KEYS or 'points' not in animation:
-            raise ValueError(f'{path}: curve_animation: needs points; known keys {sorted(ANIMATION_KEYS)}')
-        if np.asarray(animation['points'], float).ndim != 2 or np.asarray(animation['points']).shape[1] != 3:
-            raise ValueError(f'{path}: curve_animation.points: expected [[x, y, z], ...]')
+        animation = _animation(animation, f'{path}: curve_animation')
     last = max([s['time'] for s in steps], default=0.0)
-    period = float(data.get('period', last if last > 0 else 10.0))
-    if period <= 0 or not math.isfinite(period):
-        raise ValueError(f'{path}: period: must be a positive number of seconds')
-    return {'loop': bool(data.get('loop', False)), 'period': period,
+    period = _seconds(data.get('period', last if last > 0 else 10.0), f'{path}: period', low=0.0, open_low=True)
+    if not isinstance(data.get('loop', False), bool):
+        raise ValueError(f'{path}: loop: expected true or false')
+    return {'loop': data.get('loop', False), 'period': period,
             'steps': sorted(steps, key=lambda s: s['time']), 'animation': animation}
+
+
+def _seconds(value: Any, what: str, low: float, open_low: bool = False, high: float = math.inf) -> float:
+    """A finite number within [low, high] ((low, high] with ``open_low``); ValueError names ``what``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or \
+            value < low or (open_low and value == low) or value > high:
+        bound = f"{'above' if open_low else 'at least'} {low:g}" + (f' and at most {high:g}' if high < math.inf else '')
+        raise ValueError(f'{what}: expected a finite number {bound}, got {value!r}'[:200])
+    return float(value)
+
+
+def _vector(value: Any, what: str, rows: int | None = None) -> np.ndarray:
+    """Finite numbers of shape (3,) (``rows`` None) or (k, 3), k >= 2; ValueError names ``what``."""
+    try:
+        array = np.asarray(value, float)
+    except (TypeError, ValueError):
+        array = np.zeros(0)
+    good = array.shape == (3,) if rows is None else array.ndim == 2 and array.shape[0] >= 2 and array.shape[1] == 3
+    if not good or not np.isfinite(array).all():
+        raise ValueError(f'{what}: expected {"[x, y, z]" if rows is None else "[[x, y, z], ...] (2 or more)"} '
+                         'of finite numbers')
+    return array
+
+
+def _animation(animation: Any, what: str) -> dict:
+    """The curve animation with its defaults filled in, each value checked."""
+    if not isinstance(animation, dict) or set(animation) - ANIMATION_KEYS or 'points' not in animation:
+        raise ValueError(f'{what}: needs points; known keys {sorted(ANIMATION_KEYS)}')
+    points = _vector(animation['points'], f'{what}.points', rows=2)
+    if len(points) > MAX_CURVE_POINTS:
+        raise ValueError(f'{what}.points: {len(points)} points; at most {MAX_CURVE_POINTS}')
+    axis = _vector(animation.get('axis', [0.0, 1.0, 0.0]), f'{what}.axis')
+    if not np.linalg.norm(axis) > 0:
+        raise ValueError(f'{what}.axis: must not be zero (the curve turns about it)')
+    return {'points': points.tolist(), 'axis': axis.tolist(),
+            'center': _vector(animation.get('center', [0.0, 0.0, 0.0]), f'{what}.center').tolist(),
+            'angular_speed': _seconds(animation.get('angular_speed', 0.5), f'{what}.angular_speed', low=-1e3,
+                                      high=1e3),
+            'update_rate': _seconds(animation.get('update_rate', 5.0), f'{what}.update_rate', low=0.0, open_low=True,
+                                    high=MAX_UPDATE_RATE)}
 
 
 def rotated_curve(animation: dict, t: float) -> list[float]:
     """The animated control points at time t, flat x, y, z (Rodrigues' rotation about the axis)."""
     points = np.asarray(animation['points'], float)
-    center = np.asarray(animation.get('center', [0.0, 0.0, 0.0]), float)
-    axis = np.asarray(animation.get('axis', [0.0, 1.0, 0.0]), float)
+    center = np.asarray(animation['center'], float)
+    axis = np.asarray(animation['axis'], float)
     axis = axis / np.linalg.norm(axis)
-    angle = float(animation.get('angular_speed', 0.5)) * t
+    angle = animation['angular_speed'] * t
     p = points - center
     rotated = (p * math.cos(angle) + np.cross(axis, p) * math.sin(angle)
                + np.outer(p @ axis, axis) * (1.0 - math.cos(angle)))
@@ -165,7 +210,7 @@ class ControllerNode(Node):
                 due.update(step['set'])
         self.last_t = t
         animation = self.schedule['animation']
-        if animation and elapsed - self.last_curve >= 1.0 / float(animation.get('update_rate', 5.0)):
+        if animation and elapsed - self.last_curve >= 1.0 / animation['update_rate']:
             self.last_curve = elapsed
             due['field_curve'] = rotated_curve(animation, elapsed)
         due = {name: value for name, value in due.items() if name in self.available}

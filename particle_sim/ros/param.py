@@ -11,6 +11,8 @@ from typing import Any
 
 import yaml
 
+from ..core.yaml_file import load_yaml
+
 USAGE_EXAMPLES = """examples:
   ros2 run particle_sim param set /simulator k 5        (.venv/bin/param set /simulator k 5 without ROS installed)
   ros2 run particle_sim param get /simulator blend
@@ -117,8 +119,7 @@ def describe_text(d: Any) -> str:
 
 def params_file_values(path: str, node: str) -> dict:
     """The ros__parameters that a params file gives ``node`` (its own section and '/**', as ROS reads them)."""
-    with open(path) as handle:
-        data = yaml.safe_load(handle) or {}
+    data = load_yaml(path, 'params') or {}
     if not isinstance(data, dict):
         raise ValueError(f'{path}: expected a mapping of node names')
     values: dict = {}

@@ -11,9 +11,10 @@ if TYPE_CHECKING:
     from rclpy.node import Node
 
 
-def run_node(node_factory: Callable[..., Node], usage: str, args: list[str] | None = None) -> int:
+def run_node(node_factory: Callable[..., Node], usage: str, args: list[str] | None = None, threads: int = 1) -> int:
     """Print ``usage`` for -h/--help; else spin the node until Ctrl-C or SIGTERM and return 0.
 
+    ``threads`` > 1 spins a multi-threaded executor, for nodes whose callback groups may run side by side.
     A bad scene or parameter at start-up ends with one clear line and exit code 1, no traceback.
     """
     argv = sys.argv[1:] if args is None else list(args)
@@ -23,7 +24,7 @@ def run_node(node_factory: Callable[..., Node], usage: str, args: list[str] | No
         return 0
     import rclpy
     from rclpy.exceptions import ParameterException
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 
     from .memory import keep_freed_memory
 
@@ -32,7 +33,9 @@ def run_node(node_factory: Callable[..., Node], usage: str, args: list[str] | No
     node = None
     try:
         node = node_factory()
-        rclpy.spin(node)
+        executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (SceneError, ValueError, OSError, ParameterException) as error:  # OSError: e.g. a full disk

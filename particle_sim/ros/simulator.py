@@ -2,12 +2,14 @@
 from __future__ import annotations
 
 import os
+import threading
 import time
 from pathlib import Path
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -39,6 +41,9 @@ def particles_qos(depth: int) -> QoSProfile:
 
 PARTICLES_QOS = particles_qos(NODE_PARAMS['particles_depth'].default)
 CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
+# [s] of wall time the flights of a frame may take: with kicks and both messages, no accepted value makes a frame
+# of the shipped scenes take over 0.5 s (README, guarantees).
+FLIGHT_TIME_LIMIT = 0.3
 PAUSED_PERIOD = 0.5  # [s]: while paused the current frame is published again this often, for late viewers
 
 USAGE = """usage: ros2 run particle_sim simulator [--ros-args -p scene:=NAME_OR_PATH ...]
@@ -122,14 +127,24 @@ class SimulatorNode(Node):
         self.scene_name = scene_path.stem
         started = time.perf_counter()
         scene = Scene.from_yaml(scene_path)
+        # `-p k:=5` and a params file's `k: 5` are INTEGERs, as `param set` values are: widen them before the
+        # declarations type-check them, exactly as the pre-set callback does at run time.
+        self.declared_types = {name: ROS_TYPES[p.kind] for name, p in
+                               {**{p.ros_name: p for p in runtime_params(scene)}, **NODE_PARAMS}.items()}
+        self._parameter_overrides.update({p.name: p for p in widen(list(self._parameter_overrides.values()),
+                                                                   self.declared_types)})
         self.declare_parameter('threads', NODE_PARAMS['threads'].default, descriptor(NODE_PARAMS['threads']))
         threads = self._check_start_value('threads', NODE_PARAMS['threads'], self.get_parameter('threads').value)
         if threads >= 0:
             scene = scene.with_values({'threads': threads})
         World(scene).step(1)  # compiles (or loads) the kernels this scene uses before the first frame
-        self.world = World(scene)
+        self.world = World(scene, FLIGHT_TIME_LIMIT)
         self.pending: dict[str, object] = {}
         self.spawns: list[dict] = []
+        # Parameter requests are answered on their own thread (run_node's executor has two), so that they never
+        # wait for a frame; what they and the frames share is taken under this lock.
+        self.pending_lock = threading.Lock()
+        self.world_group = MutuallyExclusiveCallbackGroup()  # frames, services, spawns: one at a time
         self.reverting = False
         self._declare_parameters()
         self._log_start(scene_path, time.perf_counter() - started)
@@ -141,14 +156,17 @@ class SimulatorNode(Node):
         self.clock_publisher = self.create_publisher(ClockMessage, '/clock', CLOCK_QOS)
         self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         for verb in ('pause', 'resume', 'step', 'reset', 'clear'):
-            self.create_service(Trigger, f'~/{verb}', getattr(self, f'{verb}_callback'))
-        self.create_subscription(PointCloud2, '~/spawn', self.spawn_callback, 10)
+            self.create_service(Trigger, f'~/{verb}', getattr(self, f'{verb}_callback'),
+                                callback_group=self.world_group)
+        self.create_subscription(PointCloud2, '~/spawn', self.spawn_callback, 10, callback_group=self.world_group)
         self.frame_seconds: list[float] = []
         self._start_window()
         wall = Clock(clock_type=ClockType.STEADY_TIME)  # never the ROS clock: under use_sim_time it is ours
-        self.timer = self.create_timer(self.world.scene.dt, self.frame_callback, clock=wall)
+        self.timer = self.create_timer(self.world.scene.dt, self.frame_callback, clock=wall,
+                                       callback_group=self.world_group)
         self._pace()
-        self.diagnostics_timer = self.create_timer(1.0, self.diagnostics_callback, clock=wall)
+        self.diagnostics_timer = self.create_timer(1.0, self.diagnostics_callback, clock=wall,
+                                                   callback_group=self.world_group)
         self.live_view: LiveView | None = None
         if self.get_parameter('foxglove_port').value:
             self.live_view = LiveView(self.get_parameter('foxglove_host').value,
@@ -160,7 +178,6 @@ class SimulatorNode(Node):
 
     def _declare_parameters(self):
         self.by_ros_name = {p.ros_name: p for p in runtime_params(self.world.scene)}
-        self.declared_types = {name: ROS_TYPES[p.kind] for name, p in {**self.by_ros_name, **NODE_PARAMS}.items()}
         self.add_pre_set_parameters_callback(lambda params: widen(params, self.declared_types))
         for name, param in NODE_PARAMS.items():
             if self.has_parameter(name):  # threads: declared before the world was made
@@ -186,7 +203,9 @@ class SimulatorNode(Node):
 
     def validate_callback(self, parameters: list[Parameter]) -> SetParametersResult:
         """Only validates: against the scene with the changes already waiting, as one file would be."""
-        scene = self.world.scene.with_values(self.pending)
+        with self.pending_lock:
+            pending = dict(self.pending)
+        scene = self.world.scene.with_values(pending)
         for p in parameters:
             try:
                 if p.name in NODE_PARAMS:
@@ -204,37 +223,64 @@ class SimulatorNode(Node):
         for p in parameters:
             if p.name in self.by_ros_name and not self.reverting:
                 param = self.by_ros_name[p.name]
-                self.pending[param.path] = from_ros(param, p.value)
+                with self.pending_lock:
+                    self.pending[param.path] = from_ros(param, p.value)
             elif p.name == 'real_time_factor':
                 self._pace()
 
-    def _apply_pending(self) -> dict:
-        """Apply the waiting parameter changes and spawn clouds; returns the old values of what changed."""
+    def _apply_pending(self) -> tuple[dict, int]:
+        """Apply the waiting parameter changes and spawn clouds; returns the old values of what changed and how
+        many particles were spawned."""
+        with self.pending_lock:
+            pending, self.pending = self.pending, {}
         old = {}
-        if self.pending:
-            old = {path: self.world.scene.get(path) for path in self.pending}
-            self.world.set_many(self.pending)
-            scalars = [f'{path} = {value}' for path, value in self.pending.items() if path not in POINT_PATHS]
-            if scalars:
+        if pending:
+            old = {path: self.world.scene.get(path) for path in pending}
+            try:
+                self.world.set_many(pending)
+            except ValueError as error:  # valid alone, not with a reset's or a rollback's values: keep the old
+                self._revert_parameters(old)
+                self.get_logger().warn(f'not applied, the old values are back: {error}')
+                old = {}
+            scalars = [f'{path} = {value}' for path, value in pending.items() if path not in POINT_PATHS]
+            if old and scalars:
                 self.get_logger().info('applied ' + ', '.join(scalars))
-            if POINT_PATHS & self.pending.keys():
+            if old and POINT_PATHS & pending.keys():
                 # The controller animates the curve several times a second: say so once in 10 s.
                 self.get_logger().info('applied a new field curve', throttle_duration_sec=10.0)
-            self.pending.clear()
+        spawned = 0
         for cloud in self.spawns:
             try:
                 ids = self.world.add_particles(cloud['positions'], cloud['velocities'], cloud.get('radii'),
                                                cloud.get('masses'))
+                spawned += len(ids)
                 self.get_logger().info(f'spawned {len(ids)} particles (ids {ids[0]}..{ids[-1]})' if len(ids)
                                        else 'spawn: an empty cloud')
             except ValueError as error:
                 self.get_logger().warn(f'spawn refused, nothing added: {error}')
         self.spawns.clear()
-        return old
+        return old, spawned
 
-    def _roll_back(self, old: dict, error: UnstableStep):
-        """Undo the changes that made a frame unstable, in the world and in the ROS parameters."""
-        self.world.set_many(old)
+    def _recover(self, saved: tuple, old: dict, spawned: int, error: UnstableStep) -> None:
+        """A refused frame never repeats: what came with it (parameter changes, spawns) is taken back, or, when
+        nothing did, the particle that went bad is removed; the log names the cause either way."""
+        if old or spawned:
+            self.world.restore(saved)  # before this frame's spawns
+            if old:
+                self.world.set_many(old)
+                self._revert_parameters(old)
+            by_path = {p.path: name for name, p in self.by_ros_name.items()}
+            undone = [by_path[path] for path in old] + ([f'the spawn of {spawned} particles'] if spawned else [])
+            self.get_logger().warn(f'rolled back {", ".join(undone)}: {error}; the simulation goes on from the '
+                                   'state before them')
+            return
+        self.world.remove([error.particle_id])
+        self.get_logger().warn(f'removed particle id {error.particle_id}: {error}; the simulation goes on without '
+                               'it (if this repeats, change the parameters of that effect or call ~/reset)',
+                               throttle_duration_sec=5.0)
+
+    def _revert_parameters(self, old: dict) -> None:
+        """Set the ROS parameters of these scene paths back to ``old``'s values, without queueing them again."""
         by_path = {p.path: name for name, p in self.by_ros_name.items()}
         self.reverting = True
         try:
@@ -242,8 +288,6 @@ class SimulatorNode(Node):
                                  for path, value in old.items()])
         finally:
             self.reverting = False
-        names = ', '.join(by_path[path] for path in old)
-        self.get_logger().warn(f'rolled back {names}: {error}; the old values are back')
 
     # -- time and control ------------------------------------------------------------------------------------
 
@@ -264,15 +308,12 @@ class SimulatorNode(Node):
     def advance(self) -> None:
         """One frame: waiting changes, the physics, then /clock and the markers."""
         started = time.perf_counter()
-        old = self._apply_pending()
+        saved = self.world.snapshot()
+        old, spawned = self._apply_pending()
         try:
             self.world.step(1)
         except UnstableStep as error:
-            if old:
-                self._roll_back(old, error)
-            else:
-                self.get_logger().warn(f'{error}; the simulation holds its last good state (change a parameter '
-                                       'or call ~/reset)', throttle_duration_sec=5.0)
+            self._recover(saved, old, spawned, error)
         self.publish_frame()
         self.frame_seconds.append(time.perf_counter() - started)
 
@@ -320,7 +361,7 @@ class SimulatorNode(Node):
         return response
 
     def reset_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self.world = World(self.world.scene)  # the scene as it is now: the current parameter values
+        self.world = World(self.world.scene, FLIGHT_TIME_LIMIT)  # the scene as it is now: the current values
         self._start_window()
         self.publish_frame()
         response.success = True
@@ -337,7 +378,7 @@ class SimulatorNode(Node):
 
     def spawn_callback(self, cloud: PointCloud2) -> None:
         try:
-            self.spawns.append(read_spawn_cloud(cloud))
+            self.spawns.append(read_spawn_cloud(cloud, self.world.particles.capacity))
         except ValueError as error:
             self.get_logger().warn(f'spawn refused, nothing added: {error}')
 
@@ -398,7 +439,7 @@ class SimulatorNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    raise SystemExit(run_node(SimulatorNode, USAGE, args))
+    raise SystemExit(run_node(SimulatorNode, USAGE, args, threads=2))  # parameters beside the frames
 
 
 if __name__ == '__main__':

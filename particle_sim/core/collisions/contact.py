@@ -13,6 +13,11 @@ import numpy as np
 from ..jit import helper
 
 NEVER = np.inf
+# A response leaves its pair separating at least this many rounding units of their speeds (|vx| + |vy| + |vz|):
+# with restitution near 0, or an approach at the rounding level, the velocity change is otherwise lost in
+# rounding, the pair still approaches, and collides again at the same instant, forever.
+SEPARATION_ULPS = 64.0
+EPSILON = float(np.finfo(np.float64).eps)
 
 # Bounds modes as kernels see them.
 BOUNDS_NONE, BOUNDS_REFLECT, BOUNDS_WRAP, BOUNDS_REMOVE = 0, 1, 2, 3
@@ -36,6 +41,7 @@ class Contacts(NamedTuple):
     radius: float  # the obstacle's radius [m]
     restitution: float  # normal restitution of approaches faster than elastic_below
     elastic_below: float  # [m/s]
+    contact_time: float  # [s] t_c of the TC model: a collision this soon after either body's last one is elastic
 
 # Indices of the counters array every engine fills.
 PP, PO, WALL, EVENTS, BUDGET_HITS, REMOVED = range(6)
@@ -86,12 +92,17 @@ def face_time(x: float, v: float, low: float, high: float) -> float:
 
 @helper
 def pair_response(vel: np.ndarray, mass: np.ndarray, i: int, j: int, rx: float, ry: float, rz: float,
-                  restitution: float, elastic_below: float, first: int = 0) -> bool:
-    """Exchange normal momentum between i and j along r (position of j relative to i, any length).
+                  restitution: float, elastic_below: float, contact_time: float, last_hit: np.ndarray, now: float,
+                  first: int = 0) -> bool:
+    """Exchange normal momentum between i and j along r (position of j relative to i, any length) at time
+    ``now``; ``last_hit`` holds each row's last collision time on the same clock, and is updated.
 
     Velocities are columns first..first + 2 of ``vel``'s rows. The approach speed comes from the same b = r.v
     as ``time_of_impact``, so an event predicted as approaching is always resolved. Returns False, changing
-    nothing, when the pair does not approach.
+    nothing, when the pair does not approach. Restitution applies to approaches faster than ``elastic_below``
+    and, by the TC model (Luding and McNamara, Granular Matter 1, 1998), only when neither body collided in
+    the last ``contact_time``: the geometric series of ever closer collisions of inelastic collapse then
+    cannot start. The pair leaves separating at least SEPARATION_ULPS rounding units of its speeds.
     """
     norm = math.sqrt(rx * rx + ry * ry + rz * rz)
     b = (rx * (vel[j, first] - vel[i, first]) + ry * (vel[j, first + 1] - vel[i, first + 1])
@@ -99,9 +110,16 @@ def pair_response(vel: np.ndarray, mass: np.ndarray, i: int, j: int, rx: float, 
     if b >= 0.0 or norm == 0.0:
         return False
     approach = -b / norm
-    e = restitution if approach > elastic_below else 1.0
+    recent = now - last_hit[i] < contact_time or now - last_hit[j] < contact_time
+    e = restitution if approach > elastic_below and not recent else 1.0
+    last_hit[i] = now
+    last_hit[j] = now
     mi, mj = mass[i], mass[j]
     impulse = (1.0 + e) * mi * mj / (mi + mj) * approach / norm
+    floor = SEPARATION_ULPS * EPSILON * (abs(vel[i, first]) + abs(vel[i, first + 1]) + abs(vel[i, first + 2])
+                                         + abs(vel[j, first]) + abs(vel[j, first + 1]) + abs(vel[j, first + 2]))
+    if e * approach < floor:  # a separation lost in the rounding of the velocities would collide again at once
+        impulse = mi * mj / (mi + mj) * (approach + floor) / norm
     vel[i, first] -= impulse / mi * rx
     vel[i, first + 1] -= impulse / mi * ry
     vel[i, first + 2] -= impulse / mi * rz
@@ -113,16 +131,21 @@ def pair_response(vel: np.ndarray, mass: np.ndarray, i: int, j: int, rx: float, 
 
 @helper
 def obstacle_response(vel: np.ndarray, i: int, rx: float, ry: float, rz: float, restitution: float,
-                      elastic_below: float, first: int = 0) -> bool:
-    """Reflect i off the infinitely heavy obstacle; r points from the obstacle's centre to i; velocities are
-    columns first..first + 2 of ``vel``'s rows."""
+                      elastic_below: float, contact_time: float, last_hit: np.ndarray, now: float,
+                      first: int = 0) -> bool:
+    """Reflect i off the infinitely heavy obstacle at time ``now``; r points from the obstacle's centre to i;
+    velocities are columns first..first + 2 of ``vel``'s rows; restitution as in ``pair_response``."""
     norm = math.sqrt(rx * rx + ry * ry + rz * rz)
     b = rx * vel[i, first] + ry * vel[i, first + 1] + rz * vel[i, first + 2]
     if b >= 0.0 or norm == 0.0:
         return False
     vn = b / norm
-    e = restitution if -vn > elastic_below else 1.0
+    e = restitution if -vn > elastic_below and not now - last_hit[i] < contact_time else 1.0
+    last_hit[i] = now
     scale = (1.0 + e) * vn / norm
+    floor = SEPARATION_ULPS * EPSILON * (abs(vel[i, first]) + abs(vel[i, first + 1]) + abs(vel[i, first + 2]))
+    if -e * vn < floor:  # as in pair_response
+        scale = (vn - floor) / norm
     vel[i, first] -= scale * rx
     vel[i, first + 1] -= scale * ry
     vel[i, first + 2] -= scale * rz

@@ -26,18 +26,19 @@ from .contact import (
 
 @kernel
 def discrete_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
-                    duration: float, steps: int, contacts: Contacts, box: Box, grid: Grid, counters: np.ndarray,
-                    pair_log: np.ndarray) -> float:
+                    last_hit: np.ndarray, duration: float, steps: int, contacts: Contacts, box: Box, grid: Grid,
+                    counters: np.ndarray, pair_log: np.ndarray) -> float:
     """``steps`` rounds of move, then bounce what overlaps and approaches; returns the time flown."""
     bounds_mode, low, high = box
-    collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below = contacts
+    collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below, contact_time = contacts
     n = pos.shape[0]
     h = duration / steps
     length = high - low
     periodic = bounds_mode == BOUNDS_WRAP
     r = np.empty(3)
     cells = np.empty(27, np.int64)
-    for _ in range(steps):
+    for step in range(steps):
+        now = (step + 1) * h  # the call's clock, as last_hit's: the step's end
         for i in range(n):
             if not alive[i]:
                 continue
@@ -60,7 +61,8 @@ def discrete_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: 
                 rz = pos[i, 2] - obstacle_c[2]
                 reach = obstacle_r + radius[i]
                 if rx * rx + ry * ry + rz * rz < reach * reach:
-                    if obstacle_response(vel, i, rx, ry, rz, restitution, elastic_below):
+                    if obstacle_response(vel, i, rx, ry, rz, restitution, elastic_below, contact_time, last_hit,
+                                         now):
                         counters[PO] += 1
         counters[EVENTS] += 1
         if not collide_pairs:
@@ -79,7 +81,8 @@ def discrete_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: 
                     separation(pos, i, j, periodic, length, r)
                     sigma = radius[i] + radius[j]
                     if r[0] * r[0] + r[1] * r[1] + r[2] * r[2] < sigma * sigma:
-                        if pair_response(vel, mass, i, j, r[0], r[1], r[2], restitution, elastic_below):
+                        if pair_response(vel, mass, i, j, r[0], r[1], r[2], restitution, elastic_below,
+                                         contact_time, last_hit, now):
                             if counters[PP] < pair_log.shape[0]:  # the pairs, in order, when asked for
                                 pair_log[counters[PP], 0] = i
                                 pair_log[counters[PP], 1] = j

@@ -93,6 +93,7 @@ class EventState(NamedTuple):
     radius: np.ndarray  # (n,) [m]
     mass: np.ndarray  # (n,) [kg]
     alive: np.ndarray  # (n,) bool
+    last_hit: np.ndarray  # (n,) [s] each particle's last collision on the call's clock (the TC model's memory)
 
 
 def plan_events(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box) -> tuple[Grid, EventState]:
@@ -108,7 +109,7 @@ def plan_events(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box
         pair_partner=np.full(n, -1, np.int32), pair_collisions=np.zeros(n, np.int64),
         heap=np.arange(n, dtype=np.int32), heap_slot=np.arange(n, dtype=np.int32),
         order=bucket_order(pos, grid, mask, buckets), pos=np.empty((n, 3)), vel=np.empty((n, 3)),
-        radius=np.empty(n), mass=np.empty(n), alive=np.empty(n, np.bool_))
+        radius=np.empty(n), mass=np.empty(n), alive=np.empty(n, np.bool_), last_hit=np.empty(n))
     return grid, state
 
 
@@ -126,7 +127,7 @@ def plan_buckets(grid: Grid, n: int) -> tuple[Grid, int, int]:
 
 @kernel
 def gather_rows(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
-                state: EventState) -> None:
+                last_hit: np.ndarray, state: EventState) -> None:
     """Copy the caller's rows into the engine's, in engine order."""
     for r in range(state.order.shape[0]):
         i = state.order[r]
@@ -136,17 +137,20 @@ def gather_rows(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
         state.radius[r] = radius[i]
         state.mass[r] = mass[i]
         state.alive[r] = alive[i]
+        state.last_hit[r] = last_hit[i]
 
 
 @kernel
-def scatter_rows(state: EventState, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray) -> None:
-    """Copy what a call changed (positions, velocities, removals) back into the caller's rows."""
+def scatter_rows(state: EventState, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray,
+                 last_hit: np.ndarray) -> None:
+    """Copy what a call changed (positions, velocities, removals, collision times) back into the caller's rows."""
     for r in range(state.order.shape[0]):
         i = state.order[r]
         for axis in range(3):
             pos[i, axis] = state.pos[r, axis]
             vel[i, axis] = state.vel[r, axis]
         alive[i] = state.alive[r]
+        last_hit[i] = state.last_hit[r]
 
 
 @kernel
@@ -326,7 +330,7 @@ def fast_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
     """
     n = pos.shape[0]
     bounds_mode, low, high = box
-    collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below = contacts
+    collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below, contact_time = contacts
     grid_low, cell_width, dims = grid
     pos_time, collisions, cell = state.position_time, state.collisions, state.cell
     next_in_cell, prev_in_cell, head, mask = state.next_in_cell, state.prev_in_cell, state.head, state.bucket_mask
@@ -334,6 +338,7 @@ def fast_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
     event_partner_collisions, event_shift = state.event_partner_collisions, state.event_shift
     heap, heap_slot = state.heap, state.heap_slot
     pair_partner, pair_collisions = state.pair_partner, state.pair_collisions
+    last_hit = state.last_hit
     periodic = bounds_mode == BOUNDS_WRAP
     walls = bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE
     queue = np.empty(max(n, 2), np.int64)
@@ -495,7 +500,7 @@ def fast_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                 pos_time[j] = t
                 if pair_response(vel, mass, i, j, pos[j, 0] + event_shift[i, 0] - pos[i, 0],
                                  pos[j, 1] + event_shift[i, 1] - pos[i, 1], pos[j, 2] + event_shift[i, 2] - pos[i, 2],
-                                 restitution, elastic_below):
+                                 restitution, elastic_below, contact_time, last_hit, t):
                     if counters[PP] < pair_log.shape[0]:  # the pairs, in order, when asked for
                         pair_log[counters[PP], 0] = i
                         pair_log[counters[PP], 1] = j
@@ -507,7 +512,7 @@ def fast_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                 queued = 2
         elif kind == _OBSTACLE:
             if obstacle_response(vel, i, pos[i, 0] - obstacle_c[0], pos[i, 1] - obstacle_c[1],
-                                 pos[i, 2] - obstacle_c[2], restitution, elastic_below):
+                                 pos[i, 2] - obstacle_c[2], restitution, elastic_below, contact_time, last_hit, t):
                 counters[PO] += 1
             collisions[i] += 1
         elif kind == _WALL:

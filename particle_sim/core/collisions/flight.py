@@ -1,12 +1,13 @@
 """Flight for the rest of a part: straight lines, and the collisions and walls the scene names."""
 from __future__ import annotations
 
+import time
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .cells import Grid, plan_grid
-from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, COUNTER_NAMES, EVENTS, PP, Box, Contacts
+from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, BUDGET_HITS, COUNTER_NAMES, EVENTS, PP, Box, Contacts
 from .discrete import discrete_flight
 from .fast import EventState, fast_flight, gather_rows, plan_events, scatter_rows
 from .lists import FIRST_CAPACITY, ListState, gather_motion, listed_flight, plan_lists, scatter_motion
@@ -18,6 +19,9 @@ if TYPE_CHECKING:
 
 
 LISTS_FROM_PACKING = 0.3
+# Events per engine call when a flight has a deadline: about 0.1 s of the slowest events here, and the
+# gather and scatter of 100 000 particles around each call (about 1 ms) stay under 1 % of it.
+DEADLINE_EVENTS = 100_000
 # Slots a neighbour list may grow to (256 bytes a particle); a monodisperse gas at packing 0.45 needs 24, one
 # large sphere in a crowd of small ones would need thousands.
 LONGEST_LISTS = 64
@@ -64,12 +68,15 @@ class Flight:
         if self.has_collisions:
             self.restitution = scene.get('effects.collisions.restitution')
             self.elastic_below = scene.get('effects.collisions.elastic_below')
+            self.contact_time = scene.get('effects.collisions.contact_time')
             self.budget = scene.get('effects.collisions.max_events_per_frame')
             self.discrete_steps = scene.get('effects.collisions.discrete_steps')
         else:
             self.restitution, self.elastic_below, self.budget, self.discrete_steps = 1.0, 0.0, 10**12, 1
+            self.contact_time = 0.0
         self.contacts = Contacts(bool(self.collide_pairs), bool(self.collide_obstacle), self.obstacle_c,
-                                 float(self.obstacle_r), float(self.restitution), float(self.elastic_below))
+                                 float(self.obstacle_r), float(self.restitution), float(self.elastic_below),
+                                 float(self.contact_time))
 
     @property
     def interacts(self) -> bool:
@@ -80,23 +87,27 @@ class Flight:
         """Velocities or the population changed outside the engine: predictions must be rebuilt."""
         self.fast = None
 
-    def fly(self, particles: Particles, duration: float, budget: int) -> tuple[float, np.ndarray]:
-        """Fly particles 0..n-1 for ``duration`` within ``budget`` events; (time flown, alive mask)."""
+    def fly(self, particles: Particles, duration: float, budget: int,
+            deadline: float | None = None) -> tuple[float, np.ndarray]:
+        """Fly particles 0..n-1 for ``duration`` within ``budget`` events and, with the fast engine, until the
+        ``deadline`` (a time.perf_counter() value) at most; (time flown, alive mask)."""
         n = particles.n
         pos, vel = particles.pos[:n], particles.vel[:n]
         alive = np.ones(n, dtype=np.bool_)
         if not self.interacts or n == 0:
             pos += vel * duration
             return duration, alive
-        radius, mass = particles.radius[:n], particles.mass[:n]
+        radius, mass, last_hit = particles.radius[:n], particles.mass[:n], particles.last_hit[:n]
+        if self.engine == 'fast':
+            return self._fly_fast(pos, vel, radius, mass, alive, last_hit, duration, budget, deadline), alive
         if self.engine == 'reference':
-            flown = reference_flight(pos, vel, radius, mass, alive, duration, self.contacts, self.box, budget,
-                                     self.counters, self.pair_log)
-        elif self.engine == 'discrete':
-            flown = discrete_flight(pos, vel, radius, mass, alive, duration, self.discrete_steps, self.contacts,
-                                    self.box, plan_grid(pos, alive, radius, self.box), self.counters, self.pair_log)
+            flown = reference_flight(pos, vel, radius, mass, alive, last_hit, duration, self.contacts, self.box,
+                                     budget, self.counters, self.pair_log)
         else:
-            flown = self._fly_fast(pos, vel, radius, mass, alive, duration, budget)
+            flown = discrete_flight(pos, vel, radius, mass, alive, last_hit, duration, self.discrete_steps,
+                                    self.contacts, self.box, plan_grid(pos, alive, radius, self.box), self.counters,
+                                    self.pair_log)
+        last_hit -= flown  # the next flight's clock starts where this one stopped
         return flown, alive
 
     def _plan(self, pos: np.ndarray, alive: np.ndarray, radius: np.ndarray) -> tuple[Grid, EventState | ListState]:
@@ -119,31 +130,41 @@ class Flight:
         return 'lists' if packing >= LISTS_FROM_PACKING else 'cells'
 
     def _fly_fast(self, pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
-                  duration: float, budget: int) -> float:
+                  last_hit: np.ndarray, duration: float, budget: int, deadline: float | None) -> float:
         """Fly with the fast engine, on rows sorted by cell (the fast module's docstring); a neighbour list that
         outgrows its capacity stops a call, which then goes on with 1.5 times the capacity, or with cells from
-        there on where that would pass LONGEST_LISTS (particles of very different sizes)."""
+        there on where that would pass LONGEST_LISTS (particles of very different sizes). With a ``deadline``
+        the engine is called for DEADLINE_EVENTS events at a time, and flight stops at the deadline as it does
+        at the end of the budget."""
         flown = 0.0
         while True:
+            call_budget = min(budget, DEADLINE_EVENTS) if deadline is not None else budget
             rebuild = self.fast is None
             if self.fast is None:
                 self.fast = self._plan(pos, alive, radius)
             grid, state = self.fast
             logged, events = self.counters[PP], self.counters[EVENTS]
             if isinstance(state, ListState):
-                gather_motion(pos, vel, radius, mass, alive, state, rebuild)
-                flown += listed_flight(duration - flown, rebuild, self.contacts, self.box, grid, state, budget,
-                                       self.counters, self.pair_log)
-                scatter_motion(state, self.box, pos, vel, alive)
+                gather_motion(pos, vel, radius, mass, alive, last_hit, state, rebuild)
+                part = listed_flight(duration - flown, rebuild, self.contacts, self.box, grid, state, call_budget,
+                                     self.counters, self.pair_log)
+                scatter_motion(state, self.box, pos, vel, alive, last_hit)
             else:
-                gather_rows(pos, vel, radius, mass, alive, state)
-                flown += fast_flight(state.pos, state.vel, state.radius, state.mass, state.alive, duration - flown,
-                                     rebuild, self.contacts, self.box, grid, state, budget, self.counters,
-                                     self.pair_log)
-                scatter_rows(state, pos, vel, alive)
-            budget -= int(self.counters[EVENTS] - events)
+                gather_rows(pos, vel, radius, mass, alive, last_hit, state)
+                part = fast_flight(state.pos, state.vel, state.radius, state.mass, state.alive, duration - flown,
+                                   rebuild, self.contacts, self.box, grid, state, call_budget, self.counters,
+                                   self.pair_log)
+                scatter_rows(state, pos, vel, alive, last_hit)
+            flown += part
+            last_hit -= part  # each call's clock starts at 0
+            used = int(self.counters[EVENTS] - events)
+            budget -= used
             new_pairs = self.pair_log[logged:min(self.counters[PP], len(self.pair_log))]
             new_pairs[:] = state.order[new_pairs]
+            chunk_ended = flown < duration and used >= call_budget and budget > 0
+            if chunk_ended and time.perf_counter() < deadline:  # type: ignore[operator]  # only with a deadline
+                self.counters[BUDGET_HITS] -= 1  # the end of a chunk, not of the frame's budget
+                continue
             if not (isinstance(state, ListState) and state.overflowed[0]):
                 break
             self.list_capacity += self.list_capacity // 2

@@ -63,7 +63,8 @@ class ListState(NamedTuple):
     """What the neighbour-list engine keeps between calls for particles 0..n-1 (an array per field; ``motion``
     a row per particle)."""
 
-    motion: np.ndarray  # (n, 8) each particle's x, y, z [m] at time t [s] (within the call), vx, vy, vz [m/s], unused
+    motion: np.ndarray  # (n, 8) each particle's x, y, z [m] at time t [s] (within the call), vx, vy, vz [m/s],
+    # and the time of its last collision [s] (the TC model's memory, on the call's clock)
     collisions: np.ndarray  # (n,) int64 per-particle collision counter: events naming an old value are stale
     center: np.ndarray  # (n, 3) [m] centre of each bounding sphere: the position at its registration
     cell: np.ndarray  # (n, 3) int32 the cell of each centre
@@ -121,7 +122,7 @@ def plan_lists(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
 
 @kernel
 def gather_motion(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
-                  state: ListState, rebuild: bool) -> None:
+                  last_hit: np.ndarray, state: ListState, rebuild: bool) -> None:
     """Copy the caller's rows into the engine's, in engine order. Positions only on a rebuild: between calls
     nothing but the engine moves particles, and the engine's may lie up to a shell outside a periodic box."""
     motion = state.motion
@@ -131,15 +132,17 @@ def gather_motion(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np
             if rebuild:
                 motion[r, axis] = pos[i, axis]
             motion[r, 4 + axis] = vel[i, axis]
+        motion[r, 7] = last_hit[i]
         state.radius[r] = radius[i]
         state.mass[r] = mass[i]
         state.alive[r] = alive[i]
 
 
 @kernel
-def scatter_motion(state: ListState, box: Box, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray) -> None:
-    """Copy what a call changed (positions, wrapped into a periodic box; velocities; removals) back into the
-    caller's rows."""
+def scatter_motion(state: ListState, box: Box, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray,
+                   last_hit: np.ndarray) -> None:
+    """Copy what a call changed (positions, wrapped into a periodic box; velocities; removals; collision times)
+    back into the caller's rows."""
     motion = state.motion
     for r in range(state.order.shape[0]):
         i = state.order[r]
@@ -154,6 +157,7 @@ def scatter_motion(state: ListState, box: Box, pos: np.ndarray, vel: np.ndarray,
             pos[i, axis] = x
             vel[i, axis] = motion[r, 4 + axis]
         alive[i] = state.alive[r]
+        last_hit[i] = motion[r, 7]
 
 
 @helper
@@ -187,9 +191,10 @@ def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, 
     the state's rows (``gather_motion`` fills them); clears ``alive`` on removal.
     """
     motion, radius, mass, alive = state.motion, state.radius, state.mass, state.alive
+    last_hit = motion[:, 7]
     n = motion.shape[0]
     bounds_mode, low, high = box
-    collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below = contacts
+    collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below, contact_time = contacts
     grid_low, cell_width, dims = grid
     collisions, center, cell = state.collisions, state.center, state.cell
     next_in_cell, prev_in_cell, head, mask = state.next_in_cell, state.prev_in_cell, state.head, state.bucket_mask
@@ -376,7 +381,7 @@ def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, 
                 if pair_response(motion, mass, i, j, _nearest(motion[j, 0] - motion[i, 0], length[0], periodic)[0],
                                  _nearest(motion[j, 1] - motion[i, 1], length[1], periodic)[0],
                                  _nearest(motion[j, 2] - motion[i, 2], length[2], periodic)[0], restitution,
-                                 elastic_below, 4):
+                                 elastic_below, contact_time, last_hit, t, 4):
                     if counters[PP] < pair_log.shape[0]:  # the pairs, in order, when asked for
                         pair_log[counters[PP], 0] = i
                         pair_log[counters[PP], 1] = j
@@ -388,7 +393,8 @@ def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, 
                 queued = 2
         elif kind == _OBSTACLE:
             if obstacle_response(motion, i, motion[i, 0] - obstacle_c[0], motion[i, 1] - obstacle_c[1],
-                                 motion[i, 2] - obstacle_c[2], restitution, elastic_below, 4):
+                                 motion[i, 2] - obstacle_c[2], restitution, elastic_below, contact_time, last_hit,
+                                 t, 4):
                 counters[PO] += 1
             collisions[i] += 1
         elif kind == _WALL:

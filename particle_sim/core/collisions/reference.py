@@ -33,11 +33,12 @@ _NONE, _PAIR, _OBSTACLE, _WALL, _FACE = 0, 1, 2, 3, 4
 
 @kernel
 def reference_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
-                     duration: float, contacts: Contacts, box: Box, budget: int, counters: np.ndarray,
-                     pair_log: np.ndarray) -> float:
-    """Fly and collide all alive particles for ``duration`` seconds; returns the time actually flown."""
+                     last_hit: np.ndarray, duration: float, contacts: Contacts, box: Box, budget: int,
+                     counters: np.ndarray, pair_log: np.ndarray) -> float:
+    """Fly and collide all alive particles for ``duration`` seconds; returns the time actually flown.
+    ``last_hit``: (n,) [s] each particle's last collision, on the call's clock (which starts at 0)."""
     bounds_mode, low, high = box
-    collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below = contacts
+    collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below, contact_time = contacts
     n = pos.shape[0]
     length = high - low
     images = 1 if bounds_mode == BOUNDS_WRAP else 0
@@ -100,14 +101,15 @@ def reference_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass:
         events += 1
         if kind == _PAIR:
             if pair_response(vel, mass, a, b, pos[b, 0] + image[0] - pos[a, 0], pos[b, 1] + image[1] - pos[a, 1],
-                             pos[b, 2] + image[2] - pos[a, 2], restitution, elastic_below):
+                             pos[b, 2] + image[2] - pos[a, 2], restitution, elastic_below, contact_time, last_hit,
+                             flown):
                 if counters[PP] < pair_log.shape[0]:  # the pairs, in order, when asked for
                     pair_log[counters[PP], 0] = a
                     pair_log[counters[PP], 1] = b
                 counters[PP] += 1
         elif kind == _OBSTACLE:
             if obstacle_response(vel, a, pos[a, 0] - obstacle_c[0], pos[a, 1] - obstacle_c[1],
-                                 pos[a, 2] - obstacle_c[2], restitution, elastic_below):
+                                 pos[a, 2] - obstacle_c[2], restitution, elastic_below, contact_time, last_hit, flown):
                 counters[PO] += 1
         elif kind == _WALL:
             vel[a, b] = -vel[a, b]

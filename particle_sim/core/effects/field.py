@@ -102,8 +102,11 @@ class SegmentGrid:
         # Cells of L/2 for curves of up to FINE_SEGMENTS segments: a particle tests about half the segments it
         # would in cells of L (the settled 96 000 fountain: 13 -> 10 ms a kick). Each segment then registers in
         # about 8x the cells, which the largest curves cannot afford (100 000 segments: 2 s and 29 M entries).
+        # Cells are never narrower than the curve's largest extent / MAX_CELLS_PER_AXIS, on every axis: a flat
+        # curve's thin axis would otherwise take cells of L/2, and the walk steps of L/4 (L = 1e-9 froze it).
+        # So a segment takes at most about 4 sqrt(3) MAX_CELLS_PER_AXIS steps, whatever L.
         fine = len(self.start) <= self.FINE_SEGMENTS
-        width = np.maximum(influence / 2 if fine else influence, (high - low) / self.MAX_CELLS_PER_AXIS)
+        width = np.full(3, max(influence / 2 if fine else influence, (high - low).max() / self.MAX_CELLS_PER_AXIS))
         self.dims = np.maximum(np.ceil((high - low) / width), 1).astype(np.int64)
         self.low, self.width = low, width
         cells = int(np.prod(self.dims))
