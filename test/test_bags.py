@@ -63,17 +63,55 @@ def test_each_compression_is_read_back_by_rosbags_and_by_mcap(tmp_path, compress
 
 
 def test_reindex_keeps_every_complete_chunk_of_a_cut_file(tmp_path):
-    writer = BagWriter(tmp_path / 'bag', 'zstd', flush_seconds=0.0)  # a chunk per message
-    channel = writer.add_topic('/clock', 'rosgraph_msgs/msg/Clock', [])
-    for i in range(200):
-        writer.write(channel, i, serialize_message(clock_at(i)))
-    path = next((tmp_path / 'bag').glob('*.mcap'))
-    data = path.read_bytes()
-    path.write_bytes(data[:len(data) - 50])  # the end of the last chunk is gone, and there is no summary
+    cut_bag(tmp_path / 'bag')  # the end of the last chunk is gone, and there is no summary
     with pytest.raises(Exception, match='metadata'):  # rosbags refuses a folder without metadata.yaml
         bag_messages(tmp_path / 'bag')
     assert reindex(tmp_path / 'bag') == {'/clock': 199}
     assert len(bag_messages(tmp_path / 'bag')) == 199
+
+
+def cut_bag(folder: Path, messages: int = 200) -> Path:
+    """A bag of ``messages`` /clock messages, a chunk each, whose last chunk and summary a crash cut off."""
+    writer = BagWriter(folder, 'zstd', flush_seconds=0.0)
+    channel = writer.add_topic('/clock', 'rosgraph_msgs/msg/Clock', [])
+    for i in range(messages):
+        writer.write(channel, i, serialize_message(clock_at(i)))
+    path = next(folder.glob('*.mcap'))
+    data = path.read_bytes()
+    path.write_bytes(data[:len(data) - 50])
+    return path
+
+
+def test_reindex_in_place_needs_no_room_beyond_the_cut_file(tmp_path):
+    """The file may not grow by a byte (RLIMIT_FSIZE at its size stands in for a full disk): the summary that
+    fits is written, and where none does the newest records make room; no copy is written."""
+    path = cut_bag(tmp_path / 'bag')
+    size = path.stat().st_size
+    script = ('import resource, sys; from pathlib import Path; from particle_sim.bag import reindex; '
+              f'resource.setrlimit(resource.RLIMIT_FSIZE, ({size}, {size})); '
+              f'print(reindex(Path({str(tmp_path / "bag")!r})))')
+    result = subprocess.run([sys.executable, '-c', script], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert path.stat().st_size <= size
+    assert sorted(p.name for p in (tmp_path / 'bag').iterdir()) == ['bag_0.mcap', 'metadata.yaml']
+    seconds = [TYPESTORE.deserialize_cdr(raw, 'rosgraph_msgs/msg/Clock').clock.sec
+               for _, _, raw in bag_messages(tmp_path / 'bag')]
+    assert seconds == list(range(len(seconds))) and len(seconds) >= 190, len(seconds)
+
+
+def test_reindex_to_an_output_folder_leaves_the_bag_as_it_was(tmp_path):
+    path = cut_bag(tmp_path / 'bag')
+    data = path.read_bytes()
+    result = subprocess.run([str(Path(sys.executable).with_name('reindex')), str(tmp_path / 'bag'), '--output',
+                             str(tmp_path / 'fixed'), '--compression', 'lz4'], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert 'fixed: reindexed (/clock: 199)' in result.stdout
+    assert path.read_bytes() == data and not (tmp_path / 'bag' / 'metadata.yaml').exists()
+    assert len(bag_messages(tmp_path / 'fixed')) == 199
+    again = subprocess.run([str(Path(sys.executable).with_name('reindex')), str(tmp_path / 'bag'), '--output',
+                            str(tmp_path / 'fixed')], capture_output=True, text=True, timeout=60)
+    assert again.returncode == 1 and again.stderr.startswith('error:') and 'exists' in again.stderr
 
 
 @pytest.mark.slow

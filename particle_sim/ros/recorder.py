@@ -125,7 +125,8 @@ class RecorderNode(Node):
         except OSError as error:  # a full disk, a file-size limit: stop, keeping what is on disk
             self.writer = None
             raise OSError(f'bag {self.output}: cannot write ({error.strerror}); what was written is kept: '
-                          f'ros2 run particle_sim recorder --reindex {self.output}') from None
+                          f'ros2 run particle_sim recorder --reindex {self.output} (repairs in place, on a full disk '
+                          'too; --output DIR writes a copy elsewhere)') from None
         self.counts[topic] += 1
         if topic in self.frames:
             self._check_gap(topic, frame_of(data))
