@@ -18,10 +18,10 @@ from pathlib import Path
 from typing import BinaryIO
 
 import yaml
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
 from mcap.data_stream import ReadDataStream, RecordBuilder
+from mcap.exceptions import McapError
 from mcap.opcode import Opcode
+from mcap.reader import make_reader
 from mcap.records import (
     Channel,
     Chunk,
