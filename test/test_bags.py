@@ -9,12 +9,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import rclpy
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
-from support import interrupt, start_node
+from support import interrupt, spin_until, start_node
 from visualization_msgs.msg import MarkerArray
 
 from particle_sim.bag import BagWriter, reindex
@@ -220,3 +222,62 @@ def test_two_simulators_in_namespaces_record_apart(client_node, tmp_path):
             names = {status.name for c, _, raw in reader.messages() if c.topic == '/diagnostics'
                      for status in reader.deserialize(raw, c.msgtype).status}
         assert {'particle_sim: /a/simulator', 'particle_sim: /b/simulator'} <= names  # told apart
+
+
+class WarningsOf:
+    """Stands in for a node's logger and keeps what it is told to warn."""
+
+    def __init__(self, logger):
+        self.logger, self.warnings = logger, []
+
+    def warn(self, text, **kwargs):
+        self.warnings.append(text)
+
+    def __getattr__(self, name):
+        return getattr(self.logger, name)
+
+
+@pytest.mark.parametrize('frames_arrive', [False, True])
+def test_the_recorder_warns_when_the_simulator_advances_and_no_frames_arrive(ros_context, tmp_path, frames_arrive):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    from particle_sim.ros.recorder import RecorderNode
+
+    simulator = rclpy.create_node('simulator', context=ros_context)  # its frames advance; it publishes them or not
+    particles = simulator.create_publisher(MarkerArray, '/particles', PARTICLES_QOS)
+    diagnostics = simulator.create_publisher(DiagnosticArray, '/diagnostics', 10)
+    recorder = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter('output', value=str(tmp_path / 'bag')), Parameter('topics', value=['/particles'])])
+    logger = WarningsOf(recorder.get_logger())
+    recorder.get_logger = lambda: logger
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(simulator)
+    executor.add_node(recorder)
+    frame = 0
+
+    def advance():
+        nonlocal frame
+        frame += 30
+        diagnostics.publish(DiagnosticArray(status=[DiagnosticStatus(
+            name='particle_sim: /simulator', hardware_id='particle_sim',
+            values=[KeyValue(key='frame', value=str(frame))])]))
+
+    simulator.create_timer(0.5, advance)
+    if frames_arrive:
+        simulator.create_timer(0.1, lambda: particles.publish(MarkerArray()))
+    warned = lambda: any('nothing received' in w for w in logger.warnings)  # noqa: E731
+    try:
+        if frames_arrive:
+            deadline = time.monotonic() + 5.0
+            spin_until(executor, lambda: time.monotonic() > deadline or warned(), timeout=15.0)
+        else:
+            spin_until(executor, warned, timeout=15.0)
+    finally:
+        executor.shutdown()
+        recorder.destroy_node()
+        simulator.destroy_node()
+    if frames_arrive:
+        assert not warned() and frame >= 240, logger.warnings
+        return
+    warning = next(w for w in logger.warnings if 'nothing received' in w)
+    assert warning.startswith('/particles: nothing received for ') and 'particle_sim: /simulator advances' in warning

@@ -1,10 +1,14 @@
 """The collision engines: physics checks, the seed's four problems, and fast against the reference oracle."""
+import time
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from support import BOX, engine_keys, random_layout, world_of
 
+from particle_sim import Scene, World
 from particle_sim.bench.common import gas_world, kinetic_energy
 
 # -- textbook collisions -----------------------------------------------------------------------------------
@@ -106,6 +110,49 @@ def test_inelastic_collapse_is_prevented_by_the_elastic_threshold():
     world.add_particles([[0.5, 1, 1], [0.62, 1, 1], [0.74, 1, 1]], [[1, 0, 0], [0, 0, 0], [-1, 0, 0]])
     world.step(30)
     assert world.stats['budget_hits'] == 0
+    assert world.deepest_overlap() < 1e-9
+
+
+@pytest.mark.parametrize('engine', ['cells', 'lists', 'reference'])
+@pytest.mark.parametrize('contact_time', [0.0, 0.5])
+def test_a_collision_within_the_contact_time_of_another_is_elastic(engine, contact_time):
+    """The TC model: A hits B at t = 0.01 s (e = 0.5: B leaves at 0.75 m/s, A keeps 0.25), B hits C 0.0133 s
+    later, in the next frame (60 Hz): elastic within t_c (B stops, C takes 0.75), else e = 0.5 again."""
+    world = world_of(engine, restitution=0.5, rate=60.0, contact_time=contact_time)
+    world.add_particles([[0, 0, 0], [0.11, 0, 0], [0.22, 0, 0]], [[1, 0, 0], [0, 0, 0], [0, 0, 0]])
+    world.step(2)
+    assert world.stats['pp_collisions'] == 2
+    expected = [0.25, 0.0, 0.75] if contact_time else [0.25, 0.75 * 0.25, 0.75 * 0.75]
+    np.testing.assert_allclose(world.velocities[:, 0], expected, atol=1e-12)
+
+
+@pytest.mark.parametrize('restitution', [0.0, 5e-324])
+@pytest.mark.parametrize('neighbours', ['cells', 'lists'])
+def test_perfectly_inelastic_piles_under_strong_gravity_run_at_bounded_event_rates(restitution, neighbours):
+    """The fountain's obstacle coated by a pile pulled at a = 1e6 / r^2, with e = 0 and no event budget to
+    speak of: the TC model and the separation floor keep every frame to a bounded number of events."""
+    scene = Scene.from_yaml(Path(__file__).parents[1] / 'config' / 'scenes' / 'fountain.yaml')
+    world = World(scene.with_values({'effects.collisions.neighbours': neighbours, 'particles.max_count': 600}))
+    world.step(240)
+    world.set_many({'effects.collisions.restitution': restitution, 'effects.gravity.k': 1e6,
+                    'effects.collisions.max_events_per_frame': 10**12})
+    for _ in range(20):
+        before = world.stats['events']
+        world.step(1)
+        assert world.stats['events'] - before < 200_000
+        assert np.isfinite(world.positions).all() and world.deepest_overlap() < 1e-9
+    assert world.stats['budget_hits'] == 0
+
+
+def test_a_flight_time_limit_ends_a_frame_as_the_budget_does():
+    world = world_of(bounds='reflect', budget=10**12)
+    positions, velocities = random_layout(3, 300)
+    world.add_particles(positions, velocities * 1000.0)  # about 10^6 events a frame
+    world.flight_time_limit = 0.05
+    started = time.perf_counter()
+    world.step(1)
+    assert time.perf_counter() - started < 1.0
+    assert world.stats['budget_hits'] == 1 and world.stats['flight_cut'] > 0
     assert world.deepest_overlap() < 1e-9
 
 

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -27,13 +28,18 @@ that appear later are picked up when they do. Each topic is recorded with the Qo
 second, so a crash loses at most about 1 s; `--reindex` makes such a bag readable again. Ctrl-C or
 SIGTERM closes the bag with every message. Messages are stamped with the node clock's receive time:
 with use_sim_time:=true, simulated time. A gap in the simulator's frame numbers (a stalled recorder, a
-lossy link) is logged with its length.
+lossy link) is logged with its length, and so is a particles topic that receives nothing for 2 s while
+the simulator's diagnostics show its frames advancing.
 
 Parameters:
   topics       topics to record; relative names follow the node's namespace
                (default ['particles', '/diagnostics'])
   output       bag folder to create; refuses to overwrite (default bags/particle_sim_<date>_<time>)
   compression  chunk compression: none, zstd or lz4 (default zstd)"""
+
+
+FRAMES_SILENCE = 2.0  # [s] without particles while the simulator advances before the recorder warns
+PARTICLE_TYPES = ('visualization_msgs/msg/MarkerArray', 'sensor_msgs/msg/PointCloud2')
 
 
 def bag_qos(profile: QoSProfile) -> Qos:
@@ -91,8 +97,14 @@ class RecorderNode(Node):
         self.subscriptions_by_topic: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
         self.frames: dict[str, int | None] = {}  # topic -> last frame number seen (MarkerArray from the simulator)
+        # The watchdog: the simulator's diagnostics say which frame it is at; a particles topic that receives
+        # nothing while they advance is a recording losing frames, and is said every FRAMES_SILENCE seconds.
+        self.simulator_frames: dict[str, tuple[int, float]] = {}  # diagnostics name -> (frame, when it advanced)
+        self.last_received: dict[str, float] = {}  # particles topic -> when a message last came
+        self.create_subscription(DiagnosticArray, '/diagnostics', self.diagnostics_callback, 10)
         self.discover_callback()
         self.discovery_timer = self.create_timer(0.5, self.discover_callback)
+        self.watchdog_timer = self.create_timer(1.0, self.watchdog_callback)
         self.get_logger().info(f'recording {", ".join(self.topics)} into {self.output} ({compression})')
 
     def discover_callback(self) -> None:
@@ -114,6 +126,8 @@ class RecorderNode(Node):
                 subscription_qos(offered), raw=True)
             if type_name == 'visualization_msgs/msg/MarkerArray':
                 self.frames[topic] = None
+            if type_name in PARTICLE_TYPES:
+                self.last_received[topic] = time.monotonic()
             self.get_logger().info(f'subscribed to {topic} [{type_name}]')
 
     def message_callback(self, topic: str, data: bytes) -> None:
@@ -128,8 +142,34 @@ class RecorderNode(Node):
                           f'ros2 run particle_sim recorder --reindex {self.output} (repairs in place, on a full disk '
                           'too; --output DIR writes a copy elsewhere)') from None
         self.counts[topic] += 1
+        if topic in self.last_received:
+            self.last_received[topic] = time.monotonic()
         if topic in self.frames:
             self._check_gap(topic, frame_of(data))
+
+    def diagnostics_callback(self, message: DiagnosticArray) -> None:
+        """Note when each simulator's frame number last advanced (its diagnostics, about once a second)."""
+        now = time.monotonic()
+        for status in message.status:
+            if status.hardware_id != 'particle_sim':
+                continue
+            frame = next((int(v.value) for v in status.values if v.key == 'frame' and v.value.isdigit()), None)
+            seen = self.simulator_frames.get(status.name)
+            if frame is not None and (seen is None or frame != seen[0]):
+                self.simulator_frames[status.name] = (frame, now)
+
+    def watchdog_callback(self) -> None:
+        """Warn when a simulator advances and a particles topic has received nothing for FRAMES_SILENCE s."""
+        now = time.monotonic()
+        advancing = [name for name, (_, when) in self.simulator_frames.items() if now - when < FRAMES_SILENCE]
+        if not advancing or self.writer is None:
+            return
+        for topic, last in self.last_received.items():
+            if now - last >= FRAMES_SILENCE:
+                self.get_logger().warn(
+                    f'{topic}: nothing received for {now - last:.1f} s while {advancing[0]} advances (frame '
+                    f'{self.simulator_frames[advancing[0]][0]}): the link or this recorder is losing frames',
+                    throttle_duration_sec=FRAMES_SILENCE)
 
     def _check_gap(self, topic: str, frame: int | None):
         last = self.frames[topic]

@@ -140,6 +140,9 @@ class SimulatorNode(Node):
         World(scene).step(1)  # compiles (or loads) the kernels this scene uses before the first frame
         self.world = World(scene, FLIGHT_TIME_LIMIT)
         self.pending: dict[str, object] = {}
+        # The world's scene with the pending changes, validated once as they come: a request is checked against
+        # it, so that a waiting 10 000-point curve is not checked again with every request (25 ms each).
+        self.pending_scene: Scene | None = None
         self.spawns: list[dict] = []
         # Parameter requests are answered on their own thread (run_node's executor has two), so that they never
         # wait for a frame; what they and the frames share is taken under this lock.
@@ -204,8 +207,7 @@ class SimulatorNode(Node):
     def validate_callback(self, parameters: list[Parameter]) -> SetParametersResult:
         """Only validates: against the scene with the changes already waiting, as one file would be."""
         with self.pending_lock:
-            pending = dict(self.pending)
-        scene = self.world.scene.with_values(pending)
+            scene = self.pending_scene or self.world.scene
         for p in parameters:
             try:
                 if p.name in NODE_PARAMS:
@@ -223,8 +225,10 @@ class SimulatorNode(Node):
         for p in parameters:
             if p.name in self.by_ros_name and not self.reverting:
                 param = self.by_ros_name[p.name]
+                value = from_ros(param, p.value)
                 with self.pending_lock:
-                    self.pending[param.path] = from_ros(param, p.value)
+                    self.pending[param.path] = value
+                    self.pending_scene = (self.pending_scene or self.world.scene).with_value(param.path, value)
             elif p.name == 'real_time_factor':
                 self._pace()
 
@@ -242,6 +246,7 @@ class SimulatorNode(Node):
                 self._revert_parameters(old)
                 self.get_logger().warn(f'not applied, the old values are back: {error}')
                 old = {}
+            self._rebase_pending()
             scalars = [f'{path} = {value}' for path, value in pending.items() if path not in POINT_PATHS]
             if old and scalars:
                 self.get_logger().info('applied ' + ', '.join(scalars))
@@ -261,6 +266,14 @@ class SimulatorNode(Node):
         self.spawns.clear()
         return old, spawned
 
+    def _rebase_pending(self) -> None:
+        """The changes that came while the world's scene changed, validated against it as it is now."""
+        with self.pending_lock:
+            try:
+                self.pending_scene = self.world.scene.with_values(self.pending) if self.pending else None
+            except ValueError:  # valid against the old values only: they wait, and apply or refuse as a whole
+                self.pending_scene = None
+
     def _recover(self, saved: tuple, old: dict, spawned: int, error: UnstableStep) -> None:
         """A refused frame never repeats: what came with it (parameter changes, spawns) is taken back, or, when
         nothing did, the particle that went bad is removed; the log names the cause either way."""
@@ -269,6 +282,7 @@ class SimulatorNode(Node):
             if old:
                 self.world.set_many(old)
                 self._revert_parameters(old)
+                self._rebase_pending()
             by_path = {p.path: name for name, p in self.by_ros_name.items()}
             undone = [by_path[path] for path in old] + ([f'the spawn of {spawned} particles'] if spawned else [])
             self.get_logger().warn(f'rolled back {", ".join(undone)}: {error}; the simulation goes on from the '
