@@ -17,13 +17,12 @@ from support import interrupt, ros2_param_get, start_node
 from test_simulator_control import GAS, harness  # noqa: F401  (the fixture)
 
 from particle_sim import Scene, SceneError, World
-from particle_sim.core.params import MAX_CURVE_POINTS
 from particle_sim.core.yaml_file import MAX_DEPTH, MAX_VALUES
 from particle_sim.ros.cloud import cloud_cdr, read_spawn_cloud, spawn_cloud
 from particle_sim.ros.controller import load_schedule
 
 FRAME_BUDGET_S = 0.5
-CURVE_POINTS = 1000
+CURVE_POINTS = 1000  # a curve of 10 000 points costs a grid rebuild of about 0.25 s: 5 a second is more than 2 cores do
 
 
 def alias_tree(levels: int, width: int) -> str:
