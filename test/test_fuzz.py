@@ -11,6 +11,7 @@ import time
 import numpy as np
 import pytest
 import rclpy
+import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from rcl_interfaces.msg import Parameter as ParameterMsg
@@ -18,16 +19,19 @@ from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter, get_parameter_value
+from sensor_msgs.msg import PointCloud2
 from support import spin_until
 
 from particle_sim import Scene, SceneError, World
-from particle_sim.core.params import MAX_CURVE_POINTS, SECTION_KEYS, TABLE
+from particle_sim.core.params import MAX_CURVE_POINTS, NODE_TABLE, SECTION_KEYS, TABLE
+from particle_sim.ros.cloud import spawn_cloud
+from particle_sim.ros.parameters import to_ros
 from particle_sim.ros.simulator import SimulatorNode
 
 # The largest curve (10 000 points over the whole allowed space) takes 0.2-0.3 s (measured). Frames are timed in
 # the thread's CPU seconds: this virtual machine's wall clock also counts the time other work takes the core.
 FRAME_BUDGET_S = 0.5
-REQUESTS = 2000
+REQUESTS = 10000
 
 # What `ros2 param set` users type (YAML-typed), hostile and ordinary alike.
 TEXTS = ['.nan', '.inf', '-.inf', '1.0e+308', '-1.0e+308', '1e-3', '-5', '0', '5', '0.0', '-0.5', '2.5',
@@ -56,11 +60,60 @@ def random_value(rng: random.Random) -> ParameterValue:
                               -scale, scale, count).tolist())
 
 
+def bound_values(param) -> list:
+    """Values at and just past each bound of a parameter, as a user probing its range would type them."""
+    if param.kind == 'bool':
+        return [True, False, 0, 1]
+    if param.kind in ('choice', 'choices'):
+        return list(param.choices) + [''] + ([list(param.choices)] if param.kind == 'choices' else [])
+    values: list = [0, 0.0, -0.0]
+    for bound in (param.low, param.high, param.zero_or_from):
+        if bound is None:
+            continue
+        if param.kind == 'int':
+            values += [int(bound), int(bound) - 1, int(bound) + 1]
+        else:
+            values += [float(bound), math.nextafter(float(bound), -math.inf), math.nextafter(float(bound), math.inf)]
+    if param.kind in ('vec3', 'points'):
+        edge = [v for v in values if isinstance(v, float)]
+        return [[v, 0.0, 0.0] for v in edge] + [[v, 0.0, 0.0, 1.0, 1.0, 1.0] for v in edge]
+    return values + [5e-324, -5e-324, 1e-300]
+
+
+def ros_value(value) -> ParameterValue:
+    """A Python value as the ParameterValue rclpy would send for it."""
+    if isinstance(value, list) and value and all(isinstance(v, float) for v in value):
+        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=value)
+    return Parameter('x', value=value).get_parameter_value()
+
+
+def random_cloud(rng: random.Random) -> PointCloud2:
+    """A spawn cloud: valid, out of the limits, hostile in its header, or short of data."""
+    count = rng.choice([0, 1, 3, 50])
+    scale = rng.choice([0.5, 3.0, 1e4, 2e4, 1e30])
+    speed = rng.choice([0.0, 1.0, 1e4, 2e6])
+    rows = np.random.default_rng(rng.randint(0, 2**31))
+    cloud = spawn_cloud(rows.uniform(-scale, scale, (count, 3)), rows.uniform(-speed, speed, (count, 3)))
+    roll = rng.random()
+    if roll < 0.2:
+        cloud.height, cloud.row_step = rng.choice([10**6, 2**32 - 1]), 0
+    elif roll < 0.3:
+        cloud.data = cloud.data[:len(cloud.data) // 2]
+    elif roll < 0.4:
+        cloud.point_step = rng.choice([0, 4, 2**31])
+    return cloud
+
+
 @pytest.mark.slow
 def test_random_set_requests_never_break_the_running_simulator(ros_context):
+    """REQUESTS requests: random values, every bound and just past it, several parameters in one request,
+    bursts sent without waiting, and spawn clouds among them; every one answered, every refusal with a reason,
+    every frame finite and within the budget."""
     simulator = SimulatorNode(context=ros_context)  # the fountain: every effect, 2 000 particles at most
     names = sorted(n for n in simulator._parameters if n not in ('scene', 'instance', 'use_sim_time'))
     assert len(names) >= 20
+    by_name = {**{p.ros_name: p for p in TABLE if p.ros_name}, **{p.ros_name: p for p in NODE_TABLE}}
+    edges = [(name, value) for name in names if name in by_name for value in bound_values(by_name[name])]
     frames = []
     original_advance = simulator.advance
 
@@ -74,34 +127,61 @@ def test_random_set_requests_never_break_the_running_simulator(ros_context):
     simulator.advance = timed_advance
     probe = rclpy.create_node('fuzzer', context=ros_context)
     client = probe.create_client(SetParameters, '/simulator/set_parameters')
+    spawn = probe.create_publisher(PointCloud2, '/simulator/spawn', 10)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(simulator)
     executor.add_node(probe)
     rng = random.Random(2026)
-    refused = accepted = 0
+    counts = {'accepted': 0, 'refused': 0, 'bursts': 0, 'combined': 0, 'edges': 0, 'clouds': 0}
+
+    def send(parameters):
+        return client.call_async(SetParameters.Request(parameters=parameters))
+
+    def check(future, parameters):
+        spin_until(executor, future.done, timeout=30.0)
+        for result, parameter in zip(future.result().results, parameters):
+            counts['accepted' if result.successful else 'refused'] += 1
+            assert result.successful or result.reason, (parameter.name, parameter.value)
+
+    sent = 0
     try:
         spin_until(executor, client.service_is_ready)
-        for index in range(REQUESTS):
-            name = rng.choice(names)
-            request = SetParameters.Request(parameters=[ParameterMsg(name=name, value=random_value(rng))])
-            future = client.call_async(request)
-            spin_until(executor, future.done, timeout=30.0)
-            result = future.result().results[0]
-            if result.successful:
-                accepted += 1
+        while sent < REQUESTS:
+            roll = rng.random()
+            if roll < 0.01:  # a burst: 50 requests in flight at once
+                batch = [[ParameterMsg(name=rng.choice(names), value=random_value(rng))] for _ in range(50)]
+                futures = [send(parameters) for parameters in batch]
+                for future, parameters in zip(futures, batch):
+                    check(future, parameters)
+                sent += len(batch)
+                counts['bursts'] += 1
+                continue
+            if roll < 0.15:  # several parameters set together, checked as one
+                parameters = [ParameterMsg(name=name, value=random_value(rng))
+                              for name in rng.sample(names, rng.randint(2, 4))]
+                counts['combined'] += 1
+            elif roll < 0.5:  # a bound, or just past it
+                name, value = rng.choice(edges)
+                parameters = [ParameterMsg(name=name, value=ros_value(value))]
+                counts['edges'] += 1
             else:
-                refused += 1
-                assert result.reason, (name, request.parameters[0].value)
-            if index % 20 == 0:  # let frames run between bursts
-                count = len(frames)
-                spin_until(executor, lambda count=count: len(frames) > count, timeout=30.0)
+                parameters = [ParameterMsg(name=rng.choice(names), value=random_value(rng))]
+            check(send(parameters), parameters)
+            sent += 1
+            if sent % 20 == 0:  # let frames run between requests, and spawn now and then
+                if rng.random() < 0.3:
+                    spawn.publish(random_cloud(rng))
+                    counts['clouds'] += 1
+                count, waited = len(frames), time.monotonic() + 0.2  # a real_time_factor of 0.01 may be set
+                spin_until(executor, lambda count=count, waited=waited: len(frames) > count or
+                           time.monotonic() > waited, timeout=30.0)
     finally:
         executor.shutdown()
         simulator.destroy_node()
         probe.destroy_node()
-    assert accepted > 100 and refused > 500, (accepted, refused)
-    assert len(frames) > REQUESTS // 20
-    print(f"fuzz: {accepted} accepted, {refused} refused, {len(frames)} frames, slowest {max(frames):.3f} s")
+    assert counts['accepted'] > 1000 and counts['refused'] > 2000, counts
+    assert len(frames) > REQUESTS // 100
+    print(f"fuzz: {sent} requests ({counts}), {len(frames)} frames, slowest {max(frames):.3f} s")
     assert max(frames) < FRAME_BUDGET_S, sorted(frames)[-5:]
 
 
@@ -177,3 +257,70 @@ def test_node_parameters_refuse_nan_and_non_positive_colour_scales(ros_context):
         assert simulator.set_parameters([Parameter('color_scale', value=3.0)])[0].successful
     finally:
         simulator.destroy_node()
+
+
+def random_yaml_value(rng: random.Random, depth: int = 0) -> str:
+    """A YAML value as a hostile file would hold it: numbers at the edges, wrong types, nesting, aliases."""
+    roll = rng.random()
+    if roll < 0.5 or depth > 3:
+        return rng.choice(TEXTS + ['1e-9', '5.9e-133', '1e39', '-1e39', '1e4', '10000.0001', '{}', 'null', '~'])
+    if roll < 0.7:
+        return '[' + ', '.join(random_yaml_value(rng, depth + 1) for _ in range(rng.randint(0, 4))) + ']'
+    if roll < 0.8:
+        return '[' * rng.choice([10, 63, 64, 65, 1000]) + ']' * 0 + '1'  # unbalanced or deep: either way refused
+    if roll < 0.9:
+        width, levels = rng.choice([(3, 3), (9, 5), (9, 9)])
+        text = f'&a0 [{", ".join(["1.0"] * width)}]'
+        for k in range(1, levels):
+            text = f'&a{k} [{", ".join([text] + [f"*a{k - 1}"] * (width - 1))}]'
+        return text
+    return '{' + ', '.join(f'k{i}: {random_yaml_value(rng, depth + 1)}' for i in range(rng.randint(0, 3))) + '}'
+
+
+def test_random_scene_and_schedule_files_load_or_give_one_line(tmp_path):
+    """300 seeded files of each kind: a scene loads and runs two frames within the budget, or it is refused in
+    one line that names the file; a schedule loads whole, or the same."""
+    from particle_sim.ros.controller import load_schedule
+
+    rng = random.Random(21)
+    outcomes = {'scene': [0, 0], 'schedule': [0, 0]}
+    for index in range(300):
+        lines = []
+        for param in rng.sample(TABLE, rng.randint(1, 6)):
+            *sections, key = param.path.split('.')
+            indent = ''
+            for section in sections:
+                lines.append(f'{indent}{section}:')
+                indent += '  '
+            default = yaml.safe_dump(to_ros(param, param.default) if param.kind == 'vec3' else
+                                     [list(p) for p in param.default] if param.kind == 'points' else param.default,
+                                     default_flow_style=True).strip().removesuffix('...').strip()
+            lines.append(f'{indent}{key}: {default if rng.random() < 0.5 else random_yaml_value(rng)}')
+        scene_file = tmp_path / f'scene{index}.yaml'
+        scene_file.write_text('\n'.join(lines) + '\n')
+        started = time.thread_time()
+        try:
+            world = World(Scene.from_yaml(scene_file))
+            world.step(2)
+            assert np.isfinite(world.positions).all()
+            outcomes['scene'][0] += 1
+        except SceneError as error:
+            text = str(error)
+            assert text.startswith(f'{scene_file}: ') and '\n' not in text and len(text) < 400, text
+            outcomes['scene'][1] += 1
+        assert time.thread_time() - started < FRAME_BUDGET_S + 1.0, scene_file.read_text()[:300]
+        schedule_file = tmp_path / f'schedule{index}.yaml'
+        schedule_file.write_text(
+            f'loop: {random_yaml_value(rng)}\nperiod: {random_yaml_value(rng)}\n'
+            f'steps: [{{time: {random_yaml_value(rng)}, set: {{k: {random_yaml_value(rng)}}}}}]\n'
+            f'curve_animation: {{points: {random_yaml_value(rng)}, update_rate: {random_yaml_value(rng)}, '
+            f'axis: {random_yaml_value(rng)}}}\n' if rng.random() < 0.8 else 'steps: []\n')
+        try:
+            load_schedule(schedule_file)
+            outcomes['schedule'][0] += 1
+        except ValueError as error:
+            text = str(error)
+            assert text.startswith(f'{schedule_file}: ') and '\n' not in text and len(text) < 400, text
+            outcomes['schedule'][1] += 1
+    print(f'files: {outcomes} (loaded, refused)')
+    assert all(loaded > 10 and refused > 50 for loaded, refused in outcomes.values()), outcomes

@@ -206,7 +206,7 @@ for _p in TABLE:
 
 def _number(value, what: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f'{what}: expected a number, got {type(value).__name__} {value!r}')
+        raise ValueError(f'{what}: expected a number, got {type(value).__name__} {short(value)}')
     value = float(value)
     if not math.isfinite(value):
         raise ValueError(f'{what}: must be finite, got {value}')
@@ -218,35 +218,35 @@ def coerce(param: Param, value: Any) -> Any:
     what = param.path
     if param.kind == 'bool':
         if not isinstance(value, bool):
-            raise ValueError(f'{what}: expected true or false, got {value!r}')
+            raise ValueError(f'{what}: expected true or false, got {short(value)}')
         return value
     if param.kind == 'choice':
         if value not in param.choices:
-            raise ValueError(f'{what}: {value!r} is not {param.range_text()}')
+            raise ValueError(f'{what}: {short(value)} is not {param.range_text()}')
         return value
     if param.kind == 'choices':
         if not isinstance(value, (list, tuple)) or not value or len(set(value)) < len(value) or \
                 any(item not in param.choices for item in value):
-            raise ValueError(f'{what}: {_short(value)} is not {param.range_text()} (each once)')
+            raise ValueError(f'{what}: {short(value)} is not {param.range_text()} (each once)')
         return tuple(value)
     if param.kind == 'string':
         if not isinstance(value, str) or not value:
-            raise ValueError(f'{what}: expected {param.range_text()}, got {value!r}')
+            raise ValueError(f'{what}: expected {param.range_text()}, got {short(value)}')
         return value
     if param.kind == 'vec3':
         if not isinstance(value, (list, tuple)) or len(value) != 3:
-            raise ValueError(f'{what}: expected {param.range_text()}, got {_short(value)}')
+            raise ValueError(f'{what}: expected {param.range_text()}, got {short(value)}')
         return tuple(_bounded(param, _number(v, what), what) for v in value)
     if param.kind == 'points':
         if not isinstance(value, (list, tuple)) or not 2 <= len(value) <= MAX_CURVE_POINTS:
-            raise ValueError(f'{what}: expected {param.range_text()}, got {_short(value)}')
+            raise ValueError(f'{what}: expected {param.range_text()}, got {short(value)}')
         fast = _points_at_once(param, value)
         if fast is not None:
             return fast
         points = []
         for i, point in enumerate(value):
             if not isinstance(point, (list, tuple)) or len(point) != 3:
-                raise ValueError(f'{what}[{i}]: expected [x, y, z], got {_short(point)}')
+                raise ValueError(f'{what}[{i}]: expected [x, y, z], got {short(point)}')
             points.append(tuple(_bounded(param, _number(v, f'{what}[{i}]'), f'{what}[{i}]') for v in point))
         return tuple(points)
     if param.kind == 'int':
@@ -254,7 +254,7 @@ def coerce(param: Param, value: Any) -> Any:
             if isinstance(value, float) and value.is_integer():
                 value = int(value)
             else:
-                raise ValueError(f'{what}: expected an integer, got {value!r}')
+                raise ValueError(f'{what}: expected an integer, got {short(value)}')
         number = value
     else:
         number = _number(value, what)
@@ -283,14 +283,14 @@ def _bounded(param: Param, number, what: str):
     return number
 
 
-_SHORT = reprlib.Repr()  # attributes, not keywords: Python 3.10 and 3.11 take none
-_SHORT.maxlevel, _SHORT.maxlist, _SHORT.maxtuple, _SHORT.maxdict, _SHORT.maxstring = 2, 6, 6, 4, 40
+SHORT = reprlib.Repr()  # attributes, not keywords: Python 3.10 and 3.11 take none
+SHORT.maxlevel, SHORT.maxlist, SHORT.maxtuple, SHORT.maxdict, SHORT.maxstring = 2, 6, 6, 4, 40
 
 
-def _short(value) -> str:
+def short(value) -> str:
     """A value for an error message, cut to a readable length without formatting all of it (a curve may hold
     thousands of numbers; an alias tree read from YAML, millions)."""
-    text = _SHORT.repr(value)
+    text = SHORT.repr(value)
     text = text if len(text) <= 80 else text[:70] + ' ...'
     return text if not isinstance(value, (list, tuple)) or len(value) <= 6 else f'{text} ({len(value)} items)'
 

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from .params import BY_PATH, MAX_CURVE_VERTICES, OPTIONAL_SECTIONS, RENAMED, SECTION_KEYS, TABLE, coerce
+from .params import BY_PATH, MAX_CURVE_VERTICES, OPTIONAL_SECTIONS, RENAMED, SECTION_KEYS, TABLE, coerce, short
 from .yaml_file import load_yaml
 
 ALWAYS_SECTIONS = ('', 'particles')
@@ -147,7 +147,8 @@ class Scene:
 def _flatten(data: dict, prefix: str, flat: dict, present: set, source: str):
     """Flatten nested mappings into key paths, rejecting keys the table does not know."""
     for key, value in data.items():
-        path = f'{prefix}.{key}' if prefix else str(key)
+        name = key if isinstance(key, str) else short(key)  # YAML keys may be lists, even alias trees
+        path = f'{prefix}.{name}' if prefix else name
         if path in BY_PATH:
             flat[path] = value
             continue
@@ -163,7 +164,7 @@ def _flatten(data: dict, prefix: str, flat: dict, present: set, source: str):
         if value is None:
             value = {}
         if not isinstance(value, dict):
-            raise SceneError(f'{source}: {path}: expected a mapping, got {value!r}')
+            raise SceneError(f'{source}: {path}: expected a mapping, got {short(value)}')
         if path != 'effects':
             present.add(path)
         _flatten(value, path, flat, present, source)

@@ -19,7 +19,7 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.task import Future
 
-from ..core.params import MAX_CURVE_POINTS
+from ..core.params import MAX_CURVE_POINTS, short
 from ..core.yaml_file import load_yaml
 from .run import run_node
 from .simulator import config_names, resolve_config
@@ -89,7 +89,7 @@ def _seconds(value: Any, what: str, low: float, open_low: bool = False, high: fl
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or \
             value < low or (open_low and value == low) or value > high:
         bound = f"{'above' if open_low else 'at least'} {low:g}" + (f' and at most {high:g}' if high < math.inf else '')
-        raise ValueError(f'{what}: expected a finite number {bound}, got {value!r}'[:200])
+        raise ValueError(f'{what}: expected a finite number {bound}, got {short(value)}')
     return float(value)
 
 
