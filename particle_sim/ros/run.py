@@ -31,9 +31,9 @@ def run_node(node_factory: Callable[..., Node], usage: str, args: list[str] | No
     keep_freed_memory()  # once per process, before the first large message
     rclpy.init(args=argv)
     node = None
+    executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
     try:
         node = node_factory()
-        executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -46,6 +46,7 @@ def run_node(node_factory: Callable[..., Node], usage: str, args: list[str] | No
             raise
         # SIGTERM shut the context down while the executor was waiting: a clean stop, too.
     finally:
+        executor.shutdown(timeout_sec=5.0)  # callbacks in flight end before the node goes
         if node is not None:
             node.destroy_node()  # each node releases what it holds there (the recorder closes its bag)
         rclpy.try_shutdown()

@@ -1,15 +1,17 @@
 """The simulator node: runs a World at the scene's rate, publishes MarkerArray, takes ROS parameters."""
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -44,6 +46,9 @@ CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPo
 # [s] of wall time the flights of a frame may take: with kicks and both messages, no accepted value makes a frame
 # of the shipped scenes take over 0.5 s (README, guarantees).
 FLIGHT_TIME_LIMIT = 0.3
+# [s] frames run back to back in one timer callback at real_time_factor 0: the hand-off of the multi-threaded
+# executor costs about 1 ms a frame (a 1 000-particle gas: 14x real time with a callback a frame, 25x without)
+FAST_SLICE = 0.05
 PAUSED_PERIOD = 0.5  # [s]: while paused the current frame is published again this often, for late viewers
 
 USAGE = """usage: ros2 run particle_sim simulator [--ros-args -p scene:=NAME_OR_PATH ...]
@@ -118,6 +123,13 @@ def resolve_scene(name_or_path: str) -> Path:
 class SimulatorNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('simulator', **kwargs)
+        if self.get_parameter('use_sim_time').value:
+            # The simulator is the clock: it publishes /clock and paces frames by the wall clock. Under
+            # use_sim_time rclpy would subscribe it to its own /clock (a thousand messages a second at
+            # real_time_factor 0, which cost its executor half a core), so its node clock stays the wall's.
+            self._time_source.ros_time_is_active = False
+            self._time_source.detach_node()
+            self.get_logger().info('use_sim_time: this node publishes /clock; it keeps the wall clock itself')
         self.declare_parameter('scene', 'fountain', ParameterDescriptor(
             description='scene file path, or name in share/particle_sim/config/scenes/', read_only=True))
         self.declare_parameter('instance', f'{os.getpid()}-{time.time_ns()}', ParameterDescriptor(
@@ -147,7 +159,13 @@ class SimulatorNode(Node):
         # Parameter requests are answered on their own thread (run_node's executor has two), so that they never
         # wait for a frame; what they and the frames share is taken under this lock.
         self.pending_lock = threading.Lock()
-        self.world_group = MutuallyExclusiveCallbackGroup()  # frames, services, spawns: one at a time
+        # Frames run in a group of their own; the services that change the world take world_lock, which a frame
+        # holds, and a frame run back to back (real_time_factor 0) gives way as soon as one waits. One group
+        # for all of them would starve every other callback of it behind a timer of period 0.
+        self.world_lock = threading.Lock()
+        self.waiting_for_world = 0
+        self.frame_group = MutuallyExclusiveCallbackGroup()
+        self.control_group = ReentrantCallbackGroup()
         self.reverting = False
         self._declare_parameters()
         self._log_start(scene_path, time.perf_counter() - started)
@@ -160,16 +178,16 @@ class SimulatorNode(Node):
         self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         for verb in ('pause', 'resume', 'step', 'reset', 'clear'):
             self.create_service(Trigger, f'~/{verb}', getattr(self, f'{verb}_callback'),
-                                callback_group=self.world_group)
-        self.create_subscription(PointCloud2, '~/spawn', self.spawn_callback, 10, callback_group=self.world_group)
+                                callback_group=self.control_group)
+        self.create_subscription(PointCloud2, '~/spawn', self.spawn_callback, 10, callback_group=self.control_group)
         self.frame_seconds: list[float] = []
         self._start_window()
         wall = Clock(clock_type=ClockType.STEADY_TIME)  # never the ROS clock: under use_sim_time it is ours
         self.timer = self.create_timer(self.world.scene.dt, self.frame_callback, clock=wall,
-                                       callback_group=self.world_group)
+                                       callback_group=self.frame_group)
         self._pace()
         self.diagnostics_timer = self.create_timer(1.0, self.diagnostics_callback, clock=wall,
-                                                   callback_group=self.world_group)
+                                                   callback_group=self.control_group)
         self.live_view: LiveView | None = None
         if self.get_parameter('foxglove_port').value:
             self.live_view = LiveView(self.get_parameter('foxglove_host').value,
@@ -254,7 +272,9 @@ class SimulatorNode(Node):
                 # The controller animates the curve several times a second: say so once in 10 s.
                 self.get_logger().info('applied a new field curve', throttle_duration_sec=10.0)
         spawned = 0
-        for cloud in self.spawns:
+        with self.pending_lock:
+            spawns, self.spawns = self.spawns, []
+        for cloud in spawns:
             try:
                 ids = self.world.add_particles(cloud['positions'], cloud['velocities'], cloud.get('radii'),
                                                cloud.get('masses'))
@@ -263,7 +283,6 @@ class SimulatorNode(Node):
                                        else 'spawn: an empty cloud')
             except ValueError as error:
                 self.get_logger().warn(f'spawn refused, nothing added: {error}')
-        self.spawns.clear()
         return old, spawned
 
     def _rebase_pending(self) -> None:
@@ -313,11 +332,33 @@ class SimulatorNode(Node):
         self.timer.reset()
 
     def frame_callback(self) -> None:
-        if self.paused:
-            self._apply_pending()
-            self.publish_frame()
-        else:
+        if self.waiting_for_world or not self.world_lock.acquire(blocking=False):
+            return  # a service has the world: this frame comes at the next tick
+        try:
+            if self.paused:
+                self._apply_pending()
+                self.publish_frame()
+                return
             self.advance()
+            if self.timer.timer_period_ns == 0:  # as fast as it can: frames back to back for a slice, each one
+                started = time.perf_counter()   # published, sparing the executor a hand-off per frame
+                while not (self.paused or self.waiting_for_world) and self.timer.timer_period_ns == 0 and \
+                        time.perf_counter() - started < FAST_SLICE:
+                    self.advance()
+        finally:
+            self.world_lock.release()
+
+    @contextlib.contextmanager
+    def holding_world(self) -> Iterator[None]:
+        """The world to a service alone: the running frame finishes first (frames give way while one waits)."""
+        with self.pending_lock:
+            self.waiting_for_world += 1
+        try:
+            with self.world_lock:
+                yield
+        finally:
+            with self.pending_lock:
+                self.waiting_for_world -= 1
 
     def advance(self) -> None:
         """One frame: waiting changes, the physics, then /clock and the markers."""
@@ -354,45 +395,52 @@ class SimulatorNode(Node):
             self.live_view.log('clock', serialize_message(clock), stamp_ns)
 
     def pause_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        response.success, response.message = True, 'already paused' if self.paused else 'paused'
-        self.paused = True
-        self._pace()
-        return response
+        with self.holding_world():
+            response.success, response.message = True, 'already paused' if self.paused else 'paused'
+            self.paused = True
+            self._pace()
+            return response
 
     def resume_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        response.success, response.message = True, 'resumed' if self.paused else 'already running'
-        self.paused = False
-        self._start_window()
-        self._pace()
-        return response
+        with self.holding_world():
+            response.success, response.message = True, 'resumed' if self.paused else 'already running'
+            self.paused = False
+            self._start_window()
+            self._pace()
+            return response
 
     def step_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        if not self.paused:
-            response.success, response.message = False, 'running: call ~/pause first; ~/step advances a paused one'
+        with self.holding_world():
+            if not self.paused:
+                response.success, response.message = False, 'running: call ~/pause first; ~/step advances a paused one'
+                return response
+            self.advance()
+            response.success, response.message = True, f'frame {self.world.frame}, t = {self.world.time:.6f} s'
             return response
-        self.advance()
-        response.success, response.message = True, f'frame {self.world.frame}, t = {self.world.time:.6f} s'
-        return response
 
     def reset_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self.world = World(self.world.scene, FLIGHT_TIME_LIMIT)  # the scene as it is now: the current values
-        self._start_window()
-        self.publish_frame()
-        response.success = True
-        response.message = f'reset to t = 0 with {self.world.count_alive} particles'
-        self.get_logger().info(response.message)
-        return response
+        with self.holding_world():
+            self.world = World(self.world.scene, FLIGHT_TIME_LIMIT)  # the scene as it is now: the current values
+            self._start_window()
+            self.publish_frame()
+            response.success = True
+            response.message = f'reset to t = 0 with {self.world.count_alive} particles'
+            self.get_logger().info(response.message)
+            return response
 
     def clear_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        removed = self.world.clear()
-        self.publish_frame()
-        response.success, response.message = True, f'removed {removed} particles'
-        self.get_logger().info(response.message)
-        return response
+        with self.holding_world():
+            removed = self.world.clear()
+            self.publish_frame()
+            response.success, response.message = True, f'removed {removed} particles'
+            self.get_logger().info(response.message)
+            return response
 
     def spawn_callback(self, cloud: PointCloud2) -> None:
         try:
-            self.spawns.append(read_spawn_cloud(cloud, self.world.particles.capacity))
+            table = read_spawn_cloud(cloud, self.world.particles.capacity)
+            with self.pending_lock:
+                self.spawns.append(table)
         except ValueError as error:
             self.get_logger().warn(f'spawn refused, nothing added: {error}')
 
@@ -453,7 +501,7 @@ class SimulatorNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    raise SystemExit(run_node(SimulatorNode, USAGE, args, threads=2))  # parameters beside the frames
+    raise SystemExit(run_node(SimulatorNode, USAGE, args, threads=3))  # parameters and services beside the frames
 
 
 if __name__ == '__main__':
