@@ -164,6 +164,7 @@ class SimulatorNode(Node):
         # for all of them would starve every other callback of it behind a timer of period 0.
         self.world_lock = threading.Lock()
         self.waiting_for_world = 0
+        self.stopping = False  # destroy_node has begun: no frame starts
         self.frame_group = MutuallyExclusiveCallbackGroup()
         self.control_group = ReentrantCallbackGroup()
         self.reverting = False
@@ -332,7 +333,7 @@ class SimulatorNode(Node):
         self.timer.reset()
 
     def frame_callback(self) -> None:
-        if self.waiting_for_world or not self.world_lock.acquire(blocking=False):
+        if self.stopping or self.waiting_for_world or not self.world_lock.acquire(blocking=False):
             return  # a service has the world: this frame comes at the next tick
         try:
             if self.paused:
@@ -354,8 +355,12 @@ class SimulatorNode(Node):
         with self.pending_lock:
             self.waiting_for_world += 1
         try:
-            with self.world_lock:
+            if not self.world_lock.acquire(timeout=5.0):
+                raise RuntimeError('the simulator is stopping')
+            try:
                 yield
+            finally:
+                self.world_lock.release()
         finally:
             with self.pending_lock:
                 self.waiting_for_world -= 1
@@ -450,6 +455,10 @@ class SimulatorNode(Node):
         self.window_start = (time.perf_counter(), self.world.time, self.world.stats['pp_collisions'])
 
     def diagnostics_callback(self) -> None:
+        with self.holding_world():
+            self._publish_diagnostics()
+
+    def _publish_diagnostics(self) -> None:
         now = time.perf_counter()
         wall0, sim0, collisions0 = self.window_start
         stats = self.world.stats
@@ -490,7 +499,13 @@ class SimulatorNode(Node):
                                f'parameters: {", ".join(sorted(self.by_ros_name)) or "none"}')
 
     def destroy_node(self) -> None:
-        """Stop the live view and say how far it got, then destroy the node."""
+        """Let a frame or service in flight finish (rclpy's multi-threaded executor does not wait for them:
+        publishing from a destroyed node crashed the process), stop the live view and say how far it got,
+        then destroy the node."""
+        lock = getattr(self, 'world_lock', None)
+        if lock is not None:
+            self.stopping = True
+            lock.acquire(timeout=5.0)
         live_view = getattr(self, 'live_view', None)
         if live_view is not None:
             live_view.close()
