@@ -26,17 +26,13 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
-  <exec_depend>python3-zstandard</exec_depend>
-  <exec_depend>python3-lz4</exec_depend>
-  <exec_depend>python3-imageio-ffmpeg-pip</exec_depend>
-  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
-  <exec_depend>python3-distributed</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <!-- No rosdep key exists for mcap, zstandard, lz4, imageio-ffmpeg, foxglove-sdk or distributed:
+       pip installs them from requirements-pip.txt (README, "With ROS 2 Jazzy installed"). -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
-  <test_depend>python3-mcap-ros2-support-pip</test_depend>
+  <test_depend>mcap-ros2-support</test_depend>
   <test_depend>python3-websockets</test_depend>
   <test_depend>python3-pil</test_depend>
 

@@ -47,13 +47,23 @@ def test_colcon_build_installs_an_ament_python_package_that_ros2_run_finds(tmp_p
     assert result.returncode == 0 and 'ros2 run particle_sim param set /simulator k 5' in result.stdout, result
 
 
+# Every key package.xml may name: the ROS packages of the Jazzy distribution file, and the keys of rosdistro's
+# rosdep/python.yaml and base.yaml that exist for this project's Python dependencies (August 2026).
+ROS_PACKAGES = {'rclpy', 'rcl_interfaces', 'std_msgs', 'geometry_msgs', 'visualization_msgs', 'diagnostic_msgs',
+                'builtin_interfaces', 'sensor_msgs', 'std_srvs', 'rosgraph_msgs', 'ament_index_python', 'ros2launch',
+                'launch_ros'}
+ROSDEP_INDEX = {'python3-numpy', 'python3-numba', 'python3-yaml', 'python3-matplotlib', 'python3-pil',
+                'python3-imageio', 'python3-tqdm', 'python3-websockets', 'python3-hypothesis', 'python3-pytest',
+                'python3-rosbags-pip', 'mcap-ros2-support'}
+# Imports with no rosdep key: requirements-pip.txt names them, by their PyPI name.
+PIP_ONLY = {'mcap': 'mcap', 'zstandard': 'zstandard', 'lz4': 'lz4', 'imageio_ffmpeg': 'imageio-ffmpeg',
+            'foxglove': 'foxglove-sdk', 'distributed': 'distributed'}
 # Imports whose rosdep key is not the module's own name.
 ROSDEP_KEYS = {'numpy': 'python3-numpy', 'numba': 'python3-numba', 'yaml': 'python3-yaml',
                'matplotlib': 'python3-matplotlib', 'rosbags': 'python3-rosbags-pip', 'pytest': 'python3-pytest',
-               'hypothesis': 'python3-hypothesis', 'mcap_ros2': 'python3-mcap-ros2-support-pip',
-               'mcap': 'python3-mcap-pip', 'launch': 'ros2launch', 'imageio_ffmpeg': 'python3-imageio-ffmpeg-pip',
-               'foxglove': 'python3-foxglove-sdk-pip', 'websockets': 'python3-websockets', 'PIL': 'python3-pil',
-               'distributed': 'python3-distributed', 'tqdm': 'python3-tqdm'}
+               'hypothesis': 'python3-hypothesis', 'mcap_ros2': 'mcap-ros2-support', 'launch': 'ros2launch',
+               'websockets': 'python3-websockets', 'PIL': 'python3-pil', 'tqdm': 'python3-tqdm',
+               **{module: f'pip:{name}' for module, name in PIP_ONLY.items()}}
 
 
 def imported_keys(folder: Path) -> set:
@@ -83,9 +93,11 @@ def test_package_xml_declares_every_import_as_a_rosdep_key():
     manifest = ElementTree.parse(ROOT / 'package.xml').getroot()
     declared = {tag: {e.text for e in manifest.findall(tag)} for tag in ('depend', 'exec_depend', 'test_depend')}
     runtime = declared['depend'] | declared['exec_depend']
-    missing_runtime = (imported_keys(ROOT / 'particle_sim') | imported_keys(ROOT / 'launch')) - runtime
+    pip = {f'pip:{line.split(">")[0].split("=")[0].strip()}' for line in
+           (ROOT / 'requirements-pip.txt').read_text().splitlines() if line.strip() and not line.startswith('#')}
+    missing_runtime = (imported_keys(ROOT / 'particle_sim') | imported_keys(ROOT / 'launch')) - runtime - pip
     assert not missing_runtime, sorted(missing_runtime)
-    missing_test = imported_keys(ROOT / 'test') - runtime - declared['test_depend']
+    missing_test = imported_keys(ROOT / 'test') - runtime - declared['test_depend'] - pip
     assert not missing_test, sorted(missing_test)
     assert manifest.find('license').text == 'Apache-2.0'
     assert 'Apache License' in (ROOT / 'LICENSE').read_text() and 'Version 2.0' in (ROOT / 'LICENSE').read_text()
@@ -97,3 +109,23 @@ def test_the_package_imports_from_the_parent_folder_of_a_clone_named_particle_si
     result = subprocess.run([sys.executable, '-c', 'from particle_sim import Scene, World; print(World)'],
                             cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
+
+
+def test_every_package_xml_key_resolves_in_the_rosdep_index():
+    """`rosdep install --from-paths src` stops at the first key it does not know."""
+    import xml.etree.ElementTree as ElementTree
+
+    manifest = ElementTree.parse(ROOT / 'package.xml').getroot()
+    keys = {e.text for tag in ('depend', 'exec_depend', 'build_depend', 'test_depend') for e in manifest.findall(tag)}
+    unknown = keys - ROS_PACKAGES - ROSDEP_INDEX
+    assert not unknown, sorted(unknown)
+
+
+def test_the_pip_only_requirements_are_install_requires_too():
+    import re
+
+    listed = {re.split(r'[<>=]', line)[0].strip() for line in (ROOT / 'requirements-pip.txt').read_text().splitlines()
+              if line.strip() and not line.startswith('#')}
+    setup_text = (ROOT / 'setup.py').read_text()
+    assert listed == set(PIP_ONLY.values())
+    assert all(f"'{name}" in setup_text for name in listed), listed
