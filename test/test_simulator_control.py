@@ -270,3 +270,28 @@ def test_the_threads_parameter_overrides_the_scene(ros_context):
         assert simulator.describe_parameter('threads').read_only
     finally:
         simulator.destroy_node()
+
+
+def test_each_spawn_gets_its_result_back_stamped_with_the_cloud(harness):
+    h = harness(GAS.replace('initial: 20', 'initial: 0'))
+    results = []
+    h.probe.create_subscription(DiagnosticArray, '/simulator/spawn_result', results.append, 10)
+    h.spin(lambda: h.spawn.get_subscription_count() > 0)
+    good = spawn_cloud([[0.5, 0, 0], [-0.5, 0, 0]], np.zeros((2, 3)))
+    good.header.stamp.sec = 7
+    elsewhere = spawn_cloud([[0.0, 0.5, 0]], np.zeros((1, 3)), frame_id='map')
+    elsewhere.header.stamp.sec = 8
+    overlapping = spawn_cloud([[0.0, -0.5, 0], [0.0, -0.45, 0]], np.zeros((2, 3)))
+    overlapping.header.stamp.sec = 9
+    for cloud in (good, elsewhere, overlapping):
+        h.spawn.publish(cloud)
+    h.spin(lambda: len(results) >= 3)
+    by_stamp = {r.header.stamp.sec: r.status[0] for r in results}
+    assert by_stamp[7].level == by_stamp[7].OK and by_stamp[7].message.startswith('spawned 2 particles')
+    assert by_stamp[8].level == by_stamp[8].ERROR and "frame 'map', the simulator's is 'world'" in by_stamp[8].message
+    assert by_stamp[9].level == by_stamp[9].ERROR and 'overlaps' in by_stamp[9].message
+    assert h.simulator.world.count_alive == 2
+    h.diagnostics.clear()
+    h.spin(lambda: len(h.diagnostics) >= 1)
+    values = {kv.key: kv.value for kv in h.diagnostics[-1].status[0].values}
+    assert values['spawns_accepted'] == '1' and values['spawns_refused'] == '2'

@@ -62,8 +62,11 @@ the same with use_sim_time true or false.
 
 Services (std_srvs/Trigger): ~/pause, ~/resume, ~/step (one frame, while paused), ~/reset (the scene's
 initial state, same seed, current parameters; simulated time starts again at 0), ~/clear (remove every
-particle). Topic ~/spawn (sensor_msgs/PointCloud2, float fields x y z vx vy vz, optional radius mass):
-particles added at the next frame; a cloud with any bad point is refused whole, with a warning.
+particle). Topic ~/spawn (sensor_msgs/PointCloud2 in frame_id's frame, float fields x y z vx vy vz, optional
+radius mass):
+particles added at the next frame; a cloud with any bad point is refused whole. What became of each
+cloud (the count added, or the reason for the refusal) comes on ~/spawn_result (diagnostic_msgs/
+DiagnosticArray stamped with the cloud's stamp), in the log and in the diagnostics' spawn counts.
 
 Node parameters:
   scene             scene file path, or the name of a file in share/particle_sim/config/scenes/ (default fountain)
@@ -181,6 +184,9 @@ class SimulatorNode(Node):
             self.create_service(Trigger, f'~/{verb}', getattr(self, f'{verb}_callback'),
                                 callback_group=self.control_group)
         self.create_subscription(PointCloud2, '~/spawn', self.spawn_callback, 10, callback_group=self.control_group)
+        self.spawn_results = self.create_publisher(DiagnosticArray, '~/spawn_result', 10)
+        self.spawn_counts: dict[str, Any] = {'accepted': 0, 'refused': 0, 'last': ''}
+        self.frame_spawns: list = []  # the stamps of the clouds spawned at the frame being made
         self.frame_seconds: list[float] = []
         self._start_window()
         wall = Clock(clock_type=ClockType.STEADY_TIME)  # never the ROS clock: under use_sim_time it is ours
@@ -275,16 +281,37 @@ class SimulatorNode(Node):
         spawned = 0
         with self.pending_lock:
             spawns, self.spawns = self.spawns, []
+        self.frame_spawns = []
         for cloud in spawns:
             try:
                 ids = self.world.add_particles(cloud['positions'], cloud['velocities'], cloud.get('radii'),
                                                cloud.get('masses'))
                 spawned += len(ids)
-                self.get_logger().info(f'spawned {len(ids)} particles (ids {ids[0]}..{ids[-1]})' if len(ids)
-                                       else 'spawn: an empty cloud')
+                self.frame_spawns.append(cloud['stamp'])
+                self._spawn_result(cloud['stamp'], f'spawned {len(ids)} particles (ids {ids[0]}..{ids[-1]})'
+                                   if len(ids) else 'spawn: an empty cloud', len(ids))
             except ValueError as error:
-                self.get_logger().warn(f'spawn refused, nothing added: {error}')
+                self._spawn_result(cloud['stamp'], f'spawn refused, nothing added: {error}')
         return old, spawned
+
+    def _spawn_result(self, stamp: Any, text: str, accepted: int | None = None) -> None:
+        """Say what became of a spawn cloud: in the log, on ~/spawn_result (stamped with the cloud's stamp) and in
+        the diagnostics' counts; ``accepted`` None means refused."""
+        if accepted is None:
+            self.spawn_counts['refused'] += 1
+            self.get_logger().warn(text)
+        else:
+            self.spawn_counts['accepted'] += 1
+            self.get_logger().info(text)
+        self.spawn_counts['last'] = text
+        status = DiagnosticStatus(level=DiagnosticStatus.OK if accepted is not None else DiagnosticStatus.ERROR,
+                                  name=f'particle_sim: {self.get_fully_qualified_name()} spawn',
+                                  hardware_id='particle_sim', message=text,
+                                  values=[KeyValue(key='accepted', value=str(accepted or 0))])
+        result = DiagnosticArray(status=[status])
+        result.header.stamp = stamp
+        result.header.frame_id = self.get_parameter('frame_id').value
+        self.spawn_results.publish(result)
 
     def _rebase_pending(self) -> None:
         """The changes that came while the world's scene changed, validated against it as it is now."""
@@ -305,6 +332,8 @@ class SimulatorNode(Node):
                 self._rebase_pending()
             by_path = {p.path: name for name, p in self.by_ros_name.items()}
             undone = [by_path[path] for path in old] + ([f'the spawn of {spawned} particles'] if spawned else [])
+            for stamp in self.frame_spawns:
+                self._spawn_result(stamp, f'spawn taken back with its frame, nothing added: {error}')
             self.get_logger().warn(f'rolled back {", ".join(undone)}: {error}; the simulation goes on from the '
                                    'state before them')
             return
@@ -442,12 +471,18 @@ class SimulatorNode(Node):
             return response
 
     def spawn_callback(self, cloud: PointCloud2) -> None:
+        frame_id = self.get_parameter('frame_id').value
         try:
+            if cloud.header.frame_id not in ('', frame_id):
+                raise ValueError(f"the cloud is in frame '{cloud.header.frame_id}', the simulator's is '{frame_id}' "
+                                 '(there is no TF here to transform it)')
             table = read_spawn_cloud(cloud, self.world.particles.capacity)
-            with self.pending_lock:
-                self.spawns.append(table)
         except ValueError as error:
-            self.get_logger().warn(f'spawn refused, nothing added: {error}')
+            self._spawn_result(cloud.header.stamp, f'spawn refused, nothing added: {error}')
+            return
+        table['stamp'] = cloud.header.stamp
+        with self.pending_lock:
+            self.spawns.append(table)
 
     # -- diagnostics -----------------------------------------------------------------------------------------
 
@@ -473,7 +508,9 @@ class SimulatorNode(Node):
                   'real_time_factor': round(rtf, 3), 'real_time_factor_wanted': wanted, 'paused': self.paused,
                   'collisions_per_s': round((collisions - collisions0) / wall, 1),
                   'budget_hits': stats['budget_hits'], 'simulated_s': round(self.world.time, 3),
-                  'scene': self.scene_name, 'color_scale': self.get_parameter('color_scale').value}
+                  'scene': self.scene_name, 'color_scale': self.get_parameter('color_scale').value,
+                  'spawns_accepted': self.spawn_counts['accepted'], 'spawns_refused': self.spawn_counts['refused'],
+                  'last_spawn': self.spawn_counts['last']}
         values.update({f'{k}_ms': round(1e3 * v, 3) for k, v in stats.items() if k.startswith('time.')})
         slow = not self.paused and wanted > 0 and rtf < 0.9 * wanted
         message = 'paused' if self.paused else f'real-time factor {rtf:.2f}' + (
