@@ -3,7 +3,6 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-export NUMBA_CACHE_DIR ?= $(CURDIR)/.numba_cache
 
 .PHONY: venv demo test test-fast lint report bench soak clean
 
@@ -42,4 +41,4 @@ bench: $(STAMP)  # all benchmark scripts; writes docs/benchmarks.md from what th
 	$(PY) -m particle_sim.bench
 
 clean:
-	rm -rf $(VENV) .numba_cache build install log out
+	rm -rf $(VENV) build install log out

@@ -13,14 +13,27 @@ def test_cache_moves_to_the_user_cache_when_the_package_is_read_only(monkeypatch
     monkeypatch.delenv('NUMBA_CACHE_DIR', raising=False)
     monkeypatch.setenv('XDG_CACHE_HOME', str(tmp_path))
     chosen = jit._choose_cache_dir()
-    assert chosen == str(tmp_path / 'particle_sim' / 'numba')
+    assert chosen == str(tmp_path / 'particle_sim' / 'numba' / jit.SOURCE_DIGEST)
     assert os.environ['NUMBA_CACHE_DIR'] == chosen and os.path.isdir(chosen)
 
 
 def test_without_a_setting_the_cache_is_per_user(monkeypatch, tmp_path):
     monkeypatch.delenv('NUMBA_CACHE_DIR', raising=False)
     monkeypatch.setenv('XDG_CACHE_HOME', str(tmp_path))
-    assert jit._choose_cache_dir() == str(tmp_path / 'particle_sim' / 'numba')
+    assert jit._choose_cache_dir() == str(tmp_path / 'particle_sim' / 'numba' / jit.SOURCE_DIGEST)
+
+
+def test_a_changed_helper_in_another_file_gets_a_cache_of_its_own(tmp_path):
+    """numba would load a kernel compiled with the old helper inlined: the cache folder follows the sources."""
+    import shutil
+
+    copy = tmp_path / 'core'
+    shutil.copytree(os.path.dirname(jit.__file__), copy, ignore=shutil.ignore_patterns('__pycache__'))
+    before = jit.source_digest(copy)
+    assert before == jit.SOURCE_DIGEST
+    contact = copy / 'collisions' / 'contact.py'
+    contact.write_text(contact.read_text().replace('SEPARATION_ULPS = 64.0', 'SEPARATION_ULPS = 32.0'))
+    assert jit.source_digest(copy) != before
 
 
 def test_an_explicit_cache_dir_wins(monkeypatch, tmp_path):

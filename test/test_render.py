@@ -87,10 +87,12 @@ def test_world_arrays_are_read_only_copies():
 def test_the_readme_python_snippet_runs_and_prints(tmp_path):
     root = Path(__file__).resolve().parents[1]
     readme = (root / 'README.md').read_text()
-    snippet = readme.split('```python\n', 1)[1].split('```', 1)[0].replace("'frame.png'", repr(str(tmp_path / 'f.png')))
+    snippet = readme.split('```python\n', 1)[1].split('```', 1)[0]
+    snippet = snippet.replace("'/tmp/frame.png'", repr(str(tmp_path / 'f.png')))
     result = subprocess.run([sys.executable, '-c', snippet], cwd=root, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     assert 'particles at t = 2.00 s' in result.stdout and (tmp_path / 'f.png').is_file()
+    assert "'/tmp/frame.png'" in readme  # the snippet writes nothing into the clone
 
 
 @pytest.mark.slow

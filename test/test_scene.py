@@ -72,3 +72,23 @@ def test_parameter_docs_match_the_table():
 
     docs = Path(__file__).resolve().parents[1] / 'docs' / 'parameters.md'
     assert docs.read_text() == markdown_reference(), 'run: python -m particle_sim.core.params > docs/parameters.md'
+
+
+def test_the_fountain_does_what_its_comment_says():
+    """At 9 s nearly every particle is on the jet, the arch or the obstacle it falls back onto; none falls far
+    below it."""
+    import numpy as np
+
+    from particle_sim import World
+    from particle_sim.core.effects.field import curve_vertices
+
+    world = World(Scene.from_yaml(SCENES / 'fountain.yaml'))
+    world.step(seconds=9.0)
+    positions = world.positions
+    vertices = curve_vertices(world.scene.get('effects.field.curve'), False, world.scene.get('effects.field.smooth'))
+    to_curve = np.min(np.linalg.norm(positions[:, None, :] - vertices[None, :, :], axis=2), axis=1)
+    on_obstacle = np.linalg.norm(positions, axis=1) < 1.3  # the obstacle's radius 1 and a few layers of coat
+    on_field = to_curve < world.scene.get('effects.field.influence')
+    assert world.count_alive > 400
+    assert np.mean(on_obstacle | on_field) > 0.9 and np.mean(on_obstacle) > 0.2
+    assert positions[:, 1].min() > -2.5  # 1.5 m below the obstacle's bottom

@@ -1,7 +1,8 @@
 # The original program's scene, tuned to look like a fountain. What you should see: particles leave
 # the small generator just above the grey obstacle, are caught by the field's jet, rise along it, follow
 # its arch over to the right and fall back onto the obstacle, which they coat (gravity k/r^2 pulls toward
-# its centre; collisions with e = 0.8 damp the bounces). Everything stays bound: the field's 1 m/s is
+# its centre; collisions with e = 0.8 damp the bounces; a few circle round below it). At 9 s about 36 % coat
+# the obstacle, 62 % ride the jet and the arch (test_scene.py). Everything stays bound: the field's 1 m/s is
 # below escape speed (sqrt(2k/r) = 1.9 m/s at the top of the arch, r = 3.2). Particles retire after 20 s.
 rate: 30.0
 substeps: 2

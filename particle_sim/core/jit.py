@@ -1,6 +1,7 @@
 """Numba flags in one place, and a writable cache when the package folder is read-only."""
 from __future__ import annotations
 
+import hashlib
 import os
 import sys
 import tempfile
@@ -11,15 +12,29 @@ from pathlib import Path
 from typing import Any
 
 
+def source_digest(folder: Path) -> str:
+    """A digest of every .py file under ``folder``: numba keys a cached kernel by its own file alone, so a kernel
+    that inlines a helper of another file (the engines inline contact.py's responses) would load stale code
+    after that file changed; a cache folder per digest cannot."""
+    digest = hashlib.sha1()
+    for path in sorted(folder.rglob('*.py')):
+        digest.update(path.relative_to(folder).as_posix().encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:12]
+
+
+SOURCE_DIGEST = source_digest(Path(__file__).resolve().parent)
+
+
 def _choose_cache_dir() -> str | None:
-    """NUMBA_CACHE_DIR as set, else a per-user cache ($XDG_CACHE_HOME or ~/.cache, /particle_sim/numba), so
-    every script of the user shares one compiled copy; else (no writable home) the temporary folder; else
-    None, numba's own choice beside the package."""
+    """NUMBA_CACHE_DIR as set, else a per-user cache ($XDG_CACHE_HOME or ~/.cache, /particle_sim/numba/ and the
+    digest of the core's sources), which make, the scripts and the API share; else (no writable home) the
+    temporary folder; else None, numba's own choice beside the package."""
     if os.environ.get('NUMBA_CACHE_DIR'):
         return os.environ['NUMBA_CACHE_DIR']
     home_cache = Path(os.environ.get('XDG_CACHE_HOME', Path.home() / '.cache'))
     for base in (home_cache, Path(tempfile.gettempdir())):
-        candidate = base / 'particle_sim' / 'numba'
+        candidate = base / 'particle_sim' / 'numba' / SOURCE_DIGEST
         try:
             candidate.mkdir(parents=True, exist_ok=True)
         except OSError:
