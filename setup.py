@@ -47,6 +47,7 @@ setup(
             'render = particle_sim.render:main',
             'param = particle_sim.ros.param:main',
             'reindex = particle_sim.bag:main',
+            'play = particle_sim.ros.player:main',
             'sweep = particle_sim.sweep:main',
         ],
     },
