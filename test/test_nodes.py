@@ -289,30 +289,47 @@ def param(*args):
 
 
 @pytest.mark.slow
-def test_param_command_sets_gets_lists_describes_dumps_and_loads(tmp_path):
+def test_param_command_prints_what_ros2_param_prints(tmp_path):
+    """Line by line the formats of ros2cli's ros2param verbs (Jazzy): set, get, list, describe, dump, load."""
     simulator = start_node('simulator', '-p', 'scene:=orbit')
     try:
         result = param('set', '/simulator', 'k', '5')  # an INTEGER for a double, as ros2 param set sends it
-        assert result.returncode == 0 and result.stdout.strip() == 'Set parameter successful', result
-        assert param('get', '/simulator', 'k').stdout.strip() == 'k: 5.0'
+        assert result.returncode == 0 and result.stdout == 'Set parameter successful\n', result
+        assert param('get', '/simulator', 'k').stdout == 'Double value is: 5.0\n'
         result = param('set', '/simulator', 'k', '-1.0')
-        assert result.returncode == 1 and result.stdout.startswith('Setting parameter failed:'), result
+        assert result.returncode == 1 and result.stdout == '' and result.stderr == \
+            'Setting parameter failed: Parameter k out of range Min: 0.0, Max: 1000000.0, value: -1.0\n', result
+        result = param('set', '/simulator', 'real_time_factor', '0.005')
+        assert result.stderr == 'Setting parameter failed: real_time_factor: 0.005 is outside 0, or [0.01, 1000]\n'
+        result = param('set', '/simulator', 'nope', '1')
+        assert result.stderr.startswith('Setting parameter failed: Invalid access to undeclared parameter(s): nope ')
         assert param('set', '/simulator', 'gravity_center', '[0, 0, 1]').returncode == 0
-        assert {'k', 'gravity_center', 'real_time_factor'} <= set(param('list', '/simulator').stdout.split())
-        described = param('describe', '/simulator', 'k').stdout
-        assert 'Type: double' in described and 'Min value: 0.0' in described and 'm^3/s^2' in described
+        assert param('get', '/simulator', 'gravity_center').stdout == "Double values are: array('d', [0.0, 0.0, 1.0])\n"
+        assert param('get', '/simulator', 'frame_id').stdout == 'String value is: world\n'
+        unset = param('get', '/simulator', 'nope')
+        assert unset.stderr == 'Parameter not set\n' and unset.returncode == 1
+        listed = param('list', '/simulator').stdout.splitlines()
+        assert listed == sorted(listed) and {'  k', '  gravity_center', '  real_time_factor'} <= set(listed)
+        described = param('describe', '/simulator', 'k').stdout.splitlines()
+        assert described[0] == 'Parameter name: k' and described[1] == '  Type: double'
+        assert described[2].startswith('  Description: strength: a = k / r^2 toward the centre [m^3/s^2]')
+        assert described[3:] == ['  Constraints:', '    Min value: 0.0', '    Max value: 1000000.0']
+        scene = param('describe', '/simulator', 'scene').stdout.splitlines()
+        assert scene[-2:] == ['  Constraints:', '    Read only: true']
         dumped = tmp_path / 'dump.yaml'
         dumped.write_text(param('dump', '/simulator').stdout)
+        dump_lines = dumped.read_text().splitlines()
+        assert dump_lines[:2] == ['/simulator:', '  ros__parameters:'] and '    gravity_center:' in dump_lines
         assert param('set', '/simulator', 'k', '0.5').returncode == 0
         loaded = param('load', '/simulator', str(dumped))
-        assert loaded.returncode == 0 and 'Set parameter k successful' in loaded.stdout, loaded
-        assert param('get', '/simulator', 'k').stdout.strip() == 'k: 5.0'
+        assert loaded.returncode == 0 and 'Set parameter k successful' in loaded.stdout.splitlines(), loaded
+        assert param('get', '/simulator', 'k').stdout == 'Double value is: 5.0\n'
     finally:
         interrupt(simulator)
     restarted = start_node('simulator', '--params-file', str(dumped))  # the dump is a valid params file
     try:
         assert param('get', '/simulator', 'k', 'gravity_center').stdout.split('\n')[:2] == [
-            'k: 5.0', 'gravity_center: [0.0, 0.0, 1.0]']
+            'k: Double value is: 5.0', "gravity_center: Double values are: array('d', [0.0, 0.0, 1.0])"]
     finally:
         code, output = interrupt(restarted)
     assert code == 0, output

@@ -6,6 +6,7 @@ INTEGER, `5.0` a DOUBLE, `[0, 0, 0, 1, 0, 0]` an INTEGER_ARRAY, `1e-3` a STRING.
 from __future__ import annotations
 
 import argparse
+import array
 import sys
 from typing import Any
 
@@ -104,16 +105,39 @@ def plain(value: Any) -> Any:
     return list(value) if not isinstance(value, (str, bytes)) and hasattr(value, '__len__') else value
 
 
+# `ros2 param get`'s label of each type (ros2param's get verb), and whether its value is an array.
+GET_LABELS = {1: 'Boolean value is:', 2: 'Integer value is:', 3: 'Double value is:', 4: 'String value is:',
+              5: 'Byte values are:', 6: 'Boolean values are:', 7: 'Integer values are:', 8: 'Double values are:',
+              9: 'String values are:'}
+ARRAY_CODES = {5: 'B', 6: None, 7: 'q', 8: 'd', 9: None}  # ros2 prints rclpy's arrays: array('d', [...])
+
+
+def get_text(value: Any) -> str:
+    """One value as `ros2 param get` prints it: 'Double value is: 0.7', "Double values are: array('d', [...])"."""
+    if value.type not in GET_LABELS:
+        return 'Parameter not set.'
+    shown = plain(value)
+    if value.type in ARRAY_CODES:
+        code = ARRAY_CODES[value.type]
+        shown = repr(array.array(code, shown)) if code else repr(list(shown))
+    return f'{GET_LABELS[value.type]} {shown}'
+
+
 def describe_text(d: Any) -> str:
+    """A descriptor as `ros2 param describe` prints it (ros2param's describe verb), Constraints block included."""
     lines = [f'Parameter name: {d.name}', f'  Type: {TYPE_NAMES.get(d.type, "not set")}']
     if d.description:
         lines.append(f'  Description: {d.description}')
-    if d.additional_constraints:
-        lines.append(f'  Constraints: {d.additional_constraints}')
-    for r in list(d.floating_point_range) + list(d.integer_range):
-        lines += [f'  Min value: {r.from_value}', f'  Max value: {r.to_value}']
+    lines.append('  Constraints:')
     if d.read_only:
-        lines.append('  Read only: true')
+        lines.append('    Read only: true')
+    ranges = list(d.floating_point_range) + list(d.integer_range)
+    if ranges:
+        lines += [f'    Min value: {ranges[0].from_value}', f'    Max value: {ranges[0].to_value}']
+        if ranges[0].step:
+            lines.append(f'    Step: {ranges[0].step}')
+    if d.additional_constraints:
+        lines.append(f'    Additional constraints: {d.additional_constraints}')
     return '\n'.join(lines)
 
 
@@ -135,19 +159,24 @@ def params_file_values(path: str, node: str) -> dict:
 def run(args: argparse.Namespace, calls: ParameterCalls) -> int:
     if args.verb == 'set':
         result = calls.set([typed_parameter(args.name, args.value)])[0]
-        print('Set parameter successful' if result.successful else f'Setting parameter failed: {result.reason}')
+        reason = f': {result.reason}' if result.reason else ''
+        if result.successful:
+            print(f'Set parameter successful{reason}')
+        else:
+            print(f'Setting parameter failed{reason}', file=sys.stderr)
         return 0 if result.successful else 1
     if args.verb == 'get':
         status = 0
-        for name, value in zip(args.names, calls.get(args.names)):
-            if value.type == 0:
-                print(f'Parameter not set: {name}')
-                status = 1
-            else:
-                print(f'{name}: {plain(value)!r}')
+        values = calls.get(args.names)
+        if len(values) < len(args.names):  # an undeclared name: rclpy answers no value at all, and ros2 says so
+            print('Parameter not set', file=sys.stderr)
+            return 1
+        for name, value in zip(args.names, values):
+            print(get_text(value) if len(args.names) == 1 else f'{name}: {get_text(value)}')
+            status |= 1 if value.type not in GET_LABELS else 0
         return status
     if args.verb == 'list':
-        print('\n'.join(calls.names()))
+        print('\n'.join(f'  {name}' for name in calls.names()))
         return 0
     if args.verb == 'describe':
         print('\n'.join(describe_text(d) for d in calls.describe(args.names)))
@@ -156,7 +185,9 @@ def run(args: argparse.Namespace, calls: ParameterCalls) -> int:
         names = calls.names()
         values = {name: plain(v) for name, v in zip(names, calls.get(names))}
         values.pop('instance', None)  # the simulator's run id: new on every start, never set
-        print(yaml.safe_dump({calls.target.lstrip('/'): {'ros__parameters': values}}, sort_keys=True), end='')
+        full_name = '/' + calls.target.lstrip('/')  # ros2 param dump: the node's full name, sorted block YAML
+        print(yaml.safe_dump({full_name: {'ros__parameters': values}}, default_flow_style=False, sort_keys=True),
+              end='')
         return 0
     from rclpy.parameter import Parameter
 
@@ -168,8 +199,11 @@ def run(args: argparse.Namespace, calls: ParameterCalls) -> int:
             print(f'Set parameter {name} skipped: read-only (give it at start with --params-file)')
             continue
         result = calls.set([Parameter(name, value=value).to_parameter_msg()])[0]
-        print(f'Set parameter {name} successful' if result.successful
-              else f'Set parameter {name} failed: {result.reason}')
+        reason = f': {result.reason}' if result.reason else ''
+        if result.successful:
+            print(f'Set parameter {name} successful{reason}')
+        else:
+            print(f'Set parameter {name} failed{reason}', file=sys.stderr)
         status |= 0 if result.successful else 1
     return status
 

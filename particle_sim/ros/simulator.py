@@ -13,6 +13,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -206,7 +207,7 @@ class SimulatorNode(Node):
 
     def _declare_parameters(self):
         self.by_ros_name = {p.ros_name: p for p in runtime_params(self.world.scene)}
-        self.add_pre_set_parameters_callback(lambda params: widen(params, self.declared_types))
+        self.add_pre_set_parameters_callback(self.widen_callback)
         for name, param in NODE_PARAMS.items():
             if self.has_parameter(name):  # threads: declared before the world was made
                 continue
@@ -220,6 +221,14 @@ class SimulatorNode(Node):
         self.world.set_many(start_values)  # together, as one file: the effects are configured once
         self.add_on_set_parameters_callback(self.validate_callback)
         self.add_post_set_parameters_callback(self.queue_callback)
+
+    def widen_callback(self, parameters: list[Parameter]) -> list[Parameter]:
+        """Pre-set: names the undeclared ones (rclpy's own refusal lists none), then widens integers for doubles."""
+        undeclared = [p.name for p in parameters if not self.has_parameter(p.name)]
+        if undeclared:
+            raise ParameterNotDeclaredException(f'{", ".join(undeclared)} (`param list /simulator` shows the ones '
+                                                'this scene declares)')
+        return widen(parameters, self.declared_types)
 
     @staticmethod
     def _check_start_value(name: str, param, value):
@@ -242,7 +251,8 @@ class SimulatorNode(Node):
                     scene = scene.with_value(param.path, from_ros(param, p.value))
             except ValueError as error:
                 reason = str(error).removeprefix(f'{scene.source}: ')
-                return SetParametersResult(successful=False, reason=f'{p.name}: {reason}')
+                reason = reason if reason.startswith(f'{p.name}: ') else f'{p.name}: {reason}'  # said once
+                return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)
 
     def queue_callback(self, parameters: list[Parameter]) -> None:
