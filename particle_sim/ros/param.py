@@ -167,11 +167,11 @@ def run(args: argparse.Namespace, calls: ParameterCalls) -> int:
         return 0 if result.successful else 1
     if args.verb == 'get':
         status = 0
-        values = calls.get(args.names)
-        if len(values) < len(args.names):  # an undeclared name: rclpy answers no value at all, and ros2 says so
+        got = calls.get(args.names)
+        if len(got) < len(args.names):  # an undeclared name: rclpy answers no value at all, and ros2 says so
             print('Parameter not set', file=sys.stderr)
             return 1
-        for name, value in zip(args.names, values):
+        for name, value in zip(args.names, got):
             print(get_text(value) if len(args.names) == 1 else f'{name}: {get_text(value)}')
             status |= 1 if value.type not in GET_LABELS else 0
         return status
