@@ -1,6 +1,7 @@
 """The console-script side of every node: --help without ROS, then init, spin, and a quiet exit."""
 from __future__ import annotations
 
+import signal
 import sys
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
@@ -25,11 +26,19 @@ def run_node(node_factory: Callable[..., Node], usage: str, args: list[str] | No
     import rclpy
     from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
 
     from .memory import keep_freed_memory
 
     keep_freed_memory()  # once per process, before the first large message
-    rclpy.init(args=argv)
+    if threads > 1:
+        # rclpy's handler shuts the context down at once, under callbacks still running on the other threads
+        # (a SIGSEGV at exit, once in a CI run): here a signal ends the spin, and the threads finish first.
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+        signal.signal(signal.SIGTERM, _interrupt)
+        signal.signal(signal.SIGINT, _interrupt)
+    else:
+        rclpy.init(args=argv)
     node = None
     executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
     try:
@@ -46,11 +55,19 @@ def run_node(node_factory: Callable[..., Node], usage: str, args: list[str] | No
             raise
         # SIGTERM shut the context down while the executor was waiting: a clean stop, too.
     finally:
-        executor.shutdown(timeout_sec=5.0)  # callbacks in flight end before the node goes
+        executor.shutdown(timeout_sec=5.0)
+        pool = getattr(executor, '_executor', None)  # rclpy's shutdown does not wait for its thread pool
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)  # callbacks in flight end before the node goes
         if node is not None:
             node.destroy_node()  # each node releases what it holds there (the recorder closes its bag)
         rclpy.try_shutdown()
     return 0
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    """SIGINT or SIGTERM of a multi-threaded node: end the spin in the main thread, as Ctrl-C does."""
+    raise KeyboardInterrupt
 
 
 def node_logger(node: Node) -> Any:
