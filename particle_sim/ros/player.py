@@ -143,7 +143,8 @@ def main(args: list[str] | None = None) -> None:
         print(USAGE)
         raise SystemExit(0)
     options = parse(user_args)
-    raise SystemExit(run_node(lambda **kwargs: PlayerNode(options, **kwargs), USAGE, argv))
+    # threads=2: run_node's own signal handling, so that Ctrl-C never shuts the context under the playing thread
+    raise SystemExit(run_node(lambda **kwargs: PlayerNode(options, **kwargs), USAGE, argv, threads=2))
 
 
 if __name__ == '__main__':

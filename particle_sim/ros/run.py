@@ -44,7 +44,11 @@ def run_node(node_factory: Callable[..., Node], usage: str, args: list[str] | No
     try:
         node = node_factory()
         executor.add_node(node)
-        executor.spin()
+        if threads > 1:
+            while rclpy.ok():  # wakes at least every 0.2 s, so that a signal (our handler) ends it
+                executor.spin_once(timeout_sec=0.2)
+        else:
+            executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (SceneError, ValueError, OSError, ParameterException) as error:  # OSError: e.g. a full disk
