@@ -367,13 +367,15 @@ def lattice_sites(low: np.ndarray, high: np.ndarray, spacing: float, count: int,
     total = math.prod(per_axis)
 
     def clear(sites: np.ndarray) -> np.ndarray:
+        """Which sites leave the obstacle room."""
         if obstacle is None:
-            return sites
-        return sites[np.linalg.norm(sites - obstacle[0], axis=1) >= obstacle[1] + spacing / 2]
+            return np.ones(len(sites), np.bool_)
+        return np.linalg.norm(sites - obstacle[0], axis=1) >= obstacle[1] + spacing / 2
 
     if total <= max(ENUMERATED_SITES, 4 * count):
         axes = [lo + spacing * np.arange(k) for lo, k in zip(low, per_axis)]
-        grid = clear(np.stack(np.meshgrid(*axes, indexing='ij'), axis=-1).reshape(-1, 3))
+        grid = np.stack(np.meshgrid(*axes, indexing='ij'), axis=-1).reshape(-1, 3)
+        grid = grid[clear(grid)]
         return grid[rng.permutation(len(grid))[:count]]
     chosen: dict[tuple, None] = {}  # a site drawn twice counts once; insertion order keeps runs reproducible
     for _ in range(64):  # total > 4 count: each round finds most of what is missing, unless the obstacle fills the box
@@ -381,9 +383,7 @@ def lattice_sites(low: np.ndarray, high: np.ndarray, spacing: float, count: int,
         if missing <= 0:
             break
         index = np.column_stack([rng.integers(0, k, 2 * missing) for k in per_axis])
-        chosen.update(dict.fromkeys(map(tuple, index.tolist())))
-        sites = clear(low + spacing * np.array(list(chosen), float))
-        chosen = dict.fromkeys(map(tuple, np.rint((sites - low) / spacing).astype(np.int64).tolist()))
+        chosen.update(dict.fromkeys(map(tuple, index[clear(low + spacing * index)].tolist())))
     return (low + spacing * np.array(list(chosen), float).reshape(-1, 3))[:count]
 
 

@@ -77,9 +77,10 @@ def read_spawn_cloud(cloud: PointCloud2, max_points: int) -> dict:
                          f'({height} rows of {row_step} bytes)')
     dtype = np.dtype({'names': wanted, 'formats': [FLOAT_TYPES[fields[n].datatype] for n in wanted],
                       'offsets': [fields[n].offset for n in wanted], 'itemsize': point_step})
-    rows = np.lib.stride_tricks.as_strided(data, (height, point_step * width), (row_step, 1)) if count else \
-        np.zeros((0, 0), np.uint8)
-    points = np.ascontiguousarray(rows).reshape(-1).view(dtype) if count else np.zeros(0, dtype)
+    points = np.zeros(0, dtype)
+    if count:  # every row at once, through a strided view of the data (rows may be padded past their points)
+        rows = np.lib.stride_tricks.as_strided(data, (height, point_step * width), (row_step, 1))
+        points = np.ascontiguousarray(rows).reshape(-1).view(dtype)
     table = {'positions': np.column_stack([points[n] for n in 'xyz']).astype(float),
              'velocities': np.column_stack([points[n] for n in ('vx', 'vy', 'vz')]).astype(float)}
     for name, key in (('radius', 'radii'), ('mass', 'masses')):

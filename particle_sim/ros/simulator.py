@@ -64,8 +64,7 @@ the same with use_sim_time true or false.
 Services (std_srvs/Trigger): ~/pause, ~/resume, ~/step (one frame, while paused), ~/reset (the scene's
 initial state, same seed, current parameters; simulated time starts again at 0), ~/clear (remove every
 particle). Topic ~/spawn (sensor_msgs/PointCloud2 in frame_id's frame, float fields x y z vx vy vz, optional
-radius mass):
-particles added at the next frame; a cloud with any bad point is refused whole. What became of each
+radius mass): particles added at the next frame; a cloud with any bad point is refused whole. What became of each
 cloud (the count added, or the reason for the refusal) comes on ~/spawn_result (diagnostic_msgs/
 DiagnosticArray stamped with the cloud's stamp), in the log and in the diagnostics' spawn counts.
 
@@ -160,8 +159,8 @@ class SimulatorNode(Node):
         # it, so that a waiting 10 000-point curve is not checked again with every request (25 ms each).
         self.pending_scene: Scene | None = None
         self.spawns: list[dict] = []
-        # Parameter requests are answered on their own thread (run_node's executor has two), so that they never
-        # wait for a frame; what they and the frames share is taken under this lock.
+        # Parameter requests are answered on a thread of their own (run_node's executor has three), so that they
+        # never wait for a frame; what they and the frames share is taken under this lock.
         self.pending_lock = threading.Lock()
         # Frames run in a group of their own; the services that change the world take world_lock, which a frame
         # holds, and a frame run back to back (real_time_factor 0) gives way as soon as one waits. One group
@@ -226,8 +225,9 @@ class SimulatorNode(Node):
         """Pre-set: names the undeclared ones (rclpy's own refusal lists none), then widens integers for doubles."""
         undeclared = [p.name for p in parameters if not self.has_parameter(p.name)]
         if undeclared:
-            raise ParameterNotDeclaredException(f'{", ".join(undeclared)} (`param list /simulator` shows the ones '
-                                                'this scene declares)')
+            raise ParameterNotDeclaredException(f'{", ".join(undeclared)} (`param list '
+                                                f'{self.get_fully_qualified_name()}` shows the ones this scene '
+                                                'declares)')
         return widen(parameters, self.declared_types)
 
     @staticmethod
@@ -267,11 +267,14 @@ class SimulatorNode(Node):
             elif p.name == 'real_time_factor':
                 self._pace()
 
-    def _apply_pending(self) -> tuple[dict, int]:
-        """Apply the waiting parameter changes and spawn clouds; returns the old values of what changed and how
-        many particles were spawned."""
+    def _apply_pending(self) -> tuple[tuple | None, dict, int]:
+        """Apply the waiting parameter changes and spawn clouds; returns the world's snapshot from before them
+        (None when nothing waited: a frame with nothing to take back copies no state), the old values of what
+        changed, and how many particles were spawned."""
         with self.pending_lock:
             pending, self.pending = self.pending, {}
+            spawns, self.spawns = self.spawns, []
+        saved = self.world.snapshot() if pending or spawns else None
         old = {}
         if pending:
             old = {path: self.world.scene.get(path) for path in pending}
@@ -289,8 +292,6 @@ class SimulatorNode(Node):
                 # The controller animates the curve several times a second: say so once in 10 s.
                 self.get_logger().info('applied a new field curve', throttle_duration_sec=10.0)
         spawned = 0
-        with self.pending_lock:
-            spawns, self.spawns = self.spawns, []
         self.frame_spawns = []
         for cloud in spawns:
             try:
@@ -302,7 +303,7 @@ class SimulatorNode(Node):
                                    if len(ids) else 'spawn: an empty cloud', len(ids))
             except ValueError as error:
                 self._spawn_result(cloud['stamp'], f'spawn refused, nothing added: {error}')
-        return old, spawned
+        return saved, old, spawned
 
     def _spawn_result(self, stamp: Any, text: str, accepted: int | None = None) -> None:
         """Say what became of a spawn cloud: in the log, on ~/spawn_result (stamped with the cloud's stamp) and in
@@ -331,10 +332,10 @@ class SimulatorNode(Node):
             except ValueError:  # valid against the old values only: they wait, and apply or refuse as a whole
                 self.pending_scene = None
 
-    def _recover(self, saved: tuple, old: dict, spawned: int, error: UnstableStep) -> None:
+    def _recover(self, saved: tuple | None, old: dict, spawned: int, error: UnstableStep) -> None:
         """A refused frame never repeats: what came with it (parameter changes, spawns) is taken back, or, when
         nothing did, the particle that went bad is removed; the log names the cause either way."""
-        if old or spawned:
+        if saved is not None and (old or spawned):
             self.world.restore(saved)  # before this frame's spawns
             if old:
                 self.world.set_many(old)
@@ -407,8 +408,7 @@ class SimulatorNode(Node):
     def advance(self) -> None:
         """One frame: waiting changes, the physics, then /clock and the markers."""
         started = time.perf_counter()
-        saved = self.world.snapshot()
-        old, spawned = self._apply_pending()
+        saved, old, spawned = self._apply_pending()
         try:
             self.world.step(1)
         except UnstableStep as error:

@@ -162,7 +162,7 @@ class Flight:
             new_pairs = self.pair_log[logged:min(self.counters[PP], len(self.pair_log))]
             new_pairs[:] = state.order[new_pairs]
             chunk_ended = flown < duration and used >= call_budget and budget > 0
-            if chunk_ended and time.perf_counter() < deadline:  # type: ignore[operator]  # only with a deadline
+            if chunk_ended and deadline is not None and time.perf_counter() < deadline:
                 self.counters[BUDGET_HITS] -= 1  # the end of a chunk, not of the frame's budget
                 continue
             if not (isinstance(state, ListState) and state.overflowed[0]):
