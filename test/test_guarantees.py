@@ -58,7 +58,7 @@ def test_a_scene_file_with_a_tiny_influence_loads_at_once(tmp_path):
 
 @pytest.mark.parametrize('half_width', [40.0, 1e4])
 def test_one_initial_particle_in_a_huge_box_costs_what_one_particle_costs(half_width):
-    World(Scene.from_dict({'effects': {'bounds': {}}}))  # the kernels compiled (a cold cache) before the clock
+    World(Scene.from_dict({'particles': {'initial': 1}, 'effects': {'bounds': {}}}))  # kernels compiled first
     started = time.perf_counter()
     world = World(Scene.from_dict({'particles': {'initial': 1},
                                    'effects': {'bounds': {'min': [-half_width] * 3, 'max': [half_width] * 3}}}))
