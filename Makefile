@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test test-fast lint report bench soak clean
+.PHONY: venv demo test test-fast lint report bench soak clean simulation-interfaces
 
 # The editable install in compat mode is a path entry, not an import hook, so a clone folder named
 # particle_sim in the working directory (a namespace package) cannot shadow the package.
@@ -17,14 +17,25 @@ $(STAMP): requirements-ros.txt requirements-dev.txt setup.py Makefile
 
 venv: $(STAMP)
 
+# simulation_interfaces is not on PyPI: generated here from third_party/ with the rosidl wheels (about 2 min).
+INTERFACES := .build/simulation_interfaces/install/setup.sh
+$(INTERFACES): $(STAMP) requirements-interfaces.txt tools/build_simulation_interfaces.py third_party/simulation_interfaces/CMakeLists.txt
+	@command -v cmake >/dev/null && command -v c++ >/dev/null || { [ "$$(id -u)" = 0 ] && \
+		apt-get install -y -q cmake g++ python3-dev; } || \
+		{ echo "make: simulation-interfaces needs cmake, g++ and the Python headers: sudo apt install cmake g++ python3-dev"; exit 1; }
+	$(PY) -m pip install -q --disable-pip-version-check -r requirements-interfaces.txt
+	$(PY) tools/build_simulation_interfaces.py
+
+simulation-interfaces: $(INTERFACES)
+
 demo: $(STAMP)
 	$(PY) -m particle_sim.demo
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check particle_sim test launch
+	$(VENV)/bin/ruff check particle_sim test launch tools
 	$(VENV)/bin/mypy particle_sim/core particle_sim/ros --ignore-missing-imports --follow-imports=silent
 
-test: lint
+test: lint $(INTERFACES)
 	$(PY) -m pytest -q test
 
 test-fast: lint  # the edit-run loop: everything but the process, colcon and long tests
@@ -41,4 +52,4 @@ bench: $(STAMP)  # all benchmark scripts; writes docs/benchmarks.md from what th
 	$(PY) -m particle_sim.bench
 
 clean:
-	rm -rf $(VENV) build install log out
+	rm -rf $(VENV) build install log out .build

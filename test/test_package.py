@@ -16,7 +16,7 @@ def test_colcon_build_installs_an_ament_python_package_that_ros2_run_finds(tmp_p
     workspace = tmp_path / 'ws'
     source = workspace / 'src' / 'particle_sim'
     shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(
-        '.venv', '.git', 'build', 'install', 'log', 'out', '.numba_cache', '__pycache__', '*.egg-info', 'bags',
+        '.venv', '.build', '.git', 'build', 'install', 'log', 'out', '.numba_cache', '__pycache__', '*.egg-info', 'bags',
         '.pytest_cache', '.ruff_cache', '.hypothesis'))
     env = dict(os.environ, PATH=f'{BIN}:{os.environ["PATH"]}')
     listed = subprocess.run([str(BIN / 'colcon'), 'list'], cwd=workspace, env=env, capture_output=True, text=True,
@@ -51,7 +51,7 @@ def test_colcon_build_installs_an_ament_python_package_that_ros2_run_finds(tmp_p
 # rosdep/python.yaml and base.yaml that exist for this project's Python dependencies (August 2026).
 ROS_PACKAGES = {'rclpy', 'rcl_interfaces', 'std_msgs', 'geometry_msgs', 'visualization_msgs', 'diagnostic_msgs',
                 'builtin_interfaces', 'sensor_msgs', 'std_srvs', 'rosgraph_msgs', 'ament_index_python', 'ros2launch',
-                'launch_ros'}
+                'launch_ros', 'simulation_interfaces'}
 ROSDEP_INDEX = {'python3-numpy', 'python3-numba', 'python3-yaml', 'python3-matplotlib', 'python3-pil',
                 'python3-imageio', 'python3-tqdm', 'python3-websockets', 'python3-hypothesis', 'python3-pytest',
                 'python3-rosbags-pip', 'mcap-ros2-support'}

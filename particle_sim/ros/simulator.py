@@ -5,7 +5,7 @@ import contextlib
 import os
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +32,7 @@ from .cloud import cloud_cdr, read_spawn_cloud
 from .live_view import LiveView
 from .parameters import ROS_TYPES, descriptor, from_ros, runtime_params, to_ros, widen
 from .run import node_logger, run_node
+from .simulation_services import serve_simulation_interfaces
 
 POINT_PATHS = {p.path for p in TABLE if p.kind == 'points'}
 NODE_PARAMS = {p.ros_name: p for p in NODE_TABLE}
@@ -63,7 +64,9 @@ the same with use_sim_time true or false.
 
 Services (std_srvs/Trigger): ~/pause, ~/resume, ~/step (one frame, while paused), ~/reset (the scene's
 initial state, same seed, current parameters; simulated time starts again at 0), ~/clear (remove every
-particle). Topic ~/spawn (sensor_msgs/PointCloud2 in frame_id's frame, float fields x y z vx vy vz, optional
+particle). Where the simulation_interfaces package is importable, also its standard services:
+get_simulator_features, get_simulation_state, set_simulation_state (playing, paused, stopped = paused and
+reset), step_simulation (N frames, while paused) and reset_simulation (SCOPE_ALL). Topic ~/spawn (sensor_msgs/PointCloud2 in frame_id's frame, float fields x y z vx vy vz, optional
 radius mass): particles added at the next frame; a cloud with any bad point is refused whole. What became of each
 cloud (the count added, or the reason for the refusal) comes on ~/spawn_result (diagnostic_msgs/
 DiagnosticArray stamped with the cloud's stamp), in the log and in the diagnostics' spawn counts.
@@ -180,9 +183,15 @@ class SimulatorNode(Node):
         self.cloud_publisher = self.create_publisher(PointCloud2, 'particles_cloud', qos)
         self.clock_publisher = self.create_publisher(ClockMessage, '/clock', CLOCK_QOS)
         self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        for verb in ('pause', 'resume', 'step', 'reset', 'clear'):
-            self.create_service(Trigger, f'~/{verb}', getattr(self, f'{verb}_callback'),
-                                callback_group=self.control_group)
+        controls = {'pause': self.pause, 'resume': self.resume, 'step': self.step, 'reset': self.reset,
+                    'clear': self.clear}
+        for name, control in controls.items():
+            self.create_service(Trigger, f'~/{name}', self._trigger(control), callback_group=self.control_group)
+        self.standard_services = serve_simulation_interfaces(self)
+        self.get_logger().info('simulation_interfaces services: get_simulator_features, get/set_simulation_state, '
+                               'step_simulation, reset_simulation' if self.standard_services else
+                               'simulation_interfaces not importable: its services are not served (README: '
+                               '"The standard simulation services")')
         self.create_subscription(PointCloud2, '~/spawn', self.spawn_callback, 10, callback_group=self.control_group)
         self.spawn_results = self.create_publisher(DiagnosticArray, '~/spawn_result', 10)
         self.spawn_counts: dict[str, Any] = {'accepted': 0, 'refused': 0, 'last': ''}
@@ -438,47 +447,54 @@ class SimulatorNode(Node):
                 self.live_view.log('particles_cloud', cloud_bytes, stamp_ns)
             self.live_view.log('clock', serialize_message(clock), stamp_ns)
 
-    def pause_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+    # The controls, each under the world: the Trigger services below and the simulation_interfaces services
+    # (simulation_services.py) call them. Each returns (success, message).
+
+    def pause(self) -> tuple[bool, str]:
         with self.holding_world():
-            response.success, response.message = True, 'already paused' if self.paused else 'paused'
+            message = 'already paused' if self.paused else 'paused'
             self.paused = True
             self._pace()
-            return response
+            return True, message
 
-    def resume_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+    def resume(self) -> tuple[bool, str]:
         with self.holding_world():
-            response.success, response.message = True, 'resumed' if self.paused else 'already running'
+            message = 'resumed' if self.paused else 'already running'
             self.paused = False
             self._start_window()
             self._pace()
-            return response
+            return True, message
 
-    def step_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+    def step(self, frames: int = 1) -> tuple[bool, str]:
         with self.holding_world():
             if not self.paused:
-                response.success, response.message = False, 'running: call ~/pause first; ~/step advances a paused one'
-                return response
-            self.advance()
-            response.success, response.message = True, f'frame {self.world.frame}, t = {self.world.time:.6f} s'
-            return response
+                return False, 'running: call ~/pause first; ~/step advances a paused one'
+            for _ in range(frames):
+                self.advance()
+            return True, f'frame {self.world.frame}, t = {self.world.time:.6f} s'
 
-    def reset_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+    def reset(self) -> tuple[bool, str]:
         with self.holding_world():
             self.world = World(self.world.scene, FLIGHT_TIME_LIMIT)  # the scene as it is now: the current values
             self._start_window()
             self.publish_frame()
-            response.success = True
-            response.message = f'reset to t = 0 with {self.world.count_alive} particles'
-            self.get_logger().info(response.message)
-            return response
+            message = f'reset to t = 0 with {self.world.count_alive} particles'
+            self.get_logger().info(message)
+            return True, message
 
-    def clear_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+    def clear(self) -> tuple[bool, str]:
         with self.holding_world():
-            removed = self.world.clear()
+            message = f'removed {self.world.clear()} particles'
             self.publish_frame()
-            response.success, response.message = True, f'removed {removed} particles'
-            self.get_logger().info(response.message)
+            self.get_logger().info(message)
+            return True, message
+
+    def _trigger(self, control: Callable[[], tuple[bool, str]]) -> Callable:
+        """A std_srvs/Trigger callback that runs ``control``."""
+        def callback(request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+            response.success, response.message = control()
             return response
+        return callback
 
     def spawn_callback(self, cloud: PointCloud2) -> None:
         frame_id = self.get_parameter('frame_id').value
