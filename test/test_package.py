@@ -16,8 +16,8 @@ def test_colcon_build_installs_an_ament_python_package_that_ros2_run_finds(tmp_p
     workspace = tmp_path / 'ws'
     source = workspace / 'src' / 'particle_sim'
     shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(
-        '.venv', '.build', '.git', 'build', 'install', 'log', 'out', '.numba_cache', '__pycache__', '*.egg-info', 'bags',
-        '.pytest_cache', '.ruff_cache', '.hypothesis'))
+        '.venv', '.build', '.git', 'build', 'install', 'log', 'out', '.numba_cache', '__pycache__', '*.egg-info',
+        'bags', '.pytest_cache', '.ruff_cache', '.hypothesis'))
     env = dict(os.environ, PATH=f'{BIN}:{os.environ["PATH"]}')
     listed = subprocess.run([str(BIN / 'colcon'), 'list'], cwd=workspace, env=env, capture_output=True, text=True,
                             check=True).stdout
