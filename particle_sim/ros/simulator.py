@@ -68,7 +68,8 @@ particle). Where the simulation_interfaces package is importable, also its stand
 get_simulator_features, get_simulation_state, set_simulation_state (playing, paused, stopped = paused and
 reset), step_simulation (N frames, while paused) and reset_simulation (SCOPE_ALL).
 
-Topic ~/spawn (sensor_msgs/PointCloud2 in frame_id's frame, float fields x y z vx vy vz, optional radius mass): particles added at the next frame; a cloud with any bad point is refused whole. What became of each
+Topic ~/spawn (sensor_msgs/PointCloud2 in frame_id's frame, float fields x y z vx vy vz, optional radius
+mass): particles added at the next frame; a cloud with any bad point is refused whole. What became of each
 cloud (the count added, or the reason for the refusal) comes on ~/spawn_result (diagnostic_msgs/
 DiagnosticArray stamped with the cloud's stamp), in the log and in the diagnostics' spawn counts.
 
