@@ -123,16 +123,27 @@ def cache_location() -> str:
     return CACHE_DIR or str(Path(__file__).resolve().parent / '__pycache__')
 
 
+COMPILE_SECONDS = 0.1  # no kernel compiles faster: a block that took less compiled nothing
+_MISSES = [-1]  # kernels compiled in this process when last counted (-1: not yet)
+
+
 class CompileNotice:
     """Writes one line on stderr when kernels compiled inside the ``with`` block, so a first run's pause is
-    explained (numba compiles each kernel once; later runs load it from the cache)."""
+    explained (numba compiles each kernel once; later runs load it from the cache). Only a block that took
+    COMPILE_SECONDS or more reads the compile counts (about 1 us a kernel: too much for every frame); it also
+    counts kernels compiled outside any block since the last count."""
 
     def __enter__(self):
-        self.misses, self.started = compile_counts()[0], time.perf_counter()
+        if _MISSES[0] < 0:
+            _MISSES[0] = compile_counts()[0]
+        self.started = time.perf_counter()
         return self
 
     def __exit__(self, *exc):
-        compiled = compile_counts()[0] - self.misses
+        if time.perf_counter() - self.started < COMPILE_SECONDS:
+            return
+        misses = compile_counts()[0]
+        compiled, _MISSES[0] = misses - _MISSES[0], misses
         if compiled:
             sys.stderr.write(f'particle_sim: compiled {compiled} numba kernels in '
                              f'{time.perf_counter() - self.started:.1f} s (once: later runs load them from '
