@@ -123,7 +123,7 @@ def same_state_pairs(reference: World, trial: World, frames: int = 4) -> tuple[f
     does not drift with the chaos of a gas). For worlds whose population does not change within a frame."""
     missed = invented = total = 0
     for _ in range(frames):
-        trial.particles.restore(reference.particles.snapshot())
+        trial.particles.restore(reference.particles.snapshot(complete=True))
         trial.flight.invalidate()
         counts = []
         for world in (reference, trial):

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import weakref
 
 import numpy as np
 
@@ -23,6 +24,7 @@ class Particles:
         self.ids = np.zeros(capacity, np.int64)
         # [s] each particle's last collision, on the clock of the flight that comes next (Flight keeps it so)
         self.last_hit = np.full(capacity, -np.inf)
+        self._open: weakref.WeakSet[Snapshot] = weakref.WeakSet()  # snapshots alive, for ``keep``
 
     def append(self, pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray,
                birth: float) -> np.ndarray:
@@ -40,22 +42,53 @@ class Particles:
 
     def keep(self, mask: np.ndarray) -> int:
         """Keep the rows of ``mask`` (length n), in order; returns how many were removed."""
+        for snapshot in self._open:  # the columns rows only move in, as they were, before they move
+            if snapshot.fixed is None:
+                snapshot.fixed = [array[:snapshot.n].copy() for array in self._fixed()]
         kept = compact(mask, self.pos, self.vel, self.radius, self.mass, self.birth, self.ids, self.last_hit)
         removed, self.n = self.n - kept, kept
         return removed
 
-    def snapshot(self) -> tuple:
-        """A copy of the alive rows, to put back with ``restore`` (a refused frame keeps the old state)."""
+    def snapshot(self, complete: bool = False) -> Snapshot:
+        """The alive rows as they are, to put back with ``restore`` (a refused frame keeps the old state).
+        Positions, velocities and collision times, which a frame changes in place, are copied now; the other
+        columns only when ``keep`` reorders rows while the snapshot is alive (most frames remove nobody), or
+        now with ``complete`` (a snapshot for another Particles)."""
         n = self.n
-        return n, self.next_id, [array[:n].copy() for array in self._arrays()]
+        snapshot = Snapshot(n, self.next_id, [array[:n].copy() for array in self._moving()])
+        if complete:
+            snapshot.fixed = [array[:n].copy() for array in self._fixed()]
+        else:
+            self._open.add(snapshot)
+        return snapshot
 
-    def restore(self, snapshot: tuple) -> None:
-        self.n, self.next_id, rows = snapshot
-        for array, saved in zip(self._arrays(), rows):
+    def restore(self, snapshot: Snapshot) -> None:
+        if snapshot.fixed is None and snapshot not in self._open:
+            raise ValueError('restore: a snapshot of other particles must be complete (snapshot(complete=True))')
+        self.n, self.next_id = snapshot.n, snapshot.next_id
+        for array, saved in zip(self._moving(), snapshot.moving):
+            array[:self.n] = saved
+        for array, saved in zip(self._fixed(), snapshot.fixed or ()):
             array[:self.n] = saved
 
+    def _moving(self) -> tuple:
+        return self.pos, self.vel, self.last_hit
+
+    def _fixed(self) -> tuple:
+        return self.radius, self.mass, self.birth, self.ids
+
     def _arrays(self) -> tuple:
-        return self.pos, self.vel, self.radius, self.mass, self.birth, self.ids, self.last_hit
+        return self._moving() + self._fixed()
+
+
+class Snapshot:
+    """Rows 0..n-1 of a Particles as they were (``Particles.snapshot``)."""
+
+    __slots__ = ('n', 'next_id', 'moving', 'fixed', '__weakref__')
+
+    def __init__(self, n: int, next_id: int, moving: list) -> None:
+        self.n, self.next_id, self.moving = n, next_id, moving
+        self.fixed: list | None = None  # the columns rows only move in: copied before the first reordering
 
 
 @kernel
