@@ -294,3 +294,29 @@ def test_add_particles_refuses_the_obstacle_and_outside_the_bounds():
         world.add_particles([[BOX / 2, BOX / 2, BOX / 2]], [[0, 0, 0]])
     with pytest.raises(ValueError, match=r'positions\[1\]: lies outside the bounds'):
         world.add_particles([[0.1, 0.1, 0.1], [BOX + 1, 0.1, 0.1]], [[0, 0, 0]] * 2)
+
+
+@pytest.mark.parametrize('neighbours', ['cells', 'lists'])
+def test_fast_matches_reference_in_a_kicked_dense_pile(neighbours):
+    """Gravity kicks every part (each flight starts from a rebuild) and the pile stays dense: the engine's rows are
+    gathered again after every kick, and its pairs, counts and states match the reference's."""
+    positions, velocities = random_layout(7, 70, 0.3)
+    results = []
+    for engine in ('reference', neighbours):
+        scene = Scene.from_dict({
+            'rate': 30.0, 'substeps': 2, 'particles': {'radius': 0.05, 'max_count': 70},
+            'obstacle': {'center': [BOX / 2] * 3, 'radius': 0.3},
+            'effects': {'gravity': {'k': 3.0}, 'bounds': {'min': [0.0] * 3, 'max': [BOX] * 3, 'mode': 'reflect'},
+                        'collisions': {**engine_keys(engine), 'restitution': 0.9}}})
+        world = World(scene)
+        world.add_particles(positions, 0.3 * velocities)
+        world.record_pairs(100_000)
+        world.step(20)
+        results.append(world)
+    reference, fast = results
+    for key in ('pp_collisions', 'po_collisions', 'wall_collisions'):
+        assert fast.stats[key] == reference.stats[key], key
+    assert reference.stats['pp_collisions'] > 50 and reference.stats['po_collisions'] > 20
+    np.testing.assert_array_equal(fast.recorded_pairs, reference.recorded_pairs)
+    np.testing.assert_allclose(fast.positions, reference.positions, atol=1e-9)
+    np.testing.assert_allclose(fast.velocities, reference.velocities, atol=1e-9)

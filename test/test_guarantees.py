@@ -196,6 +196,7 @@ def test_a_particle_that_goes_bad_with_no_change_to_blame_is_removed(harness):  
     h.spin(lambda: h.simulator.world.frame >= 2)
     h.simulator.world.speed_limit = 50.0
     h.simulator.world.particles.vel[0] = [60.0, 0.0, 0.0]  # as a long run of kicks could leave it
+    h.simulator.world.flight.invalidate()  # as a kick does: the engine takes the caller's rows again
     bad = int(h.simulator.world.ids[0])
     frame = h.simulator.world.frame
     h.spin(lambda: h.simulator.world.frame >= frame + 5)

@@ -24,9 +24,9 @@ cells it brings in and the earliest pair of the particle's last scan (``pair_par
 collided since; partners that collided re-predicted themselves, with this particle among their neighbours.
 
 The engine's rows are the caller's rows sorted by cell (``EventState.order``), so that the partners a
-scan reads sit close together in memory; ``Flight`` gathers and scatters them around each call.
+scan reads sit close together in memory; ``cell_flight`` gathers them (on a rebuild) and scatters them.
 
-Times are local to one call of ``fast_flight``: the call starts at 0 and, at its end, every particle is
+Times are local to one call of ``cell_flight``: the call starts at 0 and, at its end, every particle is
 brought to the time flown and every pending event is shifted back by it, so predictions carry over to
 the next call when nothing else changed the velocities.
 """
@@ -141,10 +141,19 @@ def gather_rows(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
 
 
 @kernel
-def scatter_rows(state: EventState, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray,
-                 last_hit: np.ndarray) -> None:
-    """Copy what a call changed (positions, velocities, removals, collision times) back into the caller's rows."""
+def finish_and_scatter(state: EventState, flown: float, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray,
+                       last_hit: np.ndarray) -> None:
+    """End a call in one pass over the rows: every alive particle brought to the time flown, which becomes the
+    next call's time 0 (positions, events, last collisions), and what the call changed (positions, velocities,
+    removals, collision times) copied back into the caller's rows."""
     for r in range(state.order.shape[0]):
+        if state.alive[r]:
+            lag = flown - state.position_time[r]
+            for axis in range(3):
+                state.pos[r, axis] += state.vel[r, axis] * lag
+        state.position_time[r] = 0.0
+        state.event_time[r] -= flown
+        state.last_hit[r] -= flown
         i = state.order[r]
         for axis in range(3):
             pos[i, axis] = state.pos[r, axis]
@@ -308,22 +317,32 @@ def sift(heap: np.ndarray, heap_slot: np.ndarray, keys: np.ndarray, i: int) -> N
 
 
 @kernel
-def finish_flight(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, flown: float, state: EventState) -> None:
-    """Bring every alive particle to the time flown and make it the next call's time 0."""
-    for i in range(pos.shape[0]):
-        if alive[i]:
-            lag = flown - state.position_time[i]
-            for axis in range(3):
-                pos[i, axis] += vel[i, axis] * lag
-        state.position_time[i] = 0.0
-        state.event_time[i] -= flown
+def cell_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
+                last_hit: np.ndarray, duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid,
+                state: EventState, budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
+    """``fast_flight`` on the caller's rows; returns the time flown. The rows are gathered into engine order on
+    a rebuild only: between calls nothing else changes them without invalidating the flight (a kick, a spawn,
+    a removal, a restore), so the engine's rows are the caller's. After the call what it changed goes back,
+    collision times on the next call's clock, and the pairs it logged name the caller's rows. One call from
+    Python instead of three: numba unboxes the state's arrays at every call (about 10 us each here)."""
+    if rebuild:
+        gather_rows(pos, vel, radius, mass, alive, last_hit, state)
+    logged = counters[PP]
+    flown = fast_flight(state.pos, state.vel, state.radius, state.mass, state.alive, duration, rebuild, contacts,
+                        box, grid, state, budget, counters, pair_log)
+    finish_and_scatter(state, flown, pos, vel, alive, last_hit)
+    for k in range(logged, min(counters[PP], pair_log.shape[0])):
+        pair_log[k, 0] = state.order[pair_log[k, 0]]
+        pair_log[k, 1] = state.order[pair_log[k, 1]]
+    return flown
 
 
 @kernel
 def fast_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
                 duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid, state: EventState,
                 budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
-    """Process events in time order until ``duration`` or the budget; returns the time flown.
+    """Process events in time order until ``duration`` or the budget; returns the time flown. Positions are
+    left at each particle's last event (``position_time``): ``finish_and_scatter`` brings them to the end.
 
     With ``rebuild``, first sort into cells and predict every particle from scratch (O(N)).
     pos, vel: (n, 3) [m, m/s], changed in place; radius, mass: (n,); alive: (n,) bool, cleared on removal.
@@ -553,6 +572,5 @@ def fast_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
             if head[b] >= 0:
                 prev_in_cell[head[b]] = i
             head[b] = i
-    finish_flight(pos, vel, alive, flown, state)
     counters[EVENTS] += events
     return flown

@@ -7,10 +7,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .cells import Grid, plan_grid
-from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, BUDGET_HITS, COUNTER_NAMES, EVENTS, PP, Box, Contacts
+from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, BUDGET_HITS, COUNTER_NAMES, EVENTS, Box, Contacts
 from .discrete import discrete_flight
-from .fast import EventState, fast_flight, gather_rows, plan_events, scatter_rows
-from .lists import FIRST_CAPACITY, ListState, gather_motion, listed_flight, plan_lists, scatter_motion
+from .fast import EventState, cell_flight, plan_events
+from .lists import FIRST_CAPACITY, ListState, list_flight, plan_lists
 from .reference import reference_flight
 
 if TYPE_CHECKING:
@@ -143,24 +143,12 @@ class Flight:
             if self.fast is None:
                 self.fast = self._plan(pos, alive, radius)
             grid, state = self.fast
-            logged, events = self.counters[PP], self.counters[EVENTS]
-            if isinstance(state, ListState):
-                gather_motion(pos, vel, radius, mass, alive, last_hit, state, rebuild)
-                part = listed_flight(duration - flown, rebuild, self.contacts, self.box, grid, state, call_budget,
-                                     self.counters, self.pair_log)
-                scatter_motion(state, self.box, pos, vel, alive, last_hit)
-            else:
-                gather_rows(pos, vel, radius, mass, alive, last_hit, state)
-                part = fast_flight(state.pos, state.vel, state.radius, state.mass, state.alive, duration - flown,
-                                   rebuild, self.contacts, self.box, grid, state, call_budget, self.counters,
-                                   self.pair_log)
-                scatter_rows(state, pos, vel, alive, last_hit)
-            flown += part
-            last_hit -= part  # each call's clock starts at 0
+            events = self.counters[EVENTS]
+            fly = list_flight if isinstance(state, ListState) else cell_flight
+            flown += fly(pos, vel, radius, mass, alive, last_hit, duration - flown, rebuild, self.contacts,
+                         self.box, grid, state, call_budget, self.counters, self.pair_log)
             used = int(self.counters[EVENTS] - events)
             budget -= used
-            new_pairs = self.pair_log[logged:min(self.counters[PP], len(self.pair_log))]
-            new_pairs[:] = state.order[new_pairs]
             chunk_ended = flown < duration and used >= call_budget and budget > 0
             if chunk_ended and deadline is not None and time.perf_counter() < deadline:
                 self.counters[BUDGET_HITS] -= 1  # the end of a chunk, not of the frame's budget

@@ -122,15 +122,14 @@ def plan_lists(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
 
 @kernel
 def gather_motion(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
-                  last_hit: np.ndarray, state: ListState, rebuild: bool) -> None:
-    """Copy the caller's rows into the engine's, in engine order. Positions only on a rebuild: between calls
-    nothing but the engine moves particles, and the engine's may lie up to a shell outside a periodic box."""
+                  last_hit: np.ndarray, state: ListState) -> None:
+    """Copy the caller's rows into the engine's, in engine order (on a rebuild: between calls the engine's
+    positions may lie up to a shell outside a periodic box, where the caller's are wrapped)."""
     motion = state.motion
     for r in range(state.order.shape[0]):
         i = state.order[r]
         for axis in range(3):
-            if rebuild:
-                motion[r, axis] = pos[i, axis]
+            motion[r, axis] = pos[i, axis]
             motion[r, 4 + axis] = vel[i, axis]
         motion[r, 7] = last_hit[i]
         state.radius[r] = radius[i]
@@ -432,5 +431,23 @@ def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, 
                 motion[i, axis] += motion[i, 4 + axis] * lag
         motion[i, 3] = 0.0
         event_time[i] -= flown
+        last_hit[i] -= flown
     counters[EVENTS] += events
+    return flown
+
+
+@kernel
+def list_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
+                last_hit: np.ndarray, duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid,
+                state: ListState, budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
+    """``listed_flight`` on the caller's rows, as ``fast.cell_flight`` runs the cell engine: gathered on a rebuild
+    only, what changed scattered back, logged pairs in the caller's rows, one call from Python."""
+    if rebuild:
+        gather_motion(pos, vel, radius, mass, alive, last_hit, state)
+    logged = counters[PP]
+    flown = listed_flight(duration, rebuild, contacts, box, grid, state, budget, counters, pair_log)
+    scatter_motion(state, box, pos, vel, alive, last_hit)
+    for k in range(logged, min(counters[PP], pair_log.shape[0])):
+        pair_log[k, 0] = state.order[pair_log[k, 0]]
+        pair_log[k, 1] = state.order[pair_log[k, 1]]
     return flown
