@@ -25,6 +25,29 @@ def collisions_per_second(world, seconds: float) -> tuple[float, int]:
     return (world.stats['pp_collisions'] - before) / elapsed, frames
 
 
+def frame_by_frame(n: int, packing: float, rate: float, seconds: float = 1.0) -> dict:
+    """A gas in a reflecting box, no kicks, stepped one frame at a time at ``rate`` as a user or the simulator
+    steps it: wall seconds per simulated second, events and collisions per frame. The per-event cost comes from
+    the same gas stepped at one frame a second (no frame overhead to speak of), so the rest is per frame."""
+    costs = {}
+    for frames_per_second in (1.0, rate):
+        world = gas_world(n, packing, mode='reflect', rate=frames_per_second)
+        world.step(1)  # plan and compile outside the timing
+        frames = max(int(round(seconds * frames_per_second)), 1)
+        events, collisions = world.stats['events'], world.stats['pp_collisions']
+        started = time.perf_counter()
+        for _ in range(frames):
+            world.step(1)
+        elapsed = time.perf_counter() - started
+        costs[frames_per_second] = (elapsed / (frames / frames_per_second), (world.stats['events'] - events) / frames,
+                                    (world.stats['pp_collisions'] - collisions) / frames)
+    per_second, events, collisions = costs[rate]
+    slow_seconds, slow_events, _ = costs[1.0]
+    per_event = slow_seconds / slow_events
+    return {'seconds': per_second, 'events': events, 'collisions': collisions, 'per_event_us': 1e6 * per_event,
+            'overhead_ms': 1e3 * max(per_second - events * rate * per_event, 0.0) / rate}
+
+
 def neighbours_of(world) -> str:
     """'lists' or 'cells': what the fast engine of ``world`` flies with now."""
     return 'lists' if isinstance(world.flight.fast[1], ListState) else 'cells'
@@ -53,6 +76,19 @@ def main(argv=None):
             ratio = f'{rate / reference:.2f}' if reference else '-'
             print(f'| {packing:.2f} | {n} | {neighbours_of(world)} | {rate:.3g} | {reference or "-":} | {ratio} | '
                   f'{peak / n:.0f} |')
+    print()
+    print('## frame by frame: a dilute gas as the simulator steps it (5 000 spheres, packing 0.10, reflecting box,')
+    print('no kicks); wall s per simulated s (target 0.05 at 240 frames/s), events and collisions per frame, the')
+    print('cost of an event (measured at 1 frame/s) and what is left per frame; 3 runs, alternating')
+    print('| frames/s | s per simulated s | events/frame | collisions/frame | events/collision | us/event | '
+          'ms/frame overhead |')
+    print('|---|---|---|---|---|---|---|')
+    for rate in (30.0, 240.0):
+        runs = sorted((frame_by_frame(5000, 0.10, rate, seconds / 4) for _ in range(3)), key=lambda r: r['seconds'])
+        best, worst = runs[0], runs[-1]
+        print(f'| {rate:.0f} | {best["seconds"]:.3f}-{worst["seconds"]:.3f} | {best["events"]:.0f} | '
+              f'{best["collisions"]:.0f} | {best["events"] / max(best["collisions"], 1e-9):.2f} | '
+              f'{best["per_event_us"]:.2f} | {best["overhead_ms"]:.3f} |', flush=True)
     print()
     print('## neighbour lists against cells (same run, alternating), wrap box, N = 4 000')
     print('(`auto` takes lists from packing 0.3 on; events/collision: collisions, stale predictions, and cell')
