@@ -33,7 +33,7 @@ demo: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check particle_sim test launch tools
-	$(VENV)/bin/mypy particle_sim/core particle_sim/ros --ignore-missing-imports --follow-imports=silent
+	$(VENV)/bin/mypy  # setup.cfg: all of particle_sim
 
 test: lint $(INTERFACES)
 	$(PY) -m pytest -q test

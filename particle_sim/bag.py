@@ -94,7 +94,11 @@ class BagWriter:
 def write_metadata(folder: Path) -> dict:
     """metadata.yaml (rosbag2 version 9) from the summary of the folder's MCAP files; returns its counts."""
     typestore = get_typestore(Stores.ROS2_JAZZY)
-    topics, files, total, start, end = {}, [], 0, None, None
+    topics: dict = {}
+    files: list = []
+    total = 0
+    start: int | None = None
+    end: int | None = None
     for path in sorted(Path(folder).glob('*.mcap')):
         with path.open('rb') as stream:
             summary = make_reader(stream).get_summary() or scanned_summary(stream)
@@ -118,7 +122,7 @@ def write_metadata(folder: Path) -> dict:
             start = f_start if start is None else min(start, f_start)
             end = f_end if end is None else max(end, f_end)
     info = {'version': 9, 'storage_identifier': 'mcap', 'relative_file_paths': [f['path'] for f in files],
-            'duration': {'nanoseconds': (end - start) if total else 0},
+            'duration': {'nanoseconds': (end - start) if start is not None and end is not None else 0},
             'starting_time': {'nanoseconds_since_epoch': start or 0}, 'message_count': total,
             'topics_with_message_count': list(topics.values()), 'compression_format': '', 'compression_mode': '',
             'files': files, 'custom_data': {'chunk_compression': ','.join(sorted(compression)) or 'none'},
@@ -251,7 +255,8 @@ def repair_in_place(path: Path, room: int = 0) -> None:
     channels: dict[int, Channel] = {}
     counts: dict[int, int] = {}
     indexes: list[ChunkIndex] = []
-    times = [None, None]
+    first: int | None = None  # the earliest and latest log time seen
+    last: int | None = None
     boundaries = [len(MCAP0_MAGIC)]  # where each complete record ends, the magic's end first
     with path.open('r+b', buffering=0) as stream:  # unbuffered: a write the full disk refuses is not retried
         if stream.read(len(MCAP0_MAGIC)) != MCAP0_MAGIC:
@@ -279,9 +284,8 @@ def repair_in_place(path: Path, room: int = 0) -> None:
                     message_index_length=0, message_index_offsets={},
                     message_start_time=record.message_start_time, uncompressed_size=record.uncompressed_size))
                 if any(isinstance(item, Message) for item in inner):
-                    times[0] = record.message_start_time if times[0] is None else min(times[0],
-                                                                                       record.message_start_time)
-                    times[1] = record.message_end_time if times[1] is None else max(times[1], record.message_end_time)
+                    first = record.message_start_time if first is None else min(first, record.message_start_time)
+                    last = record.message_end_time if last is None else max(last, record.message_end_time)
                 records = inner
             elif isinstance(record, MessageIndex) and indexes and indexes[-1].chunk_start_offset + \
                     indexes[-1].chunk_length + indexes[-1].message_index_length == end:
@@ -289,7 +293,7 @@ def repair_in_place(path: Path, room: int = 0) -> None:
                 indexes[-1].message_index_length += 9 + length
                 records = []
             else:
-                records = [record]
+                records = [record] if record is not None else []
             for item in records:
                 if isinstance(item, Schema):
                     schemas[item.id] = item
@@ -299,13 +303,13 @@ def repair_in_place(path: Path, room: int = 0) -> None:
                     counts[item.channel_id] = counts.get(item.channel_id, 0) + 1
                     if isinstance(record, Chunk):
                         continue  # the chunk's times count
-                    times[0] = item.log_time if times[0] is None else min(times[0], item.log_time)
-                    times[1] = item.log_time if times[1] is None else max(times[1], item.log_time)
+                    first = item.log_time if first is None else min(first, item.log_time)
+                    last = item.log_time if last is None else max(last, item.log_time)
             end += 9 + length
             boundaries.append(end)
         statistics = Statistics(
             attachment_count=0, channel_count=len(channels), channel_message_counts=counts, chunk_count=len(indexes),
-            message_count=sum(counts.values()), message_end_time=times[1] or 0, message_start_time=times[0] or 0,
+            message_count=sum(counts.values()), message_end_time=last or 0, message_start_time=first or 0,
             metadata_count=0, schema_count=len(schemas))
         # The whole summary if the disk has room for it, else less: without chunk indexes readers scan the chunks
         # (mcap and rosbags both do), and a bare footer needs some 40 bytes, which the cut has freed.

@@ -13,6 +13,7 @@ import argparse
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -92,7 +93,8 @@ def read_bag(bag: Path, topic: str = '/particles', every: int = 1):
         diagnostics = {}
         diag = [c for c in reader.connections if c.topic == '/diagnostics']
         for connection, _, raw in reader.messages(connections=diag) if diag else ():  # [] would mean all
-            for status in reader.deserialize(raw, connection.msgtype).status:
+            message: Any = reader.deserialize(raw, connection.msgtype)  # a DiagnosticArray
+            for status in message.status:
                 if status.name.endswith('simulator'):
                     diagnostics = {kv.key: kv.value for kv in status.values}
     times = np.array([t for t, _, _ in raw_frames]) * 1e-9
@@ -159,7 +161,7 @@ class Picture:
             collection.set_widths(diameters)
             collection.set_heights(diameters)
             collection.set_angles(np.zeros(len(diameters)))
-            collection.set_facecolor(frame.colors)
+            collection.set_facecolor(frame.colors)  # type: ignore[arg-type]  # (n, 4) RGBA rows: taken, not in the stubs
             collection.set_edgecolor('none')
             if frame.curve is not None:
                 line.set_data(frame.curve[:, a], frame.curve[:, b])
@@ -209,14 +211,16 @@ def render_video(frames: list[Frame], out: Path, fps: float, scene: str = 'parti
     from matplotlib.animation import FFMpegWriter, PillowWriter
 
     out = Path(out)
+    # A frame rate of 7.5 (30 Hz, every 4th frame) is taken as it is; matplotlib's stubs say int.
+    writer: PillowWriter | FFMpegWriter
     if out.suffix == '.gif':
-        writer = PillowWriter(fps=fps)
+        writer = PillowWriter(fps=fps)  # type: ignore[arg-type]
     elif out.suffix == '.mp4':
         import imageio_ffmpeg
 
         matplotlib.rcParams['animation.ffmpeg_path'] = imageio_ffmpeg.get_ffmpeg_exe()
         # H.264 in yuv420p wants even sides: pad by a pixel where the figure's size is odd.
-        writer = FFMpegWriter(fps=fps, codec='libx264',
+        writer = FFMpegWriter(fps=fps, codec='libx264',  # type: ignore[arg-type]
                               extra_args=['-vf', 'pad=ceil(iw/2)*2:ceil(ih/2)*2', '-pix_fmt', 'yuv420p'])
     else:
         raise ValueError(f'{out}: a video is .mp4 or .gif')

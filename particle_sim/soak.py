@@ -10,6 +10,7 @@ import argparse
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -49,7 +50,7 @@ def main(argv=None) -> int:
                  'recorder': start('recorder', ['-p', f'output:={bag}'], run_dir / 'recorder.log')}
     rclpy.init()
     node = rclpy.create_node('soak_watch')
-    latest = {'diagnostics': {}, 'bad': 0, 'sampled': 0, 'last_sample': 0.0}
+    latest: dict[str, Any] = {'diagnostics': {}, 'bad': 0, 'sampled': 0, 'last_sample': 0.0}
 
     def particles_callback(data: bytes):
         now = time.monotonic()

@@ -26,6 +26,7 @@ import sys
 import time
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -110,7 +111,7 @@ def conserves_energy(scene: Scene) -> bool:
 
 def energy(world: World) -> float:
     kinetic = 0.5 * float((world.masses * (world.velocities ** 2).sum(axis=1)).sum())
-    gravity = world.effect('gravity')
+    gravity: Any = world.effect('gravity')  # the gravity effect: center, softening, k
     if gravity is None:
         return kinetic
     distance = np.sqrt(((world.positions - gravity.center) ** 2).sum(axis=1) + gravity.softening ** 2)
@@ -242,7 +243,7 @@ def execute(tasks: list[dict], scheduler: str, workers: int) -> list[dict]:
     address. A progress bar counts runs done; Ctrl-C stops and keeps the finished rows."""
     from tqdm import tqdm
 
-    done = [None] * len(tasks)
+    done: list[dict | None] = [None] * len(tasks)
     if scheduler == 'serial':
         try:
             for index, task in enumerate(tqdm(tasks, desc='runs', unit='run')):
@@ -384,9 +385,9 @@ def figure(table: list[dict], keys: list[str]):
                                       arrowprops={'arrowstyle': '-', 'color': color, 'lw': 0.5, 'shrinkB': 3}))
         ax.set_xscale('log')
         ax.set_yscale('log')
-        for axis, (low, high) in ((ax.xaxis, (x_low, x_high)), (ax.yaxis, (y_low, y_high))):
+        for axis, (lowest, highest) in ((ax.xaxis, (x_low, x_high)), (ax.yaxis, (y_low, y_high))):
             # Within two decades ticks at 1, 2 and 5 of each (one decade alone would show one tick), else decades.
-            narrow = math.log10(high / low) < 2
+            narrow = math.log10(highest / lowest) < 2
             axis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0) if narrow else (1.0,), numticks=7))
             axis.set_major_formatter(FuncFormatter(lambda value, _: f'{value:g}'))
             axis.set_minor_formatter(NullFormatter())

@@ -11,6 +11,7 @@ import datetime
 import platform
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -34,9 +35,9 @@ def engine_rows() -> list[dict]:
     rows = []
     settings = [('fast', 'fast', 1), ('reference', 'reference', 1)] + [
         (f'discrete x{s}', 'discrete', s) for s in (1, 2, 4, 8, 16)]
-    exact_counts = {}
+    exact_counts: dict[int, dict[str, float]] = {}
     for label, engine, substeps in settings:
-        row = {'setting': label}
+        row: dict[str, Any] = {'setting': label}
         for n in (1000, 10000):
             if engine == 'reference':
                 # O(N^2) per event: time a few budgeted frames and scale by the exact events per frame.

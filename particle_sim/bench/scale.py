@@ -83,7 +83,7 @@ def first_message_seconds(scene: str, env: dict) -> float:
              'print("ready", flush=True)\nwhile not got:\n    rclpy.spin_once(node, timeout_sec=0.01)\n'
              'print(time.time(), flush=True)\n')
     watcher = subprocess.Popen([sys.executable, '-c', probe], stdout=subprocess.PIPE, text=True, env=env)
-    assert watcher.stdout.readline().strip() == 'ready'
+    assert watcher.stdout is not None and watcher.stdout.readline().strip() == 'ready'
     started = time.time()
     simulator = subprocess.Popen([str(Path(sys.executable).with_name('simulator')), '--ros-args', '-p',
                                   f'scene:={scene}'], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
