@@ -32,7 +32,7 @@ demo: $(STAMP)
 	$(PY) -m particle_sim.demo
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check particle_sim test launch tools
+	$(VENV)/bin/ruff check .  # the whole repository (ruff.toml leaves out third_party/ and build folders)
 	$(VENV)/bin/mypy  # setup.cfg: all of particle_sim
 
 test: lint $(INTERFACES)

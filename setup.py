@@ -1,6 +1,6 @@
 """ament_python package: the core (numpy + numba) and the ROS 2 nodes of particle_sim."""
-from glob import glob
 import os
+from glob import glob
 
 from setuptools import find_packages, setup
 
