@@ -8,11 +8,11 @@ STAMP := $(VENV)/.installed
 
 # The editable install in compat mode is a path entry, not an import hook, so a clone folder named
 # particle_sim in the working directory (a namespace package) cannot shadow the package.
-$(STAMP): requirements-ros.txt requirements-dev.txt setup.py Makefile
+$(STAMP): requirements-ros.txt requirements-dev.txt constraints.txt setup.py Makefile
 	@$(PYTHON) -c 'import sys; assert (3, 10) <= sys.version_info[:2] <= (3, 13), "Python 3.10-3.13 needed"'
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --disable-pip-version-check -r requirements-ros.txt -r requirements-dev.txt
-	$(PY) -m pip install -q --disable-pip-version-check -e . --config-settings editable_mode=compat
+	$(PY) -m pip install -q --disable-pip-version-check -c constraints.txt -r requirements-ros.txt -r requirements-dev.txt
+	$(PY) -m pip install -q --disable-pip-version-check -c constraints.txt -e . --config-settings editable_mode=compat
 	touch $@
 
 venv: $(STAMP)

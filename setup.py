@@ -31,7 +31,9 @@ setup(
     # mcap writes the bags (zstandard, lz4: its chunk compressions); rosbags reads them.
     # imageio-ffmpeg: the ffmpeg binary for `render --video x.mp4`; foxglove-sdk: the live view;
     # distributed, tqdm: the sweep's runs on Dask and its progress bar.
-    install_requires=['numpy', 'numba', 'pyyaml', 'rosbags>=0.10.11', 'mcap>=1.2', 'zstandard', 'lz4',
+    # numba is bounded: the kernels' design (inlined helpers, no per-call reference counting) was measured on
+    # 0.60-0.68; constraints.txt pins what `make` installs.
+    install_requires=['numpy', 'numba>=0.60,<0.69', 'pyyaml', 'rosbags>=0.10.11', 'mcap>=1.2', 'zstandard', 'lz4',
                       'matplotlib>=3.9', 'imageio-ffmpeg', 'foxglove-sdk', 'distributed', 'tqdm'],
     zip_safe=True,
     maintainer='particle_sim maintainers',
