@@ -1,8 +1,14 @@
-"""Test isolation: each run gets its own ROS domain, discovery stays on this machine."""
+"""Test isolation: each run gets its own ROS domain, discovery stays on this machine. Under CI (CI set, as
+.ci/run is run) hypothesis draws the same examples every run, so a red run is reproducible; elsewhere it
+explores new ones each run."""
 import os
 import random
 
 import pytest
+from hypothesis import settings
+
+settings.register_profile('ci', derandomize=True, print_blob=True)
+settings.load_profile('ci' if os.environ.get('CI') else 'default')
 
 os.environ['ROS_DOMAIN_ID'] = os.environ.get('PARTICLE_SIM_TEST_DOMAIN') or str(random.Random().randint(1, 101))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from . import collisions, kicks, messages, scale
+from .common import versions
 
 SCRIPTS = ((collisions, 'collisions'), (kicks, 'kicks'), (messages, 'messages'), (scale, 'scale'))
 HEADER = '''# Benchmarks
@@ -39,7 +40,7 @@ def main(argv=None) -> int:
         doc = ' '.join((module.__doc__ or '').strip().split('\n\n')[0].split())  # its first paragraph
         sections.append(f'## {name}\n\n{doc}\n\n`python -m particle_sim.bench.{name}`:\n\n{text.strip()}\n')
     header = HEADER.format(date=time.strftime('%Y-%m-%d'), minutes=(time.perf_counter() - started) / 60,
-                           machine=f'{platform.machine()}, {platform.system()}, Python {platform.python_version()}')
+                           machine=f'{platform.machine()}, {platform.system()}, {versions()}')
     args.out.write_text(header + '\n'.join(sections))
     print(f'wrote {args.out}')
     return 0

@@ -45,5 +45,14 @@ def gas_world(n: int, packing: float, engine: str = 'fast', mode: str = 'wrap', 
     return world
 
 
+def versions() -> str:
+    """Python, numpy and numba versions, for the headers of measured pages (figures depend on all three)."""
+    import platform
+
+    import numba
+
+    return f'Python {platform.python_version()}, numpy {np.__version__}, numba {numba.__version__}'
+
+
 def kinetic_energy(world: World) -> float:
     return float(0.5 * (world.masses * (world.velocities ** 2).sum(axis=1)).sum())

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..core import Scene, World
 from ..sweep import measure
-from .common import gas_world
+from .common import gas_world, versions
 
 DOCS = Path(__file__).resolve().parents[2] / 'docs'
 FRAMES = 15
@@ -208,7 +208,7 @@ def markdown_table(header: list[str], rows: list[list]) -> str:
 PAGE = """# What accuracy costs
 
 Made by `make report` (`python -m particle_sim.bench.report`) on {date} in {seconds:.0f} s; machine: {machine}, \
-{system}, Python {python}, one core.
+{system}, {versions}, one core.
 
 ## In short
 
@@ -290,7 +290,7 @@ def page_fields(engines, orbits, energy, budgets, agreement, seconds) -> dict:
                                   [[r['setting'], f'{100 * r["cut"]:.1f}%', fmt(r['ms_10000'])] for r in budgets])
     return dict(
         date=datetime.date.today(), seconds=seconds, machine=platform.processor() or platform.machine(),
-        system=platform.system(), python=platform.python_version(), packing=PACKING,
+        system=platform.system(), versions=versions(), packing=PACKING,
         fast_ms=fast['ms_10000'], fast_energy=fmt(fast['energy_10000'], 2), d8_ms=d8['ms_10000'],
         d8_missed=100 * d8['missed_10000'], d8_invented=100 * d8['invented_10000'],
         d8_overlap=100 * d8['overlap_10000'], d8_tunnelled=100 * d8['tunnelled'],
