@@ -131,9 +131,16 @@ def test_uniform_sampling_puts_ten_percent_near_the_poles():
     assert abs(np.mean(np.abs(directions[:, 2]) > 0.9) - 0.10) < 0.01
 
 
-def test_seed_angles_bunch_at_the_poles():
-    directions = sample_directions(np.random.default_rng(1), 100_000, 'seed_angles')
+def test_polar_angles_bunch_at_the_poles():
+    directions = sample_directions(np.random.default_rng(1), 100_000, 'polar_angles')
     assert np.mean(np.abs(directions[:, 1]) > 0.9) > 0.25
+
+
+def test_the_old_name_of_polar_angles_is_taken_with_a_note():
+    data = {'particles': {'radius': 0.05}, 'effects': {'generator': {'sampling': 'seed_angles'}}}
+    with pytest.warns(FutureWarning, match="'seed_angles' is now called 'polar_angles'"):
+        scene = Scene.from_dict(data)
+    assert scene.get('effects.generator.sampling') == 'polar_angles'
 
 
 def generator_world(rate, max_count=100000, lifetime=0.0, obstacle=False):

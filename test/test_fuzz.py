@@ -38,7 +38,8 @@ TEXTS = ['.nan', '.inf', '-.inf', '1.0e+308', '-1.0e+308', '1e-3', '-5', '0', '5
          '1000000', '9223372036854775807', 'true', 'false', 'hello', "''", '[]', '[1.0, 2.0]', '[1, 2, 3]',
          '[0, 0, 0, 1, 0, 0]', '[1.0, .nan, 0.0, 1.0, 0.0, 0.0]', '[.inf, 0.0, 0.0, 1.0, 0.0, 0.0]',
          '[1.0e+308, 0.0, 0.0, -1.0e+308, 0.0, 0.0]', '[0.0, 0.0, 1.0]', "['a', 'b']", '[true, false]',
-         'fast', 'discrete', 'reference', 'uniform', 'seed_angles', 'map', '1.0e+7', '-1.0e-300', '1.0e-300']
+         'fast', 'discrete', 'reference', 'uniform', 'polar_angles', 'seed_angles', 'map', '1.0e+7', '-1.0e-300',
+         '1.0e-300']
 
 
 def random_value(rng: random.Random) -> ParameterValue:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import reprlib
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -42,6 +43,7 @@ class Param:
     ros_name: str | None = None
     meaningless_with: str | None = None  # a section whose presence makes this key do nothing: then refused
     zero_or_from: float | None = None  # 0 is allowed (it means something special), else at least this
+    old_choices: dict | None = None  # old name -> choice: values users may have in their files, still taken
 
     @property
     def section(self) -> str:
@@ -160,8 +162,10 @@ TABLE: tuple[Param, ...] = (
     P('effects.generator.speed', 'float', 1.0, 'outward speed of emitted particles', 'm/s', 0.0, MAX_SPEED,
       runtime=True, ros_name='generator_speed'),
     P('effects.generator.sampling', 'choice', 'uniform',
-      "uniform: area-uniform on the sphere; seed_angles: the seed's two uniform angles (bunch at the poles)",
-      choices=('uniform', 'seed_angles'), runtime=True, ros_name='generator_sampling'),
+      'uniform: area-uniform on the sphere; polar_angles: two angles drawn uniformly (they bunch at the poles; '
+      'seed_angles, its old name, is taken too)',
+      choices=('uniform', 'polar_angles'), runtime=True, ros_name='generator_sampling',
+      old_choices={'seed_angles': 'polar_angles'}),
     P('effects.generator.lifetime', 'float', 0.0, 'age at which particles are removed (0: never)', 's',
       0.0, 1e9, runtime=True, ros_name='lifetime'),
     P('effects.gravity.k', 'float', 1.0, 'strength: a = k / r^2 toward the centre', 'm^3/s^2', 0.0, 1e6,
@@ -221,6 +225,10 @@ def coerce(param: Param, value: Any) -> Any:
             raise ValueError(f'{what}: expected true or false, got {short(value)}')
         return value
     if param.kind == 'choice':
+        if param.old_choices and isinstance(value, str) and value in param.old_choices:
+            warnings.warn(f'{what}: {value!r} is now called {param.old_choices[value]!r}', FutureWarning,
+                          stacklevel=2)
+            value = param.old_choices[value]
         if value not in param.choices:
             raise ValueError(f'{what}: {short(value)} is not {param.range_text()}')
         return value

@@ -29,8 +29,8 @@ def near_surface(pos: np.ndarray, center: np.ndarray, radius: float, reach: floa
 
 
 def sample_directions(rng: np.random.Generator, count: int, sampling: str) -> np.ndarray:
-    """Unit vectors: area-uniform (normalised Gaussians), or the seed's two uniform angles."""
-    if sampling == 'seed_angles':
+    """Unit vectors: area-uniform (normalised Gaussians), or two angles drawn uniformly (polar_angles)."""
+    if sampling == 'polar_angles':
         alpha, beta = rng.uniform(0.0, 2.0 * np.pi, (2, count))
         return np.stack([np.cos(alpha) * np.cos(beta), np.sin(alpha), np.cos(alpha) * np.sin(beta)], axis=1)
     while True:
