@@ -1,4 +1,5 @@
-"""The collision engines: physics checks, the seed's four problems, and fast against the reference oracle."""
+"""The collision engines: physics checks, the four classic failures (simultaneous hits, chains, storms, contact),
+and fast against the reference oracle."""
 import time
 from pathlib import Path
 
@@ -62,7 +63,7 @@ def test_unequal_masses_conserve_momentum_and_energy():
     assert kinetic_energy(world) == pytest.approx(e0, rel=1e-12)
 
 
-# -- the seed's four problems ------------------------------------------------------------------------------
+# -- the four classic failures ------------------------------------------------------------------------------
 
 @pytest.mark.parametrize('engine', ['cells', 'lists', 'reference'])
 def test_newtons_cradle_passes_velocity_to_last_ball(engine):

@@ -1,6 +1,6 @@
 """The guarantees of the README: no accepted value, spawn, file or schedule freezes, stalls or poisons the simulator.
 
-Each test is one of the faults an adversarial user found (issue 21), reproduced and shown fixed.
+Each test is one of the faults an adversarial user found, reproduced and shown fixed.
 """
 import statistics
 import time

@@ -20,6 +20,11 @@ MAX_COORDINATE = 1e4
 MAX_SPEED = 1e4  # [m/s], for speeds a user sets
 MAX_CURVE_POINTS = 10000  # control points of the field curve
 MAX_CURVE_VERTICES = 100000  # after Catmull-Rom sampling (points x smooth)
+# The fast engine's choice of neighbours (collisions/flight.py), stated here for the `neighbours` description:
+LISTS_FROM_PACKING = 0.3  # `auto` takes neighbour lists in a box filled at least this much
+# Slots a neighbour list may grow to (256 bytes a particle); a monodisperse gas at packing 0.45 needs 24, one
+# large sphere in a crowd of small ones would need thousands.
+LONGEST_LISTS = 64
 
 # Sections a scene may contain; the optional ones build nothing when absent.
 OPTIONAL_SECTIONS = ('obstacle', 'effects.collisions', 'effects.bounds', 'effects.field',
@@ -107,14 +112,16 @@ TABLE: tuple[Param, ...] = (
     P('effects.collisions.particles', 'bool', True, 'particles collide with each other'),
     P('effects.collisions.obstacle', 'bool', True, 'particles collide with the obstacle'),
     P('effects.collisions.engine', 'choice', 'fast',
-      'fast: exact event-driven (cell grid + event queue); reference: exact O(N^2) per event; '
-      'discrete: overlap tests per substep (inexact, for comparison)',
+      'fast: exact event-driven (an event queue, partners from cells or neighbour lists: see neighbours); '
+      'reference: exact O(N^2) per event; discrete: overlap tests in discrete_steps steps a flight (inexact, '
+      'for comparison)',
       choices=('fast', 'reference', 'discrete')),
     P('effects.collisions.neighbours', 'choice', 'auto',
       'fast engine only: how it finds partners. lists: neighbour lists in bounding spheres (fewest partners, '
-      'for dense gases; cells instead once a list would need over 64 slots, as with very unequal radii); '
-      'cells: the 27 cells around each particle, with cell crossings (faster below packing 0.3, and in a '
-      'sparse spray); auto: lists in a box filled to packing 0.3 or more, else cells',
+      f'for dense gases; cells instead once a list would need over {LONGEST_LISTS} slots, as with very unequal '
+      f'radii); cells: the 27 cells around each particle, with cell crossings (faster below packing '
+      f'{LISTS_FROM_PACKING:g}, and in a sparse spray); auto: lists in a box filled to packing '
+      f'{LISTS_FROM_PACKING:g} or more, else cells',
       choices=('auto', 'lists', 'cells')),
     P('effects.collisions.restitution', 'float', 1.0, 'coefficient of restitution e (1 = elastic, 0 = perfectly '
       'inelastic)', '', 0.0, 1.0, runtime=True, ros_name='restitution'),

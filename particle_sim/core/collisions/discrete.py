@@ -1,4 +1,5 @@
-"""What most engines do, kept for the accuracy study: per substep move everyone, then resolve the pairs
+"""What most engines do, kept for the accuracy study: in each of ``discrete_steps`` steps of a flight move
+everyone, then resolve the pairs
 that overlap and approach. Cheap, and wrong in known ways: it misses collisions, tunnels, and leaves
 overlaps.
 """

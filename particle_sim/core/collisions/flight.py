@@ -6,6 +6,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..params import LISTS_FROM_PACKING, LONGEST_LISTS
 from .cells import Grid, plan_grid
 from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, BUDGET_HITS, COUNTER_NAMES, EVENTS, Box, Contacts
 from .discrete import discrete_flight
@@ -18,13 +19,9 @@ if TYPE_CHECKING:
     from ..state import Particles
 
 
-LISTS_FROM_PACKING = 0.3
 # Events per engine call when a flight has a deadline: about 0.1 s of the slowest events here, and the
 # gather and scatter of 100 000 particles around each call (about 1 ms) stay under 1 % of it.
 DEADLINE_EVENTS = 100_000
-# Slots a neighbour list may grow to (256 bytes a particle); a monodisperse gas at packing 0.45 needs 24, one
-# large sphere in a crowd of small ones would need thousands.
-LONGEST_LISTS = 64
 
 
 class Flight:

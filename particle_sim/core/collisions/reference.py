@@ -1,4 +1,4 @@
-"""The seed's algorithm, kept obviously right: at every event scan all pairs, the obstacle and the walls
+"""The plain algorithm, kept obviously right: at every event scan all pairs, the obstacle and the walls
 for the earliest time of impact, advance everyone, resolve that one event, repeat. O(N^2) per event.
 
 It is the oracle of the tests and the baseline of the benchmarks.

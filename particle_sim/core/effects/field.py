@@ -6,7 +6,7 @@ v <- v + f (speed t - v) with f = blend w(d). A kick of a fraction h/dt of a fra
 1 - (1 - f)^(h/dt) (1/substeps per part, half that for each half kick of the strang integrator), so a
 frame's total pull does not depend on the number of substeps or on the integrator.
 
-The seed's cos^2(pi d / L) is 1 at d = 0, 0 at L/2 and 1 again at L: it is not a decay, so w uses
+Read literally, a cos^2(pi d / L) fall-off is 1 at d = 0, 0 at L/2 and 1 again at L: it is not a decay, so w uses
 pi d / 2L, which falls monotonically from 1 at the curve to 0 at L and stays continuous there.
 """
 from __future__ import annotations
