@@ -34,6 +34,7 @@ demo: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .  # the whole repository (ruff.toml leaves out third_party/ and build folders)
 	$(VENV)/bin/mypy  # setup.cfg: all of particle_sim
+	$(PY) tools/check_words.py  # no words of how the project was made (also a pre-commit hook)
 
 test: lint $(INTERFACES)
 	$(PY) -m pytest -q test
