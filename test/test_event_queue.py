@@ -1,10 +1,8 @@
-"""The fast engine's parts on their own: the event queue (heapify, sift), the bucket order and shared buckets."""
+"""The event queue on its own: heapify and sift keep an indexed min-heap through every change."""
 import numpy as np
 import pytest
-from support import random_layout, world_of
 
-from particle_sim.core.collisions.contact import BOUNDS_REMOVE, BOUNDS_WRAP, Box
-from particle_sim.core.collisions.fast import bucket_order, heapify, plan_events, sift
+from particle_sim.core.collisions.queue import heapify, sift
 
 
 def heap_holds(heap, slot, keys):
@@ -50,54 +48,3 @@ def test_sift_keeps_the_heap_through_changes_and_pops_in_time_order(n):
         keys[i] = np.inf
         sift(heap, slot, keys, i)
     np.testing.assert_array_equal(popped, expected)
-
-
-def test_bucket_order_is_a_permutation_sorted_by_bucket():
-    positions, _ = random_layout(3, 300)
-    box = Box(BOUNDS_REMOVE, np.zeros(3), np.full(3, 2.0))
-    grid, state = plan_events(positions, np.ones(300, np.bool_), np.full(300, 0.05), box)
-    order = bucket_order(positions, grid, state.bucket_mask, len(state.head))
-    np.testing.assert_array_equal(np.sort(order), np.arange(300))
-    cells = np.clip(np.floor((positions - grid.low) / grid.width).astype(np.int64), 0, grid.dims - 1)
-    flat = (cells[:, 0] * grid.dims[1] + cells[:, 1]) * grid.dims[2] + cells[:, 2]
-    assert np.all(np.diff(flat[order] & state.bucket_mask) >= 0)
-
-
-@pytest.mark.parametrize('bounds', ['wrap', 'reflect'])
-def test_buckets_shared_by_several_cells_change_nothing(bounds):
-    """40 particles on a 19^3 grid share 128 buckets: a scan meets other cells' particles (in the periodic box,
-    images one box length away), extra partners that cost work, not exactness."""
-    positions, velocities = random_layout(7, 40)
-    grid, state = plan_events(positions, np.ones(40, np.bool_), np.full(40, 0.05),
-                              Box(BOUNDS_WRAP, np.zeros(3), np.full(3, 2.0)))
-    assert len(state.head) == 128 < np.prod(grid.dims)
-    worlds = []
-    for engine in ('reference', 'fast'):
-        world = world_of(engine, bounds=bounds)
-        world.add_particles(positions, velocities)
-        world.step(30)
-        worlds.append(world)
-    reference, fast = worlds
-    assert fast.stats['pp_collisions'] == reference.stats['pp_collisions'] > 5
-    np.testing.assert_allclose(fast.positions, reference.positions, atol=1e-9)
-
-
-@pytest.mark.parametrize('bounds', ['reflect', 'remove'])
-def test_crossings_that_scan_only_the_new_cells_find_the_same_collisions_in_the_same_order(bounds):
-    """A crossing re-predicts from the cells it brings in and the earliest pair of the last scan: 250 particles
-    in a box of cells one contact distance wide cross cells thousands of times between their collisions."""
-    positions, velocities = random_layout(21, 250, 0.3)
-    logs = []
-    for engine in ('reference', 'fast'):
-        world = world_of(engine, bounds=bounds, obstacle=0.3)
-        world.add_particles(positions, 3.0 * velocities)
-        world.record_pairs(100_000)
-        world.step(20)
-        logs.append((world.recorded_pairs, world.stats, world.positions))
-    (reference, stats, positions_reference), (fast, fast_stats, positions_fast) = logs
-    assert len(reference) == stats['pp_collisions'] > 80
-    np.testing.assert_array_equal(reference, fast)
-    assert fast_stats['events'] > 5 * stats['pp_collisions'] + stats['po_collisions']  # crossings, mostly
-    # Rounding differences (the reference advances everyone at every event) grow through ~1000 collisions of a
-    # chaotic gas to about 1e-6 m here, with or without the partial scans.
-    np.testing.assert_allclose(positions_fast, positions_reference, atol=1e-4)

@@ -163,3 +163,53 @@ def deepest_overlap(pos: np.ndarray, radius: np.ndarray, alive: np.ndarray, firs
                 if depth > worst:
                     worst, worst_i, worst_j = depth, i, j
     return worst, worst_i, worst_j
+
+
+# -- cell lists in shared buckets (the exact engines) ---------------------------------------------------
+
+def plan_buckets(grid: Grid, n: int) -> tuple[Grid, int, int]:
+    """(grid, buckets, bucket mask) for cell lists of n particles: a bucket per cell where there are at most
+    CELLS_PER_PARTICLE cells per particle (mask -1), else a power of two, two to four per particle, on a grid
+    with odd cells per row and per plane, so that the flat indices of nearby cells differ in their low bits."""
+    cells = int(np.prod(grid.dims))
+    if cells <= CELLS_PER_PARTICLE * n:
+        return grid, cells, -1
+    buckets = 1 << max(int(2 * n - 1).bit_length(), 1)
+    dims = grid.dims - np.array([0, 1, 1]) * ((grid.dims > 1) & (grid.dims % 2 == 0))
+    return Grid(grid.low, grid.width * grid.dims / dims, dims), buckets, buckets - 1
+
+
+@kernel
+def bucket_order(pos: np.ndarray, grid: Grid, mask: int, buckets: int) -> np.ndarray:
+    """Rows sorted by the bucket of their cell (a counting sort): neighbours then sit close in memory, so a
+    scan of a cell's neighbourhood reads a few cache lines instead of one per partner."""
+    n = pos.shape[0]
+    key = np.empty(n, np.int64)
+    start = np.zeros(buckets + 1, np.int64)
+    for i in range(n):
+        key[i] = flat_cell(pos, i, grid) & mask
+        start[key[i] + 1] += 1
+    for b in range(buckets):
+        start[b + 1] += start[b]
+    order = np.empty(n, np.int64)
+    for i in range(n):
+        order[start[key[i]]] = i
+        start[key[i]] += 1
+    return order
+
+
+@helper
+def bucket_of(flat: int, mask: int) -> int:
+    """The bucket of a flat cell index: its low bits (odd cells per row and plane spread neighbours apart)."""
+    return flat & mask
+
+
+@helper
+def neighbour_along(c: int, step: int, cells: int, length: float, periodic: bool) -> tuple[int, float, bool]:
+    """Cell c + step on one axis: (index, image shift of what it holds, whether it exists)."""
+    o = c + step
+    if 0 <= o < cells:
+        return o, 0.0, True
+    if not periodic:
+        return o, 0.0, False
+    return o % cells, (-length if o < 0 else length), True

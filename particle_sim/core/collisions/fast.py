@@ -37,8 +37,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..jit import helper, kernel
-from .cells import CELLS_PER_PARTICLE, Grid, flat_cell, plan_grid
+from ..jit import kernel
+from .cells import Grid, bucket_of, bucket_order, neighbour_along, plan_buckets, plan_grid
 from .contact import (
     BOUNDS_REFLECT,
     BOUNDS_REMOVE,
@@ -58,6 +58,7 @@ from .contact import (
     time_of_impact,
     wall_time,
 )
+from .queue import heapify, sift
 
 _NONE, _PAIR, _OBSTACLE, _CROSS, _WALL, _REMOVE = 0, 1, 2, 3, 4, 5
 # The cell itself, then the 13 neighbours that come after it: every neighbouring pair of cells once.
@@ -113,18 +114,6 @@ def plan_events(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box
     return grid, state
 
 
-def plan_buckets(grid: Grid, n: int) -> tuple[Grid, int, int]:
-    """(grid, buckets, bucket mask) for cell lists of n particles: a bucket per cell where there are at most
-    CELLS_PER_PARTICLE cells per particle (mask -1), else a power of two, two to four per particle, on a grid
-    with odd cells per row and per plane, so that the flat indices of nearby cells differ in their low bits."""
-    cells = int(np.prod(grid.dims))
-    if cells <= CELLS_PER_PARTICLE * n:
-        return grid, cells, -1
-    buckets = 1 << max(int(2 * n - 1).bit_length(), 1)
-    dims = grid.dims - np.array([0, 1, 1]) * ((grid.dims > 1) & (grid.dims % 2 == 0))
-    return Grid(grid.low, grid.width * grid.dims / dims, dims), buckets, buckets - 1
-
-
 @kernel
 def gather_rows(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
                 last_hit: np.ndarray, state: EventState) -> None:
@@ -160,42 +149,6 @@ def finish_and_scatter(state: EventState, flown: float, pos: np.ndarray, vel: np
             vel[i, axis] = state.vel[r, axis]
         alive[i] = state.alive[r]
         last_hit[i] = state.last_hit[r]
-
-
-@kernel
-def bucket_order(pos: np.ndarray, grid: Grid, mask: int, buckets: int) -> np.ndarray:
-    """Rows sorted by the bucket of their cell (a counting sort): neighbours then sit close in memory, so a
-    scan of a cell's neighbourhood reads a few cache lines instead of one per partner."""
-    n = pos.shape[0]
-    key = np.empty(n, np.int64)
-    start = np.zeros(buckets + 1, np.int64)
-    for i in range(n):
-        key[i] = flat_cell(pos, i, grid) & mask
-        start[key[i] + 1] += 1
-    for b in range(buckets):
-        start[b + 1] += start[b]
-    order = np.empty(n, np.int64)
-    for i in range(n):
-        order[start[key[i]]] = i
-        start[key[i]] += 1
-    return order
-
-
-@helper
-def bucket_of(flat: int, mask: int) -> int:
-    """The bucket of a flat cell index: its low bits (odd cells per row and plane spread neighbours apart)."""
-    return flat & mask
-
-
-@helper
-def neighbour_along(c: int, step: int, cells: int, length: float, periodic: bool) -> tuple[int, float, bool]:
-    """Cell c + step on one axis: (index, image shift of what it holds, whether it exists)."""
-    o = c + step
-    if 0 <= o < cells:
-        return o, 0.0, True
-    if not periodic:
-        return o, 0.0, False
-    return o % cells, (-length if o < 0 else length), True
 
 
 @kernel
@@ -266,54 +219,6 @@ def pair_events_by_half_shell(pos: np.ndarray, vel: np.ndarray, radius: np.ndarr
             event_partner_collisions[i] = pair_collisions[i]
             for axis in range(3):
                 event_shift[i, axis] = pair_shift[i, axis]
-
-
-@helper
-def sift_down(heap: np.ndarray, heap_slot: np.ndarray, keys: np.ndarray, k: int) -> None:
-    """Move the row at heap position k down to its place (the subtrees below k are heaps)."""
-    n = heap.shape[0]
-    item = heap[k]
-    key = keys[item]
-    while True:
-        child = 2 * k + 1
-        if child >= n:
-            break
-        if child + 1 < n and keys[heap[child + 1]] < keys[heap[child]]:
-            child += 1
-        if keys[heap[child]] >= key:
-            break
-        heap[k] = heap[child]
-        heap_slot[heap[k]] = k
-        k = child
-    heap[k] = item
-    heap_slot[item] = k
-
-
-@kernel
-def heapify(heap: np.ndarray, heap_slot: np.ndarray, keys: np.ndarray) -> None:
-    """Make ``heap`` a min-heap of all rows by ``keys`` (Floyd's bottom-up build, O(n))."""
-    for i in range(heap.shape[0]):
-        heap[i] = i
-        heap_slot[i] = i
-    for k in range(heap.shape[0] // 2 - 1, -1, -1):
-        sift_down(heap, heap_slot, keys, k)
-
-
-@helper
-def sift(heap: np.ndarray, heap_slot: np.ndarray, keys: np.ndarray, i: int) -> None:
-    """Move row i to its place in the min-heap after its key changed (up, then down)."""
-    key = keys[i]
-    k = heap_slot[i]
-    while k > 0:
-        parent = (k - 1) >> 1
-        if keys[heap[parent]] <= key:
-            break
-        heap[k] = heap[parent]
-        heap_slot[heap[k]] = k
-        k = parent
-    heap[k] = i
-    heap_slot[i] = k
-    sift_down(heap, heap_slot, keys, k)
 
 
 @kernel

@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..jit import helper, kernel
-from .cells import Grid, alive_extent, plan_grid
+from .cells import Grid, alive_extent, bucket_of, bucket_order, neighbour_along, plan_buckets, plan_grid
 from .contact import (
     BOUNDS_REFLECT,
     BOUNDS_REMOVE,
@@ -48,7 +48,7 @@ from .contact import (
     time_of_impact,
     wall_time,
 )
-from .fast import bucket_of, bucket_order, heapify, neighbour_along, plan_buckets, sift
+from .queue import heapify, sift
 
 _NONE, _PAIR, _OBSTACLE, _EXIT, _WALL, _REMOVE = 0, 1, 2, 3, 4, 5
 # Shell delta in contact distances: thicker shells mean fewer registrations but longer lists.
