@@ -22,6 +22,10 @@ EPSILON = float(np.finfo(np.float64).eps)
 # Bounds modes as kernels see them.
 BOUNDS_NONE, BOUNDS_REFLECT, BOUNDS_WRAP, BOUNDS_REMOVE = 0, 1, 2, 3
 BOUNDS_CODES = {'reflect': BOUNDS_REFLECT, 'wrap': BOUNDS_WRAP, 'remove': BOUNDS_REMOVE}
+# What a particle's next event is, one set for every engine (each predicts the kinds it has): a collision with
+# a partner or the obstacle, a reflecting wall, the face of a removing box, and for the fast engine leaving its
+# cell (cells) or its bounding sphere (neighbour lists).
+EVENT_NONE, EVENT_PAIR, EVENT_OBSTACLE, EVENT_WALL, EVENT_REMOVE, EVENT_CROSS, EVENT_EXIT = range(7)
 
 
 class Box(NamedTuple):

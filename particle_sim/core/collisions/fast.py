@@ -44,6 +44,12 @@ from .contact import (
     BOUNDS_REMOVE,
     BOUNDS_WRAP,
     BUDGET_HITS,
+    EVENT_CROSS,
+    EVENT_NONE,
+    EVENT_OBSTACLE,
+    EVENT_PAIR,
+    EVENT_REMOVE,
+    EVENT_WALL,
     EVENTS,
     NEVER,
     PO,
@@ -60,7 +66,6 @@ from .contact import (
 )
 from .queue import heapify, sift
 
-_NONE, _PAIR, _OBSTACLE, _CROSS, _WALL, _REMOVE = 0, 1, 2, 3, 4, 5
 # The cell itself, then the 13 neighbours that come after it: every neighbouring pair of cells once.
 HALF_SHELL = np.array([(0, 0, 0)] + [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)
                                      if (dx, dy, dz) > (0, 0, 0)], dtype=np.int64)
@@ -80,7 +85,7 @@ class EventState(NamedTuple):
     head: np.ndarray  # (buckets,) int32 first particle of each bucket
     bucket_mask: int  # a cell's bucket is its flat index & bucket_mask: buckets - 1, or -1 (a bucket per cell)
     event_time: np.ndarray  # (n,) [s] each particle's predicted event
-    event_kind: np.ndarray  # (n,) int8 _PAIR, _OBSTACLE, ...
+    event_kind: np.ndarray  # (n,) int8 EVENT_PAIR, EVENT_OBSTACLE, ...
     event_partner: np.ndarray  # (n,) int32 partner particle, wall axis, or crossing face (2 axis + side)
     event_partner_collisions: np.ndarray  # (n,) int64 the partner's collision counter when predicted
     event_shift: np.ndarray  # (n, 3) [m] periodic image shift of the partner
@@ -215,7 +220,7 @@ def pair_events_by_half_shell(pos: np.ndarray, vel: np.ndarray, radius: np.ndarr
             i = next_in_cell[i]
     for i in range(n):
         if pair_time[i] < event_time[i]:
-            event_time[i], event_kind[i], event_partner[i] = pair_time[i], _PAIR, pair_partner[i]
+            event_time[i], event_kind[i], event_partner[i] = pair_time[i], EVENT_PAIR, pair_partner[i]
             event_partner_collisions[i] = pair_collisions[i]
             for axis in range(3):
                 event_shift[i, axis] = pair_shift[i, axis]
@@ -284,7 +289,7 @@ def fast_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
         for q in range(queued):
             i = queue[q]
             best = NEVER
-            kind = _NONE
+            kind = EVENT_NONE
             other = -1
             other_collisions = 0
             sx = 0.0
@@ -324,7 +329,7 @@ def fast_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                     dt = (edge - pos[i, axis]) / v
                     dt = dt if dt > 0.0 else 0.0
                     if t + dt < best:
-                        best, kind, other = t + dt, _CROSS, 2 * axis + (1 if v > 0.0 else 0)
+                        best, kind, other = t + dt, EVENT_CROSS, 2 * axis + (1 if v > 0.0 else 0)
                 if walls:
                     for axis in range(3):
                         if bounds_mode == BOUNDS_REFLECT:
@@ -332,13 +337,14 @@ def fast_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                         else:
                             dt = face_time(pos[i, axis], vel[i, axis], low[axis], high[axis])
                         if t + dt < best:
-                            best, kind, other = t + dt, (_WALL if bounds_mode == BOUNDS_REFLECT else _REMOVE), axis
+                            best, other = t + dt, axis
+                            kind = EVENT_WALL if bounds_mode == BOUNDS_REFLECT else EVENT_REMOVE
                 if collide_obstacle:
                     dt = time_of_impact(pos[i, 0] - obstacle_c[0], pos[i, 1] - obstacle_c[1],
                                         pos[i, 2] - obstacle_c[2], vel[i, 0], vel[i, 1], vel[i, 2],
                                         obstacle_r + radius[i])
                     if t + dt < best:
-                        best, kind = t + dt, _OBSTACLE
+                        best, kind = t + dt, EVENT_OBSTACLE
                 if collide_pairs and not half_shell:
                     for dx in range(-1, 2):
                         if dx < lo_x or dx > hi_x:
@@ -376,7 +382,7 @@ def fast_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                     pair_partner[i] = pair_other
                     pair_collisions[i] = pair_other_collisions
                     if pair_best < best:
-                        best, kind, other, other_collisions = pair_best, _PAIR, pair_other, pair_other_collisions
+                        best, kind, other, other_collisions = pair_best, EVENT_PAIR, pair_other, pair_other_collisions
                     else:
                         sx, sy, sz = 0.0, 0.0, 0.0
             event_time[i] = best
@@ -415,7 +421,7 @@ def fast_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
         pos_time[i] = t
         queue[0] = i
         queued = 1
-        if kind == _PAIR:
+        if kind == EVENT_PAIR:
             j = event_partner[i]
             if alive[j] and collisions[j] == event_partner_collisions[i]:
                 lag = t - pos_time[j]
@@ -434,16 +440,16 @@ def fast_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                 queue[0] = j  # j first, so that i's prediction sees j's new counter and velocity
                 queue[1] = i
                 queued = 2
-        elif kind == _OBSTACLE:
+        elif kind == EVENT_OBSTACLE:
             if obstacle_response(vel, i, pos[i, 0] - obstacle_c[0], pos[i, 1] - obstacle_c[1],
                                  pos[i, 2] - obstacle_c[2], restitution, elastic_below, contact_time, last_hit, t):
                 counters[PO] += 1
             collisions[i] += 1
-        elif kind == _WALL:
+        elif kind == EVENT_WALL:
             vel[i, event_partner[i]] = -vel[i, event_partner[i]]
             counters[WALL] += 1
             collisions[i] += 1
-        elif kind == _REMOVE or kind == _CROSS:
+        elif kind == EVENT_REMOVE or kind == EVENT_CROSS:
             # Leave the cell's list (both kinds), then, for a crossing, join the next cell's.
             b = bucket_of((cell[i, 0] * dims[1] + cell[i, 1]) * dims[2] + cell[i, 2], mask)
             if prev_in_cell[i] >= 0:
@@ -452,7 +458,7 @@ def fast_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                 head[b] = next_in_cell[i]
             if next_in_cell[i] >= 0:
                 prev_in_cell[next_in_cell[i]] = prev_in_cell[i]
-            if kind == _REMOVE:
+            if kind == EVENT_REMOVE:
                 alive[i] = False
                 collisions[i] += 1
                 counters[REMOVED] += 1

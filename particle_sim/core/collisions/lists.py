@@ -34,6 +34,12 @@ from .contact import (
     BOUNDS_REMOVE,
     BOUNDS_WRAP,
     BUDGET_HITS,
+    EVENT_EXIT,
+    EVENT_NONE,
+    EVENT_OBSTACLE,
+    EVENT_PAIR,
+    EVENT_REMOVE,
+    EVENT_WALL,
     EVENTS,
     NEVER,
     PO,
@@ -50,7 +56,6 @@ from .contact import (
 )
 from .queue import heapify, sift
 
-_NONE, _PAIR, _OBSTACLE, _EXIT, _WALL, _REMOVE = 0, 1, 2, 3, 4, 5
 # Shell delta in contact distances: thicker shells mean fewer registrations but longer lists.
 SHELL = 0.2
 # Listed when bounding spheres overlap to within this relative margin: rounding cannot lose a touching pair.
@@ -78,7 +83,7 @@ class ListState(NamedTuple):
     neighbour_count: np.ndarray  # (n,) int32
     overflowed: np.ndarray  # (1,) bool: a list outgrew its capacity, the call stopped there
     event_time: np.ndarray  # (n,) [s] each particle's predicted event
-    event_kind: np.ndarray  # (n,) int8 _PAIR, _OBSTACLE, ...
+    event_kind: np.ndarray  # (n,) int8 EVENT_PAIR, EVENT_OBSTACLE, ...
     event_partner: np.ndarray  # (n,) int32 partner particle or wall axis
     event_partner_collisions: np.ndarray  # (n,) int64 the partner's collision counter when predicted
     heap: np.ndarray  # (n,) int32 particles in heap order of event_time
@@ -293,7 +298,7 @@ def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, 
         for q in range(queued):
             i = queue[q]
             best = NEVER
-            kind = _NONE
+            kind = EVENT_NONE
             other = -1
             other_collisions = 0
             if alive[i]:
@@ -307,7 +312,7 @@ def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, 
                     c = min(rx * rx + ry * ry + rz * rz - shell * shell, 0.0)
                     root = math.sqrt(b * b - vv * c)
                     dt = -c / (b + root) if b > 0.0 else (root - b) / vv
-                    best, kind = t + dt, _EXIT
+                    best, kind = t + dt, EVENT_EXIT
                 if walls:
                     for axis in range(3):
                         if bounds_mode == BOUNDS_REFLECT:
@@ -315,13 +320,14 @@ def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, 
                         else:
                             dt = face_time(motion[i, axis], motion[i, 4 + axis], low[axis], high[axis])
                         if t + dt < best:
-                            best, kind, other = t + dt, (_WALL if bounds_mode == BOUNDS_REFLECT else _REMOVE), axis
+                            best, other = t + dt, axis
+                            kind = EVENT_WALL if bounds_mode == BOUNDS_REFLECT else EVENT_REMOVE
                 if collide_obstacle:
                     dt = time_of_impact(motion[i, 0] - obstacle_c[0], motion[i, 1] - obstacle_c[1],
                                         motion[i, 2] - obstacle_c[2], motion[i, 4], motion[i, 5], motion[i, 6],
                                         obstacle_r + radius[i])
                     if t + dt < best:
-                        best, kind = t + dt, _OBSTACLE
+                        best, kind = t + dt, EVENT_OBSTACLE
                 if collide_pairs:
                     for k in range(neighbour_count[i]):
                         j = neighbours[i, k] >> IMAGE_BITS
@@ -340,7 +346,7 @@ def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, 
                             continue
                         dt = time_of_impact(rx, ry, rz, vx, vy, vz, sigma)
                         if t + dt < best:
-                            best, kind, other, other_collisions = t + dt, _PAIR, j, collisions[j]
+                            best, kind, other, other_collisions = t + dt, EVENT_PAIR, j, collisions[j]
             event_time[i] = best
             event_kind[i] = kind
             event_partner[i] = other
@@ -370,7 +376,7 @@ def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, 
         motion[i, 3] = t
         queue[0] = i
         queued = 1
-        if kind == _PAIR:
+        if kind == EVENT_PAIR:
             j = event_partner[i]
             if alive[j] and collisions[j] == event_partner_collisions[i]:
                 lag = t - motion[j, 3]
@@ -390,17 +396,17 @@ def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, 
                 queue[0] = j  # j first, so that i's prediction sees j's new counter and velocity
                 queue[1] = i
                 queued = 2
-        elif kind == _OBSTACLE:
+        elif kind == EVENT_OBSTACLE:
             if obstacle_response(motion, i, motion[i, 0] - obstacle_c[0], motion[i, 1] - obstacle_c[1],
                                  motion[i, 2] - obstacle_c[2], restitution, elastic_below, contact_time, last_hit,
                                  t, 4):
                 counters[PO] += 1
             collisions[i] += 1
-        elif kind == _WALL:
+        elif kind == EVENT_WALL:
             motion[i, 4 + event_partner[i]] = -motion[i, 4 + event_partner[i]]
             counters[WALL] += 1
             collisions[i] += 1
-        elif kind == _REMOVE or kind == _EXIT:
+        elif kind == EVENT_REMOVE or kind == EVENT_EXIT:
             # Leave the neighbours' lists and the cell's (both kinds); an exit then registers again.
             for k in range(neighbour_count[i]):
                 j = neighbours[i, k] >> IMAGE_BITS
@@ -418,7 +424,7 @@ def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, 
                 head[b] = next_in_cell[i]
             if next_in_cell[i] >= 0:
                 prev_in_cell[next_in_cell[i]] = prev_in_cell[i]
-            if kind == _REMOVE:
+            if kind == EVENT_REMOVE:
                 alive[i] = False
                 collisions[i] += 1
                 counters[REMOVED] += 1

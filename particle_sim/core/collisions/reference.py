@@ -14,6 +14,11 @@ from .contact import (
     BOUNDS_REMOVE,
     BOUNDS_WRAP,
     BUDGET_HITS,
+    EVENT_NONE,
+    EVENT_OBSTACLE,
+    EVENT_PAIR,
+    EVENT_REMOVE,
+    EVENT_WALL,
     EVENTS,
     PO,
     PP,
@@ -27,8 +32,6 @@ from .contact import (
     time_of_impact,
     wall_time,
 )
-
-_NONE, _PAIR, _OBSTACLE, _WALL, _FACE = 0, 1, 2, 3, 4
 
 
 @kernel
@@ -47,7 +50,7 @@ def reference_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass:
     while True:
         remaining = duration - flown
         best = remaining
-        kind = _NONE
+        kind = EVENT_NONE
         a = -1
         b = -1
         image = np.zeros(3)
@@ -59,17 +62,17 @@ def reference_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass:
                                    pos[i, 2] - obstacle_c[2], vel[i, 0], vel[i, 1], vel[i, 2],
                                    obstacle_r + radius[i])
                 if t < best:
-                    best, kind, a = t, _OBSTACLE, i
+                    best, kind, a = t, EVENT_OBSTACLE, i
             if bounds_mode != BOUNDS_NONE:
                 for axis in range(3):
                     if bounds_mode == BOUNDS_REFLECT:
                         t = wall_time(pos[i, axis], vel[i, axis], radius[i], low[axis], high[axis])
                         if t < best:
-                            best, kind, a, b = t, _WALL, i, axis
+                            best, kind, a, b = t, EVENT_WALL, i, axis
                     else:
                         t = face_time(pos[i, axis], vel[i, axis], low[axis], high[axis])
                         if t < best:
-                            best, kind, a, b = t, _FACE, i, axis
+                            best, kind, a, b = t, EVENT_REMOVE, i, axis
             if not collide_pairs:
                 continue
             for j in range(i + 1, n):
@@ -84,9 +87,9 @@ def reference_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass:
                                 pos[j, 2] + sz * length[2] - pos[i, 2], vel[j, 0] - vel[i, 0],
                                 vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2], sigma)
                             if t < best:
-                                best, kind, a, b = t, _PAIR, i, j
+                                best, kind, a, b = t, EVENT_PAIR, i, j
                                 image[0], image[1], image[2] = sx * length[0], sy * length[1], sz * length[2]
-        if kind == _NONE:
+        if kind == EVENT_NONE:
             best = remaining
         elif events >= budget:
             counters[BUDGET_HITS] += 1
@@ -96,10 +99,10 @@ def reference_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass:
                 for axis in range(3):
                     pos[i, axis] += vel[i, axis] * best
         flown += best
-        if kind == _NONE:
+        if kind == EVENT_NONE:
             break
         events += 1
-        if kind == _PAIR:
+        if kind == EVENT_PAIR:
             if pair_response(vel, mass, a, b, pos[b, 0] + image[0] - pos[a, 0], pos[b, 1] + image[1] - pos[a, 1],
                              pos[b, 2] + image[2] - pos[a, 2], restitution, elastic_below, contact_time, last_hit,
                              flown):
@@ -107,11 +110,11 @@ def reference_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass:
                     pair_log[counters[PP], 0] = a
                     pair_log[counters[PP], 1] = b
                 counters[PP] += 1
-        elif kind == _OBSTACLE:
+        elif kind == EVENT_OBSTACLE:
             if obstacle_response(vel, a, pos[a, 0] - obstacle_c[0], pos[a, 1] - obstacle_c[1],
                                  pos[a, 2] - obstacle_c[2], restitution, elastic_below, contact_time, last_hit, flown):
                 counters[PO] += 1
-        elif kind == _WALL:
+        elif kind == EVENT_WALL:
             vel[a, b] = -vel[a, b]
             counters[WALL] += 1
         elif bounds_mode == BOUNDS_REMOVE:
