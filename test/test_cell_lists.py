@@ -11,7 +11,7 @@ from particle_sim.core.collisions.fast import plan_events
 
 def test_bucket_order_is_a_permutation_sorted_by_bucket():
     positions, _ = random_layout(3, 300)
-    box = Box(BOUNDS_REMOVE, np.zeros(3), np.full(3, 2.0))
+    box = Box(mode=BOUNDS_REMOVE, low=np.zeros(3), high=np.full(3, 2.0))
     grid, state = plan_events(positions, np.ones(300, np.bool_), np.full(300, 0.05), box)
     order = bucket_order(positions, grid, state.bucket_mask, len(state.head))
     np.testing.assert_array_equal(np.sort(order), np.arange(300))
@@ -26,7 +26,7 @@ def test_buckets_shared_by_several_cells_change_nothing(bounds):
     images one box length away), extra partners that cost work, not exactness."""
     positions, velocities = random_layout(7, 40)
     grid, state = plan_events(positions, np.ones(40, np.bool_), np.full(40, 0.05),
-                              Box(BOUNDS_WRAP, np.zeros(3), np.full(3, 2.0)))
+                              Box(mode=BOUNDS_WRAP, low=np.zeros(3), high=np.full(3, 2.0)))
     assert len(state.head) == 128 < np.prod(grid.dims)
     worlds = []
     for engine in ('reference', 'fast'):

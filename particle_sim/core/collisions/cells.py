@@ -48,7 +48,7 @@ def plan_grid(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
         width = max(width, float(np.prod(extent) / (CELLS_PER_PARTICLE * n)) ** (1.0 / 3.0))
     width = max(width, float(extent.max()) / MAX_CELLS_PER_AXIS)  # flat indices stay in int64
     dims = np.maximum(np.floor(extent / width), 1).astype(np.int64)
-    return Grid(np.array(low, float), extent / dims, dims)
+    return Grid(low=np.array(low, float), width=extent / dims, dims=dims)
 
 
 @kernel
@@ -176,7 +176,7 @@ def plan_buckets(grid: Grid, n: int) -> tuple[Grid, int, int]:
         return grid, cells, -1
     buckets = 1 << max(int(2 * n - 1).bit_length(), 1)
     dims = grid.dims - np.array([0, 1, 1]) * ((grid.dims > 1) & (grid.dims % 2 == 0))
-    return Grid(grid.low, grid.width * grid.dims / dims, dims), buckets, buckets - 1
+    return Grid(low=grid.low, width=grid.width * grid.dims / dims, dims=dims), buckets, buckets - 1
 
 
 @kernel

@@ -30,8 +30,10 @@ def discrete_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: 
                     last_hit: np.ndarray, duration: float, steps: int, contacts: Contacts, box: Box, grid: Grid,
                     counters: np.ndarray, pair_log: np.ndarray) -> float:
     """``steps`` rounds of move, then bounce what overlaps and approaches; returns the time flown."""
-    bounds_mode, low, high = box
-    collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below, contact_time = contacts
+    bounds_mode, low, high = box.mode, box.low, box.high
+    collide_pairs, collide_obstacle = contacts.pairs, contacts.obstacle
+    obstacle_c, obstacle_r = contacts.center, contacts.radius
+    restitution, elastic_below, contact_time = contacts.restitution, contacts.elastic_below, contacts.contact_time
     n = pos.shape[0]
     h = duration / steps
     length = high - low

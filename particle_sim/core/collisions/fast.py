@@ -238,8 +238,7 @@ def cell_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
     if rebuild:
         gather_rows(pos, vel, radius, mass, alive, last_hit, state)
     logged = counters[PP]
-    flown = fast_flight(state.pos, state.vel, state.radius, state.mass, state.alive, duration, rebuild, contacts,
-                        box, grid, state, budget, counters, pair_log)
+    flown = fast_flight(duration, rebuild, contacts, box, grid, state, budget, counters, pair_log)
     finish_and_scatter(state, flown, pos, vel, alive, last_hit)
     for k in range(logged, min(counters[PP], pair_log.shape[0])):
         pair_log[k, 0] = state.order[pair_log[k, 0]]
@@ -248,19 +247,21 @@ def cell_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
 
 
 @kernel
-def fast_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
-                duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid, state: EventState,
+def fast_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid, state: EventState,
                 budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
     """Process events in time order until ``duration`` or the budget; returns the time flown. Positions are
     left at each particle's last event (``position_time``): ``finish_and_scatter`` brings them to the end.
 
-    With ``rebuild``, first sort into cells and predict every particle from scratch (O(N)).
-    pos, vel: (n, 3) [m, m/s], changed in place; radius, mass: (n,); alive: (n,) bool, cleared on removal.
+    With ``rebuild``, first sort into cells and predict every particle from scratch (O(N)). Moves the state's
+    rows (``gather_rows`` fills them): positions and velocities change in place, ``alive`` is cleared on removal.
     """
+    pos, vel, radius, mass, alive = state.pos, state.vel, state.radius, state.mass, state.alive
     n = pos.shape[0]
-    bounds_mode, low, high = box
-    collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below, contact_time = contacts
-    grid_low, cell_width, dims = grid
+    bounds_mode, low, high = box.mode, box.low, box.high
+    collide_pairs, collide_obstacle = contacts.pairs, contacts.obstacle
+    obstacle_c, obstacle_r = contacts.center, contacts.radius
+    restitution, elastic_below, contact_time = contacts.restitution, contacts.elastic_below, contacts.contact_time
+    grid_low, cell_width, dims = grid.low, grid.width, grid.dims
     pos_time, collisions, cell = state.position_time, state.collisions, state.cell
     next_in_cell, prev_in_cell, head, mask = state.next_in_cell, state.prev_in_cell, state.head, state.bucket_mask
     event_time, event_kind, event_partner = state.event_time, state.event_kind, state.event_partner

@@ -51,7 +51,7 @@ class Flight:
             self.high = np.array(scene.get('effects.bounds.max'))
         else:
             self.mode, self.low, self.high = BOUNDS_NONE, np.zeros(3), np.zeros(3)
-        self.box = Box(self.mode, self.low, self.high)
+        self.box = Box(mode=self.mode, low=self.low, high=self.high)
         self.timing_key = ('time.collisions' if self.has_collisions else
                            'time.bounds' if self.has_bounds else None)
         self.counters = np.zeros(len(COUNTER_NAMES), np.int64)
@@ -71,9 +71,10 @@ class Flight:
         else:
             self.restitution, self.elastic_below, self.budget, self.discrete_steps = 1.0, 0.0, 10**12, 1
             self.contact_time = 0.0
-        self.contacts = Contacts(bool(self.collide_pairs), bool(self.collide_obstacle), self.obstacle_c,
-                                 float(self.obstacle_r), float(self.restitution), float(self.elastic_below),
-                                 float(self.contact_time))
+        self.contacts = Contacts(pairs=bool(self.collide_pairs), obstacle=bool(self.collide_obstacle),
+                                 center=self.obstacle_c, radius=float(self.obstacle_r),
+                                 restitution=float(self.restitution), elastic_below=float(self.elastic_below),
+                                 contact_time=float(self.contact_time))
 
     @property
     def interacts(self) -> bool:

@@ -197,9 +197,11 @@ def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, 
     motion, radius, mass, alive = state.motion, state.radius, state.mass, state.alive
     last_hit = motion[:, 7]
     n = motion.shape[0]
-    bounds_mode, low, high = box
-    collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below, contact_time = contacts
-    grid_low, cell_width, dims = grid
+    bounds_mode, low, high = box.mode, box.low, box.high
+    collide_pairs, collide_obstacle = contacts.pairs, contacts.obstacle
+    obstacle_c, obstacle_r = contacts.center, contacts.radius
+    restitution, elastic_below, contact_time = contacts.restitution, contacts.elastic_below, contacts.contact_time
+    grid_low, cell_width, dims = grid.low, grid.width, grid.dims
     collisions, center, cell = state.collisions, state.center, state.cell
     next_in_cell, prev_in_cell, head, mask = state.next_in_cell, state.prev_in_cell, state.head, state.bucket_mask
     neighbours, neighbour_count = state.neighbours, state.neighbour_count

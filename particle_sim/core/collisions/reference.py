@@ -40,8 +40,10 @@ def reference_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass:
                      counters: np.ndarray, pair_log: np.ndarray) -> float:
     """Fly and collide all alive particles for ``duration`` seconds; returns the time actually flown.
     ``last_hit``: (n,) [s] each particle's last collision, on the call's clock (which starts at 0)."""
-    bounds_mode, low, high = box
-    collide_pairs, collide_obstacle, obstacle_c, obstacle_r, restitution, elastic_below, contact_time = contacts
+    bounds_mode, low, high = box.mode, box.low, box.high
+    collide_pairs, collide_obstacle = contacts.pairs, contacts.obstacle
+    obstacle_c, obstacle_r = contacts.center, contacts.radius
+    restitution, elastic_below, contact_time = contacts.restitution, contacts.elastic_below, contacts.contact_time
     n = pos.shape[0]
     length = high - low
     images = 1 if bounds_mode == BOUNDS_WRAP else 0
