@@ -6,13 +6,13 @@ from support import random_layout, world_of
 
 from particle_sim.core.collisions.cells import bucket_order
 from particle_sim.core.collisions.contact import BOUNDS_REMOVE, BOUNDS_WRAP, Box
-from particle_sim.core.collisions.fast import plan_events
+from particle_sim.core.collisions.fast_cells import plan_cells
 
 
 def test_bucket_order_is_a_permutation_sorted_by_bucket():
     positions, _ = random_layout(3, 300)
     box = Box(mode=BOUNDS_REMOVE, low=np.zeros(3), high=np.full(3, 2.0))
-    grid, state = plan_events(positions, np.ones(300, np.bool_), np.full(300, 0.05), box)
+    grid, state = plan_cells(positions, np.ones(300, np.bool_), np.full(300, 0.05), box)
     order = bucket_order(positions, grid, state.bucket_mask, len(state.head))
     np.testing.assert_array_equal(np.sort(order), np.arange(300))
     cells = np.clip(np.floor((positions - grid.low) / grid.width).astype(np.int64), 0, grid.dims - 1)
@@ -25,7 +25,7 @@ def test_buckets_shared_by_several_cells_change_nothing(bounds):
     """40 particles on a 19^3 grid share 128 buckets: a scan meets other cells' particles (in the periodic box,
     images one box length away), extra partners that cost work, not exactness."""
     positions, velocities = random_layout(7, 40)
-    grid, state = plan_events(positions, np.ones(40, np.bool_), np.full(40, 0.05),
+    grid, state = plan_cells(positions, np.ones(40, np.bool_), np.full(40, 0.05),
                               Box(mode=BOUNDS_WRAP, low=np.zeros(3), high=np.full(3, 2.0)))
     assert len(state.head) == 128 < np.prod(grid.dims)
     worlds = []

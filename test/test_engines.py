@@ -264,9 +264,9 @@ def test_predictions_carry_over_between_frames_without_kicks(neighbours):
     carried, rebuilt = gas_world(200, 0.2, neighbours=neighbours), gas_world(200, 0.2, neighbours=neighbours)
     carried.step(1)
     rebuilt.step(1)
-    kept = carried.flight.fast
+    kept = carried.flight.planned
     carried.step(2)
-    assert carried.flight.fast is kept
+    assert carried.flight.planned is kept
     for _ in range(2):
         rebuilt.flight.invalidate()
         rebuilt.step(1)

@@ -8,7 +8,7 @@ from support import world_of
 
 from particle_sim.bench.common import gas_box_side, gas_world
 from particle_sim.core import Scene, World
-from particle_sim.core.collisions.lists import IMAGE_BITS, ListState
+from particle_sim.core.collisions.fast_lists import IMAGE_BITS
 
 SCENES = Path(__file__).resolve().parents[1] / 'config' / 'scenes'
 
@@ -24,8 +24,8 @@ def test_lists_are_symmetric_complete_and_hold_their_particles(mode):
     once; and every particle is inside its sphere."""
     world = gas_world(400, 0.4, mode=mode, neighbours='lists')
     world.step(3)
-    _, state = world.flight.fast
-    assert isinstance(state, ListState)
+    assert world.flight.neighbours_in_use == 'lists'
+    state = world.flight.planned.state
     length = world.flight.high - world.flight.low if mode == 'wrap' else None
     n = len(state.motion)
     listed = np.zeros((n, n), bool)
@@ -73,8 +73,7 @@ def test_the_smallest_periodic_box_lists_each_partner_once_by_its_nearest_image(
         world.step(20)  # three particles this close are chaotic: rounding grows ~10x a collision after that
         results.append(world)
     reference, listed = results
-    grid, state = listed.flight.fast
-    assert isinstance(state, ListState) and list(grid.dims) == [2, 2, 2]
+    assert listed.flight.neighbours_in_use == 'lists' and list(listed.flight.planned.grid.dims) == [2, 2, 2]
     assert listed.stats['pp_collisions'] == reference.stats['pp_collisions'] > 5
     np.testing.assert_allclose(listed.positions, reference.positions, atol=1e-9)
 
@@ -84,7 +83,7 @@ def test_auto_lists_dense_gases_kicked_or_not_and_leaves_dilute_scenes_to_cells(
     for packing in (0.1, 0.45):
         world = gas_world(300, packing)
         world.step(1)
-        chosen[packing] = type(world.flight.fast[1]).__name__
+        chosen[packing] = world.flight.neighbours_in_use
     side = gas_box_side(300, 0.45, 0.05)
     kicked = World(Scene.from_dict({
         'particles': {'radius': 0.05}, 'obstacle': {'center': [side / 2] * 3, 'radius': 0.05},
@@ -97,7 +96,7 @@ def test_auto_lists_dense_gases_kicked_or_not_and_leaves_dilute_scenes_to_cells(
     assert kicked.flight.neighbours_for(kicked.radii, everyone) == 'lists' and kicked.stats['pp_collisions'] > 100
     fountain = World(Scene.from_yaml(SCENES / 'fountain.yaml'))
     fountain.step(3)
-    assert chosen == {0.1: 'EventState', 0.45: 'ListState'}
+    assert chosen == {0.1: 'cells', 0.45: 'lists'}
     assert fountain.flight.neighbours_for(fountain.radii, np.ones(fountain.count_alive, bool)) == 'cells'
 
 
@@ -121,6 +120,6 @@ def test_lists_too_long_for_their_limit_hand_the_flight_to_cells_and_stay_exact(
         world.step(10)
         worlds.append(world)
     reference, listed = worlds
-    assert listed.flight.lists_outgrown and type(listed.flight.fast[1]).__name__ == 'EventState'
+    assert listed.flight.lists_outgrown and listed.flight.neighbours_in_use == 'cells'
     assert listed.stats['pp_collisions'] == reference.stats['pp_collisions'] > 20
     np.testing.assert_allclose(listed.positions, reference.positions, atol=1e-9)

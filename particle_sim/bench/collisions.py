@@ -6,7 +6,6 @@ import argparse
 import time
 import tracemalloc
 
-from ..core.collisions.lists import ListState
 from .common import gas_world
 
 REFERENCE_C = {(0.10, 4000): 2.4e5, (0.25, 4000): 5.7e5, (0.25, 32000): 3.3e5, (0.45, 4000): 9.4e5,
@@ -50,7 +49,7 @@ def frame_by_frame(n: int, packing: float, rate: float, seconds: float = 1.0) ->
 
 def neighbours_of(world) -> str:
     """'lists' or 'cells': what the fast engine of ``world`` flies with now."""
-    return 'lists' if isinstance(world.flight.fast[1], ListState) else 'cells'
+    return world.flight.neighbours_in_use
 
 
 def main(argv=None):

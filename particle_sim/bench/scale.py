@@ -20,7 +20,7 @@ import yaml
 
 from ..core import Scene, World
 from ..core.collisions.contact import EVENTS
-from ..core.collisions.fast import plan_events
+from ..core.collisions.fast_cells import plan_cells
 from ..core.jit import PARALLEL_FROM, use_threads
 from ..sweep import nested
 from .common import on_one_thread_and_all
@@ -144,7 +144,7 @@ def main(argv=None):
                   flush=True)
         print(f'\nlargest fountain holding 30 Hz end to end: {largest} alive particles')
         n = world.count_alive
-        _, events = plan_events(world.particles.pos[:n], np.ones(n, np.bool_), world.particles.radius[:n],
+        _, events = plan_cells(world.particles.pos[:n], np.ones(n, np.bool_), world.particles.radius[:n],
                                 world.flight.box)
         state = sum(a.nbytes for a in world.particles._arrays()) / world.particles.capacity
         held = sum(v.nbytes for v in events if isinstance(v, np.ndarray)) / n

@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -10,13 +11,38 @@ from ..params import LISTS_FROM_PACKING, LONGEST_LISTS
 from .cells import Grid, plan_grid
 from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, BUDGET_HITS, COUNTER_NAMES, EVENTS, Box, Contacts
 from .discrete import discrete_flight
-from .fast import EventState, cell_flight, plan_events
-from .lists import FIRST_CAPACITY, ListState, list_flight, plan_lists
+from .fast_cells import cell_flight, plan_cells
+from .fast_lists import FIRST_CAPACITY, list_flight, plan_lists
 from .reference import reference_flight
 
 if TYPE_CHECKING:
     from ..scene import Scene
     from ..state import Particles
+
+
+class Neighbours(NamedTuple):
+    """One way for the fast engine to find partners, as the few functions ``Flight`` calls (the shape of JAX-MD's
+    ``NeighborListFns``): ``plan`` a grid and a fresh state for the particles, ``fly`` one call on the caller's
+    rows (gathering them on a rebuild, scattering them after), ``overflowed``: whether a call stopped because a
+    list was full."""
+
+    name: str  # 'cells' or 'lists', as the scene's neighbours key names them
+    plan: Callable[[np.ndarray, np.ndarray, np.ndarray, Box, int], tuple[Grid, Any]]  # pos, alive, radius, box, slots
+    fly: Callable[..., float]
+    overflowed: Callable[[Any], bool]
+
+
+CELLS = Neighbours('cells', lambda pos, alive, radius, box, slots: plan_cells(pos, alive, radius, box), cell_flight,
+                   lambda state: False)
+LISTS = Neighbours('lists', plan_lists, list_flight, lambda state: bool(state.overflowed[0]))
+
+
+class Planned(NamedTuple):
+    """What the fast engine carries between calls: the method, its grid and its state (CellState or ListState)."""
+
+    neighbours: Neighbours
+    grid: Grid
+    state: Any
 
 
 # Events per engine call when a flight has a deadline: about 0.1 s of the slowest events here, and the
@@ -56,8 +82,7 @@ class Flight:
                            'time.bounds' if self.has_bounds else None)
         self.counters = np.zeros(len(COUNTER_NAMES), np.int64)
         self.pair_log = np.zeros((0, 2), np.int64)  # rows of particle indices, filled while there is room
-        # The fast engine's, carried between calls; None: rebuild.
-        self.fast: tuple[Grid, EventState | ListState] | None = None
+        self.planned: Planned | None = None  # the fast engine's, carried between calls; None: plan again
         self.configure(scene)
 
     def configure(self, scene: Scene) -> None:
@@ -83,7 +108,12 @@ class Flight:
 
     def invalidate(self) -> None:
         """Velocities or the population changed outside the engine: predictions must be rebuilt."""
-        self.fast = None
+        self.planned = None
+
+    @property
+    def neighbours_in_use(self) -> str | None:
+        """'cells' or 'lists': how the fast engine found partners in its last call (None: not planned)."""
+        return self.planned.neighbours.name if self.planned is not None else None
 
     def fly(self, particles: Particles, duration: float, budget: int,
             deadline: float | None = None) -> tuple[float, np.ndarray]:
@@ -108,11 +138,10 @@ class Flight:
         last_hit -= flown  # the next flight's clock starts where this one stopped
         return flown, alive
 
-    def _plan(self, pos: np.ndarray, alive: np.ndarray, radius: np.ndarray) -> tuple[Grid, EventState | ListState]:
+    def _plan(self, pos: np.ndarray, alive: np.ndarray, radius: np.ndarray) -> Planned:
         """The fast engine's grid and fresh state, with neighbour lists or cells (``neighbours_for``)."""
-        if self.neighbours_for(radius, alive) == 'lists':
-            return plan_lists(pos, alive, radius, self.box, self.list_capacity)
-        return plan_events(pos, alive, radius, self.box)
+        neighbours = LISTS if self.neighbours_for(radius, alive) == 'lists' else CELLS
+        return Planned(neighbours, *neighbours.plan(pos, alive, radius, self.box, self.list_capacity))
 
     def neighbours_for(self, radius: np.ndarray, alive: np.ndarray) -> str:
         """'lists' or 'cells': the scene's choice, or for 'auto' lists where particles fill a box to at least
@@ -129,7 +158,7 @@ class Flight:
 
     def _fly_fast(self, pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
                   last_hit: np.ndarray, duration: float, budget: int, deadline: float | None) -> float:
-        """Fly with the fast engine, on rows sorted by cell (the fast module's docstring); a neighbour list that
+        """Fly with the fast engine, on rows sorted by cell (fast_cells.py's docstring); a neighbour list that
         outgrows its capacity stops a call, which then goes on with 1.5 times the capacity, or with cells from
         there on where that would pass LONGEST_LISTS (particles of very different sizes). With a ``deadline``
         the engine is called for DEADLINE_EVENTS events at a time, and flight stops at the deadline as it does
@@ -137,25 +166,24 @@ class Flight:
         flown = 0.0
         while True:
             call_budget = min(budget, DEADLINE_EVENTS) if deadline is not None else budget
-            rebuild = self.fast is None
-            if self.fast is None:
-                self.fast = self._plan(pos, alive, radius)
-            grid, state = self.fast
+            rebuild = self.planned is None
+            if self.planned is None:
+                self.planned = self._plan(pos, alive, radius)
+            neighbours, grid, state = self.planned
             events = self.counters[EVENTS]
-            fly = list_flight if isinstance(state, ListState) else cell_flight
-            flown += fly(pos, vel, radius, mass, alive, last_hit, duration - flown, rebuild, self.contacts,
-                         self.box, grid, state, call_budget, self.counters, self.pair_log)
+            flown += neighbours.fly(pos, vel, radius, mass, alive, last_hit, duration - flown, rebuild, self.contacts,
+                                    self.box, grid, state, call_budget, self.counters, self.pair_log)
             used = int(self.counters[EVENTS] - events)
             budget -= used
             chunk_ended = flown < duration and used >= call_budget and budget > 0
             if chunk_ended and deadline is not None and time.perf_counter() < deadline:
                 self.counters[BUDGET_HITS] -= 1  # the end of a chunk, not of the frame's budget
                 continue
-            if not (isinstance(state, ListState) and state.overflowed[0]):
+            if not neighbours.overflowed(state):
                 break
             self.list_capacity += self.list_capacity // 2
             self.lists_outgrown = self.list_capacity > LONGEST_LISTS
-            self.fast = None
+            self.planned = None
         if not alive.all():
             self.invalidate()
         return flown

@@ -13,7 +13,7 @@ particle, as a periodic gas has, gets a bucket per cell). A bucket may then hold
 several cells: such a partner is still a real particle (in a periodic box, a real image of one, shifted by
 at most one box length per axis, as the reference engine's images), so scanning it costs work, not exactness.
 
-``fast_flight`` runs the event loop in one function on purpose: numba reference-counts arrays handed to
+``cell_events`` runs the event loop in one function on purpose: numba reference-counts arrays handed to
 inlined helpers, and with prediction as a helper that cost about 40 % of the time, so prediction and
 cell-list updates are written inline, once each, over a small queue of particles to re-predict (the heap's
 ``sift``, four arrays, measured no slower as a helper). What runs once per call (sorting into cells, the pair
@@ -23,7 +23,7 @@ A cell crossing leaves the velocity as it was, so outside periodic boxes it re-p
 cells it brings in and the earliest pair of the particle's last scan (``pair_partner``), unless that partner
 collided since; partners that collided re-predicted themselves, with this particle among their neighbours.
 
-The engine's rows are the caller's rows sorted by cell (``EventState.order``), so that the partners a
+The engine's rows are the caller's rows sorted by cell (``CellState.order``), so that the partners a
 scan reads sit close together in memory; ``cell_flight`` gathers them (on a rebuild) and scatters them.
 
 Times are local to one call of ``cell_flight``: the call starts at 0 and, at its end, every particle is
@@ -74,7 +74,7 @@ HALF_SHELL = np.array([(0, 0, 0)] + [(dx, dy, dz) for dx in (-1, 0, 1) for dy in
 CELL_WIDTH = 1.0
 
 
-class EventState(NamedTuple):
+class CellState(NamedTuple):
     """What the fast engine keeps between calls for particles 0..n-1 (structure of arrays)."""
 
     position_time: np.ndarray  # (n,) [s] the time each row of pos refers to, within the call
@@ -94,7 +94,7 @@ class EventState(NamedTuple):
     heap: np.ndarray  # (n,) int32 particles in heap order of event_time
     heap_slot: np.ndarray  # (n,) int32 where each particle sits in the heap
     order: np.ndarray  # (n,) int64 the caller's row of each engine row: the engine works in bucket order
-    pos: np.ndarray  # (n, 3) [m] the particles in engine order: ``gather_rows`` fills these before a call,
+    pos: np.ndarray  # (n, 3) [m] the particles in engine order: ``gather_cells`` fills these before a call,
     vel: np.ndarray  # (n, 3) [m/s] ``scatter_rows`` puts pos, vel and alive back after it
     radius: np.ndarray  # (n,) [m]
     mass: np.ndarray  # (n,) [kg]
@@ -102,11 +102,11 @@ class EventState(NamedTuple):
     last_hit: np.ndarray  # (n,) [s] each particle's last collision on the call's clock (the TC model's memory)
 
 
-def plan_events(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box) -> tuple[Grid, EventState]:
+def plan_cells(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box) -> tuple[Grid, CellState]:
     """The fast engine's grid (cells CELL_WIDTH contact distances wide) and fresh state for particles ``pos``."""
     n = pos.shape[0]
     grid, buckets, mask = plan_buckets(plan_grid(pos, alive, radius, box, cell_width=CELL_WIDTH), n)
-    state = EventState(
+    state = CellState(
         position_time=np.zeros(n), collisions=np.zeros(n, np.int64), cell=np.zeros((n, 3), np.int32),
         next_in_cell=np.full(n, -1, np.int32), prev_in_cell=np.full(n, -1, np.int32),
         head=np.full(buckets, -1, np.int32), bucket_mask=mask,
@@ -120,8 +120,8 @@ def plan_events(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box
 
 
 @kernel
-def gather_rows(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
-                last_hit: np.ndarray, state: EventState) -> None:
+def gather_cells(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
+                last_hit: np.ndarray, state: CellState) -> None:
     """Copy the caller's rows into the engine's, in engine order."""
     for r in range(state.order.shape[0]):
         i = state.order[r]
@@ -135,7 +135,7 @@ def gather_rows(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
 
 
 @kernel
-def finish_and_scatter(state: EventState, flown: float, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray,
+def finish_and_scatter(state: CellState, flown: float, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray,
                        last_hit: np.ndarray) -> None:
     """End a call in one pass over the rows: every alive particle brought to the time flown, which becomes the
     next call's time 0 (positions, events, last collisions), and what the call changed (positions, velocities,
@@ -157,7 +157,7 @@ def finish_and_scatter(state: EventState, flown: float, pos: np.ndarray, vel: np
 
 
 @kernel
-def sort_into_cell_lists(pos: np.ndarray, alive: np.ndarray, grid: Grid, state: EventState) -> None:
+def sort_into_cell_lists(pos: np.ndarray, alive: np.ndarray, grid: Grid, state: CellState) -> None:
     """Put every alive particle at the head of its cell's bucket list; every position refers to time 0."""
     dims = grid.dims
     head, next_in_cell, prev_in_cell, cell = state.head, state.next_in_cell, state.prev_in_cell, state.cell
@@ -178,7 +178,7 @@ def sort_into_cell_lists(pos: np.ndarray, alive: np.ndarray, grid: Grid, state: 
 
 @kernel
 def pair_events_by_half_shell(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, alive: np.ndarray, box: Box,
-                              grid: Grid, state: EventState) -> None:
+                              grid: Grid, state: CellState) -> None:
     """Lower every alive particle's event to its earliest pair collision, each neighbouring pair scanned once;
     record that pair (``pair_partner``) even where the event stays earlier.
 
@@ -229,16 +229,16 @@ def pair_events_by_half_shell(pos: np.ndarray, vel: np.ndarray, radius: np.ndarr
 @kernel
 def cell_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
                 last_hit: np.ndarray, duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid,
-                state: EventState, budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
-    """``fast_flight`` on the caller's rows; returns the time flown. The rows are gathered into engine order on
+                state: CellState, budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
+    """``cell_events`` on the caller's rows; returns the time flown. The rows are gathered into engine order on
     a rebuild only: between calls nothing else changes them without invalidating the flight (a kick, a spawn,
     a removal, a restore), so the engine's rows are the caller's. After the call what it changed goes back,
     collision times on the next call's clock, and the pairs it logged name the caller's rows. One call from
     Python instead of three: numba unboxes the state's arrays at every call (about 10 us each here)."""
     if rebuild:
-        gather_rows(pos, vel, radius, mass, alive, last_hit, state)
+        gather_cells(pos, vel, radius, mass, alive, last_hit, state)
     logged = counters[PP]
-    flown = fast_flight(duration, rebuild, contacts, box, grid, state, budget, counters, pair_log)
+    flown = cell_events(duration, rebuild, contacts, box, grid, state, budget, counters, pair_log)
     finish_and_scatter(state, flown, pos, vel, alive, last_hit)
     for k in range(logged, min(counters[PP], pair_log.shape[0])):
         pair_log[k, 0] = state.order[pair_log[k, 0]]
@@ -247,13 +247,13 @@ def cell_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
 
 
 @kernel
-def fast_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid, state: EventState,
+def cell_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid, state: CellState,
                 budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
     """Process events in time order until ``duration`` or the budget; returns the time flown. Positions are
     left at each particle's last event (``position_time``): ``finish_and_scatter`` brings them to the end.
 
     With ``rebuild``, first sort into cells and predict every particle from scratch (O(N)). Moves the state's
-    rows (``gather_rows`` fills them): positions and velocities change in place, ``alive`` is cleared on removal.
+    rows (``gather_cells`` fills them): positions and velocities change in place, ``alive`` is cleared on removal.
     """
     pos, vel, radius, mass, alive = state.pos, state.vel, state.radius, state.mass, state.alive
     n = pos.shape[0]

@@ -13,7 +13,7 @@ later re-predicts with it. Leaving a sphere changes no velocity, so it stales no
 In a periodic box a list names, with each partner, the image of it that is listed (in the entry's low bits,
 found from the centres at registration; the shell keeps the listed range under half the box). A position wraps
 only when its particle registers, so the engine's positions may lie up to delta outside the box; the caller's
-are wrapped (``scatter_motion``). A list that would outgrow its capacity stops the call at that time
+are wrapped (``scatter_lists``). A list that would outgrow its capacity stops the call at that time
 (``overflowed``); ``Flight`` then plans again with 1.5 times the capacity and flies the rest.
 
 A particle's position, its time and its velocity are one row of ``motion``, so a partner costs one cache line
@@ -89,7 +89,7 @@ class ListState(NamedTuple):
     heap: np.ndarray  # (n,) int32 particles in heap order of event_time
     heap_slot: np.ndarray  # (n,) int32 where each particle sits in the heap
     order: np.ndarray  # (n,) int64 the caller's row of each engine row: the engine works in bucket order
-    radius: np.ndarray  # (n,) [m] the particles in engine order (``gather_motion`` / ``scatter_motion``)
+    radius: np.ndarray  # (n,) [m] the particles in engine order (``gather_lists`` / ``scatter_lists``)
     mass: np.ndarray  # (n,) [kg]
     alive: np.ndarray  # (n,) bool
 
@@ -126,7 +126,7 @@ def plan_lists(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
 
 
 @kernel
-def gather_motion(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
+def gather_lists(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
                   last_hit: np.ndarray, state: ListState) -> None:
     """Copy the caller's rows into the engine's, in engine order (on a rebuild: between calls the engine's
     positions may lie up to a shell outside a periodic box, where the caller's are wrapped)."""
@@ -143,7 +143,7 @@ def gather_motion(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np
 
 
 @kernel
-def scatter_motion(state: ListState, box: Box, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray,
+def scatter_lists(state: ListState, box: Box, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray,
                    last_hit: np.ndarray) -> None:
     """Copy what a call changed (positions, wrapped into a periodic box; velocities; removals; collision times)
     back into the caller's rows."""
@@ -187,12 +187,12 @@ def _cell_along(c: int, step: int, cells: int, periodic: bool) -> tuple[int, boo
 
 
 @kernel
-def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid, state: ListState,
+def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid, state: ListState,
                   budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
     """Process events in time order until ``duration``, the budget or a full list; returns the time flown.
 
     With ``rebuild``, first register every particle (centre, cell, lists) and predict it from scratch. Moves
-    the state's rows (``gather_motion`` fills them); clears ``alive`` on removal.
+    the state's rows (``gather_lists`` fills them); clears ``alive`` on removal.
     """
     motion, radius, mass, alive = state.motion, state.radius, state.mass, state.alive
     last_hit = motion[:, 7]
@@ -448,13 +448,13 @@ def listed_flight(duration: float, rebuild: bool, contacts: Contacts, box: Box, 
 def list_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
                 last_hit: np.ndarray, duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid,
                 state: ListState, budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
-    """``listed_flight`` on the caller's rows, as ``fast.cell_flight`` runs the cell engine: gathered on a rebuild
+    """``list_events`` on the caller's rows, as ``fast.cell_flight`` runs the cell engine: gathered on a rebuild
     only, what changed scattered back, logged pairs in the caller's rows, one call from Python."""
     if rebuild:
-        gather_motion(pos, vel, radius, mass, alive, last_hit, state)
+        gather_lists(pos, vel, radius, mass, alive, last_hit, state)
     logged = counters[PP]
-    flown = listed_flight(duration, rebuild, contacts, box, grid, state, budget, counters, pair_log)
-    scatter_motion(state, box, pos, vel, alive, last_hit)
+    flown = list_events(duration, rebuild, contacts, box, grid, state, budget, counters, pair_log)
+    scatter_lists(state, box, pos, vel, alive, last_hit)
     for k in range(logged, min(counters[PP], pair_log.shape[0])):
         pair_log[k, 0] = state.order[pair_log[k, 0]]
         pair_log[k, 1] = state.order[pair_log[k, 1]]
