@@ -13,7 +13,7 @@ from pathlib import Path
 
 from .core import Scene, World
 from .render import read_bag, render, render_video
-from .ros.simulator import resolve_scene
+from .ros.config import resolve_scene
 
 NODES = ('simulator', 'controller', 'recorder')
 

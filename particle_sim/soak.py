@@ -42,7 +42,7 @@ def main(argv=None) -> int:
     from rclpy.serialization import deserialize_message
     from visualization_msgs.msg import MarkerArray
 
-    from .ros.simulator import PARTICLES_QOS
+    from .ros.qos import PARTICLES_QOS
 
     bag = run_dir / 'bag'
     processes = {'simulator': start('simulator', ['-p', f'scene:={args.scene}'], run_dir / 'simulator.log'),

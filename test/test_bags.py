@@ -21,7 +21,7 @@ from visualization_msgs.msg import MarkerArray
 
 from particle_sim.bag import BagWriter, reindex
 from particle_sim.ros.markers import frame_of
-from particle_sim.ros.simulator import PARTICLES_QOS
+from particle_sim.ros.qos import PARTICLES_QOS
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 

@@ -72,7 +72,7 @@ def test_the_simulator_keeps_freed_memory_on_glibc():
 def test_rviz_config_shows_the_published_topic_in_the_default_frame():
     import yaml
 
-    from particle_sim.ros.simulator import PARTICLES_QOS
+    from particle_sim.ros.qos import PARTICLES_QOS
 
     config = yaml.safe_load((Path(__file__).resolve().parents[1] / 'config' / 'particle_sim.rviz').read_text())
     manager = config['Visualization Manager']

@@ -15,7 +15,8 @@ from rclpy.parameter_client import AsyncParameterClient
 from support import interrupt, ros2_param_get, ros2_param_set, spin_until, start_node
 from visualization_msgs.msg import MarkerArray
 
-from particle_sim.ros.simulator import PARTICLES_QOS, SimulatorNode
+from particle_sim.ros.qos import PARTICLES_QOS
+from particle_sim.ros.simulator import SimulatorNode
 
 LINE_SCENE = """
 rate: 30.0

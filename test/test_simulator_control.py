@@ -17,7 +17,8 @@ from visualization_msgs.msg import MarkerArray
 
 from particle_sim import Scene, World
 from particle_sim.ros.cloud import spawn_cloud
-from particle_sim.ros.simulator import PARTICLES_QOS, SimulatorNode
+from particle_sim.ros.qos import PARTICLES_QOS
+from particle_sim.ros.simulator import SimulatorNode
 
 GAS = """
 rate: 30.0

@@ -18,7 +18,7 @@ from ..core.jit import use_threads
 from ..ros.cloud import cloud_cdr
 from ..ros.markers import describe, to_cdr, to_message
 from ..ros.memory import keep_freed_memory
-from ..ros.simulator import PARTICLES_QOS
+from ..ros.qos import PARTICLES_QOS
 from .common import on_one_thread_and_all
 
 

@@ -77,7 +77,7 @@ def scene_with(name: str, **changes) -> Scene:
 def first_message_seconds(scene: str, env: dict) -> float:
     """Wall seconds from starting a simulator process to its first `particles` message."""
     probe = ('import sys, time, rclpy\nfrom visualization_msgs.msg import MarkerArray\n'
-             'from particle_sim.ros.simulator import PARTICLES_QOS\nrclpy.init()\n'
+             'from particle_sim.ros.qos import PARTICLES_QOS\nrclpy.init()\n'
              'node = rclpy.create_node("probe")\ngot = []\n'
              'node.create_subscription(MarkerArray, "particles", got.append, PARTICLES_QOS, raw=True)\n'
              'print("ready", flush=True)\nwhile not got:\n    rclpy.spin_once(node, timeout_sec=0.01)\n'
@@ -107,7 +107,7 @@ def main(argv=None):
     from visualization_msgs.msg import MarkerArray
 
     from ..ros.memory import keep_freed_memory
-    from ..ros.simulator import PARTICLES_QOS
+    from ..ros.qos import PARTICLES_QOS
 
     keep_freed_memory()
     rclpy.init()

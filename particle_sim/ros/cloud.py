@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike
 from sensor_msgs.msg import PointCloud2, PointField
 
 from ..core.jit import parallel_kernel, prange
-from .markers import _Cdr, new_bytes
+from .cdr import CdrWriter, new_bytes
 
 if TYPE_CHECKING:
     from ..core import World
@@ -113,7 +113,7 @@ def cloud_cdr(world: World, frame_id: str, sec: int, nanosec: int, color_scale: 
     copy of them costs a few hundred microseconds.
     """
     n = world.particles.n
-    w = _Cdr()
+    w = CdrWriter()
     w.header(sec, nanosec, frame_id)
     w.pack('II', 1, n, alignment=4)  # height, width
     w.pack('I', len(CLOUD_FIELDS), alignment=4)

@@ -21,8 +21,8 @@ from rclpy.task import Future
 
 from ..core.params import MAX_CURVE_POINTS, short
 from ..core.yaml_file import load_yaml
+from .config import config_names, resolve_config
 from .run import run_node
-from .simulator import config_names, resolve_config
 
 USAGE = """usage: ros2 run particle_sim controller [--ros-args -p schedule:=PATH_OR_NAME -p target:=simulator]
        .venv/bin/controller [--ros-args ...]        (a machine with ROS from PyPI, after `make venv`)

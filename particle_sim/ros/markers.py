@@ -6,7 +6,6 @@ MarkerArray with numpy (the fast path, published as bytes); ``to_message`` build
 """
 from __future__ import annotations
 
-import ctypes
 import struct
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -15,6 +14,7 @@ import numpy as np
 from visualization_msgs.msg import Marker
 
 from ..colors import speed_colors
+from .cdr import CdrWriter
 
 if TYPE_CHECKING:
     from visualization_msgs.msg import MarkerArray
@@ -80,75 +80,9 @@ def describe(world: World, color_scale: float = 2.0, lifetime: float = 1.0, part
     return specs
 
 
-# A bytes object filled in place: the C API allows writing the contents of an object just made by
-# PyBytes_FromStringAndSize(NULL, size), and it saves copying megabytes of points twice per frame.
-_new_bytes = ctypes.pythonapi.PyBytes_FromStringAndSize
-_new_bytes.restype = ctypes.py_object
-_new_bytes.argtypes = (ctypes.c_void_p, ctypes.c_ssize_t)
-_bytes_contents = ctypes.pythonapi.PyBytes_AsString
-_bytes_contents.restype = ctypes.c_void_p
-_bytes_contents.argtypes = (ctypes.py_object,)
-
-
-def new_bytes(size: int) -> tuple[bytes, np.ndarray]:
-    """A new bytes object of ``size`` and a writable uint8 view of its contents, to fill in place."""
-    out = _new_bytes(None, size)
-    memory = (ctypes.c_char * size).from_address(_bytes_contents(out))
-    return out, np.frombuffer(memory, np.uint8)  # type: ignore[call-overload]  # a ctypes array is a buffer
-
-
-class _Cdr:
-    """Little-endian CDR (XCDR1) writer; alignment counts from after the 4-byte encapsulation header."""
-
-    def __init__(self) -> None:
-        self.parts = [bytearray(b'\x00\x01\x00\x00')]  # small fields gather in bytearrays between arrays
-        self.offset = 0
-
-    def _put(self, data):
-        if isinstance(data, np.ndarray):
-            self.parts += [data, bytearray()]
-        else:
-            self.parts[-1] += data
-        self.offset += len(data)
-
-    def align(self, size: int) -> None:
-        pad = -self.offset % size
-        if pad:
-            self._put(b'\x00' * pad)
-
-    def pack(self, fmt: str, *values: Any, alignment: int) -> None:
-        self.align(alignment)
-        self._put(struct.pack('<' + fmt, *values))
-
-    def string(self, text: str) -> None:
-        data = text.encode() + b'\x00'
-        self.pack('I', len(data), alignment=4)
-        self._put(data)
-
-    def array(self, values: np.ndarray, alignment: int) -> None:
-        """A sequence of fixed-size elements: count, then the packed rows (a view: copied once, in bytes())."""
-        self.pack('I', len(values), alignment=4)
-        if len(values):
-            self.align(alignment)
-            self._put(np.ascontiguousarray(values).reshape(-1).view(np.uint8))
-
-    def header(self, sec: int, nanosec: int, frame_id: str) -> None:
-        self.pack('iI', sec, nanosec, alignment=4)
-        self.string(frame_id)
-
-    def bytes(self) -> bytes:
-        """Every part written once, straight into a new bytes object (no intermediate copies)."""
-        out, target = new_bytes(sum(len(part) for part in self.parts))
-        offset = 0
-        for part in filter(len, self.parts):
-            target[offset:offset + len(part)] = np.frombuffer(part, np.uint8) if isinstance(part, bytearray) else part
-            offset += len(part)
-        return out
-
-
 def to_cdr(specs: list[MarkerSpec], frame_id: str, sec: int, nanosec: int) -> bytes:
     """The serialized MarkerArray (CDR), which rclpy's deserialize_message reads as ``to_message`` builds it."""
-    w = _Cdr()
+    w = CdrWriter()
     w.pack('I', len(specs), alignment=4)
     for s in specs:
         w.header(sec, nanosec, frame_id)

@@ -16,7 +16,6 @@ from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMessage
@@ -29,8 +28,10 @@ from ..core.jit import cache_location, compile_counts
 from ..core.params import NODE_TABLE, TABLE, coerce
 from . import markers
 from .cloud import cloud_cdr, read_spawn_cloud
+from .config import resolve_scene
 from .live_view import LiveView
 from .parameters import ROS_TYPES, descriptor, from_ros, runtime_params, to_ros, widen
+from .qos import CLOCK_QOS, particles_qos
 from .run import node_logger, run_node
 from .simulation_services import serve_simulation_interfaces
 
@@ -38,13 +39,6 @@ POINT_PATHS = {p.path for p in TABLE if p.kind == 'points'}
 NODE_PARAMS = {p.ros_name: p for p in NODE_TABLE}
 
 
-def particles_qos(depth: int) -> QoSProfile:
-    """Reliable, keep the last ``depth`` frames: a viewer that falls behind gets the newest ones."""
-    return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=depth)
-
-
-PARTICLES_QOS = particles_qos(NODE_PARAMS['particles_depth'].default)
-CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 # [s] of wall time the flights of a frame may take: with kicks and both messages, no accepted value makes a frame
 # of the shipped scenes take over 0.5 s (README, guarantees).
 FLIGHT_TIME_LIMIT = 0.3
@@ -92,45 +86,17 @@ Runtime parameters come from the scene's effects (only those present are declare
 unit and range; docs/parameters.md lists them all."""
 
 
-def config_directories(kind: str) -> list[Path]:
-    """share/particle_sim/config/<kind>/ of the installed package first (ament index), then the source tree's."""
-    folders = []
-    try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-        try:
-            folders.append(Path(get_package_share_directory('particle_sim')) / 'config' / kind)
-        except (PackageNotFoundError, OSError):  # not installed, or no AMENT_PREFIX_PATH at all
-            pass
-    except ImportError:
-        pass
-    folders.append(Path(__file__).resolve().parents[2] / 'config' / kind)
-    return [f for f in folders if f.is_dir()]
-
-
-def config_names(kind: str) -> list[str]:
-    return sorted({p.stem for folder in config_directories(kind) for p in folder.glob('*.yaml')})
-
-
-def resolve_config(kind: str, name_or_path: str) -> Path:
-    """A file from a path, or from a name (with or without .yaml) in the installed config/<kind>/ folders."""
-    path = Path(name_or_path).expanduser()
-    if path.is_file():
-        return path
-    stem = name_or_path.removesuffix('.yaml')
-    for folder in config_directories(kind):
-        if (folder / f'{stem}.yaml').is_file():
-            return folder / f'{stem}.yaml'
-    raise FileNotFoundError(f"{kind[:-1]} '{name_or_path}': no such file, and not one of the installed {kind} "
-                            f"({', '.join(config_names(kind))})")
-
-
-def resolve_scene(name_or_path: str) -> Path:
-    return resolve_config('scenes', name_or_path)
-
-
 class SimulatorNode(Node):
+    """The simulation as a ROS node: a World stepped on a wall-clock timer, its parameters and controls as ROS
+    parameters and services, its particles published every frame."""
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('simulator', **kwargs)
+        # Frames run in a group of their own; the services that change the world take world_lock, which a frame
+        # holds, and a frame run back to back (real_time_factor 0) gives way as soon as one waits. One group
+        # for all of them would starve every other callback of it behind a timer of period 0.
+        self.world_lock = threading.Lock()
+        self.stopping = False  # destroy_node has begun: no frame starts
         if self.get_parameter('use_sim_time').value:
             # The simulator is the clock: it publishes /clock and paces frames by the wall clock. Under
             # use_sim_time rclpy would subscribe it to its own /clock (a thousand messages a second at
@@ -157,7 +123,10 @@ class SimulatorNode(Node):
         threads = self._check_start_value('threads', NODE_PARAMS['threads'], self.get_parameter('threads').value)
         if threads >= 0:
             scene = scene.with_values({'threads': threads})
-        World(scene).step(1)  # compiles (or loads) the kernels this scene uses before the first frame
+        # A frame of a copy of the world compiles (or loads) the kernels this scene uses before the first frame;
+        # the world itself starts untouched (a snapshot would not hold the effects' own state, as the
+        # generator's fraction of a particle still to emit).
+        World(scene).step(1)
         self.world = World(scene, FLIGHT_TIME_LIMIT)
         self.pending: dict[str, object] = {}
         # The world's scene with the pending changes, validated once as they come: a request is checked against
@@ -167,12 +136,7 @@ class SimulatorNode(Node):
         # Parameter requests are answered on a thread of their own (run_node's executor has three), so that they
         # never wait for a frame; what they and the frames share is taken under this lock.
         self.pending_lock = threading.Lock()
-        # Frames run in a group of their own; the services that change the world take world_lock, which a frame
-        # holds, and a frame run back to back (real_time_factor 0) gives way as soon as one waits. One group
-        # for all of them would starve every other callback of it behind a timer of period 0.
-        self.world_lock = threading.Lock()
         self.waiting_for_world = 0
-        self.stopping = False  # destroy_node has begun: no frame starts
         self.frame_group = MutuallyExclusiveCallbackGroup()
         self.control_group = ReentrantCallbackGroup()
         self.reverting = False
@@ -567,16 +531,12 @@ class SimulatorNode(Node):
         """Let a frame or service in flight finish (rclpy's multi-threaded executor does not wait for them:
         publishing from a destroyed node crashed the process), stop the live view and say how far it got,
         then destroy the node."""
-        lock = getattr(self, 'world_lock', None)
-        if lock is not None:
-            self.stopping = True
-            lock.acquire(timeout=5.0)
-        live_view = getattr(self, 'live_view', None)
-        if live_view is not None:
-            live_view.close()
+        self.stopping = True
+        self.world_lock.acquire(timeout=5.0)
+        if self.live_view is not None:
+            self.live_view.close()
             self.live_view = None
-        if hasattr(self, 'world'):
-            node_logger(self).info(f'stopping after {self.world.frame} frames ({self.world.time:.2f} s simulated)')
+        node_logger(self).info(f'stopping after {self.world.frame} frames ({self.world.time:.2f} s simulated)')
         super().destroy_node()
 
 
