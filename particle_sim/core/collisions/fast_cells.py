@@ -14,10 +14,12 @@ several cells: such a partner is still a real particle (in a periodic box, a rea
 at most one box length per axis, as the reference engine's images), so scanning it costs work, not exactness.
 
 ``cell_events`` runs the event loop in one function on purpose: numba reference-counts arrays handed to
-inlined helpers, and with prediction as a helper that cost about 40 % of the time, so prediction and
-cell-list updates are written inline, once each, over a small queue of particles to re-predict (the heap's
-``sift``, four arrays, measured no slower as a helper). What runs once per call (sorting into cells, the pair
-scan of a rebuild, heapify, bringing everyone to the end) is in kernels of its own.
+inlined helpers. With prediction as a helper that cost about 40 % of the time; a cell-list unlink + link
+written as an ``inline='always'`` helper ran 3.4x slower than written out (281 against 84 ms for 5 million
+moves, numba 0.68: 11 reference-count increments stay in each loop). So prediction and cell-list updates are
+written inline, once each, over a small queue of particles to re-predict (the heap's ``sift``, four arrays,
+measured no slower as a helper). What runs once per call (sorting into cells, the pair scan of a rebuild,
+heapify, bringing everyone to the end) is in kernels of its own. ``fast_lists`` follows the same rule.
 
 A cell crossing leaves the velocity as it was, so outside periodic boxes it re-predicts from the layer of
 cells it brings in and the earliest pair of the particle's last scan (``pair_partner``), unless that partner

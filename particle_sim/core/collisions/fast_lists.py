@@ -17,8 +17,8 @@ are wrapped (``scatter_lists``). A list that would outgrow its capacity stops th
 (``overflowed``); ``Flight`` then plans again with 1.5 times the capacity and flies the rest.
 
 A particle's position, its time and its velocity are one row of ``motion``, so a partner costs one cache line
-(measured 1.1x at N = 32 000 against three arrays). Heap and times work as in the cell engine (``fast``), and
-for the same reason (reference counting) the per-event path is written inline.
+(measured 1.1x at N = 32 000 against three arrays). Heap and times work as in the cell engine (``fast_cells``), and
+for the reason measured there (reference counting) the per-event path is written inline.
 """
 from __future__ import annotations
 
