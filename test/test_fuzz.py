@@ -25,7 +25,7 @@ from support import spin_until
 from particle_sim import Scene, SceneError, World
 from particle_sim.core.params import MAX_CURVE_POINTS, NODE_TABLE, SECTION_KEYS, TABLE
 from particle_sim.ros.cloud import spawn_cloud
-from particle_sim.ros.parameters import to_ros
+from particle_sim.ros.descriptors import to_ros
 from particle_sim.ros.simulator import SimulatorNode
 
 # The largest curve (10 000 points over the whole allowed space) takes 0.2-0.3 s (measured). Frames are timed in

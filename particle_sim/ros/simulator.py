@@ -29,8 +29,8 @@ from ..core.params import NODE_TABLE, TABLE, coerce
 from . import markers
 from .cloud import cloud_cdr, read_spawn_cloud
 from .config import resolve_scene
+from .descriptors import ROS_TYPES, descriptor, from_ros, runtime_params, to_ros, widen
 from .live_view import LiveView
-from .parameters import ROS_TYPES, descriptor, from_ros, runtime_params, to_ros, widen
 from .qos import CLOCK_QOS, particles_qos
 from .run import node_logger, run_node
 from .simulation_services import serve_simulation_interfaces
