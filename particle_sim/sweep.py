@@ -8,7 +8,7 @@ runs; one is named cheapest only when its lead over the next exceeds their timin
 examples:
   sweep fountain --vary substeps=1,2,4 --vary integrator=first_order,strang --seconds 1 \\
         --max-error position_1s=0.02
-  sweep gas --vary effects.collisions.engine=fast,discrete --vary discrete_steps=1,8 --seconds 0.5 \\
+  sweep gas --vary effects.collisions.engine=fast,discrete --vary discrete_ticks=1,8 --seconds 0.5 \\
         --max-error missed=0.01
   sweep fountain --vary blend=0.2,0.8 --vary k=0.5,2 --seconds 0.5 --repeats 5 --scheduler serial
 
@@ -81,13 +81,13 @@ def nested(data: dict, settings: dict) -> dict:
 
 def effective(data: dict, settings: dict) -> dict:
     """The settings that change something in this scene: their section exists, and engine-specific keys go
-    with their engine (discrete_steps only with the discrete engine)."""
+    with their engine (discrete_ticks only with the discrete engine)."""
     scene = Scene.from_dict(data)
     kept = {path: value for path, value in settings.items() if scene.has(BY_PATH[path].section)}
     engine = kept.get('effects.collisions.engine', scene.get('effects.collisions.engine')
                       if scene.has('effects.collisions') else 'fast')
     if engine != 'discrete':
-        kept.pop('effects.collisions.discrete_steps', None)
+        kept.pop('effects.collisions.discrete_ticks', None)
     return kept
 
 

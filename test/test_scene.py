@@ -35,7 +35,7 @@ BAD = [
     ({'effects': {'collisions': {'engine': 'magic'}}}, r"effects.collisions.engine: 'magic' is not one of"),
     ({'substeps': 2.5}, r'substeps: expected an integer'),
     ({'effects': {'collisions': {'substeps': 2}}},
-     r'effects.collisions.substeps: renamed to effects.collisions.discrete_steps'),
+     r'effects.collisions.substeps: renamed to effects.collisions.discrete_ticks'),
     ({'obstacle': {}, 'effects': {'gravity': {'center': [1, 0, 0]}}},
      r'effects.gravity.center: refused in a scene with obstacle'),
     ({'effts': {}}, r'effts: unknown key \(known here: effects, integrator, obstacle, particles, '),
@@ -92,3 +92,28 @@ def test_the_fountain_does_what_its_comment_says():
     assert world.count_alive > 400
     assert np.mean(on_obstacle | on_field) > 0.9 and np.mean(on_obstacle) > 0.2
     assert positions[:, 1].min() > -2.5  # 1.5 m below the obstacle's bottom
+
+
+def test_the_old_name_of_discrete_ticks_is_taken_with_a_note():
+    data = {'particles': {'radius': 0.05}, 'effects': {'collisions': {'engine': 'discrete', 'discrete_steps': 4}}}
+    with pytest.warns(FutureWarning, match='effects.collisions.discrete_steps is now called '
+                                           'effects.collisions.discrete_ticks'):
+        scene = Scene.from_dict(data)
+    assert scene.get('effects.collisions.discrete_ticks') == 4
+
+
+def test_the_simulator_names_the_new_name_of_an_old_parameter(ros_context, tmp_path):
+    from rclpy.exceptions import ParameterNotDeclaredException
+    from rclpy.parameter import Parameter
+
+    from particle_sim.ros.simulator import SimulatorNode
+
+    scene = tmp_path / 'discrete.yaml'
+    scene.write_text('particles: {radius: 0.05, initial: 10}\neffects: {collisions: {engine: discrete}}\n')
+    node = SimulatorNode(context=ros_context, parameter_overrides=[Parameter('scene', value=str(scene))])
+    try:
+        with pytest.raises(ParameterNotDeclaredException, match='discrete_steps is now discrete_ticks'):
+            node.set_parameters([Parameter('discrete_steps', value=4)])
+        assert node.set_parameters([Parameter('discrete_ticks', value=4)])[0].successful
+    finally:
+        node.destroy_node()

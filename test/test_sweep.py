@@ -32,8 +32,8 @@ def without_timings(table):
 
 def test_combinations_leave_out_what_does_not_apply():
     data = yaml.safe_load(SCENE)
-    vary = parse_settings(['effects.collisions.engine=fast,discrete', 'effects.collisions.discrete_steps=1,4'])
-    engine, steps = 'effects.collisions.engine', 'effects.collisions.discrete_steps'
+    vary = parse_settings(['effects.collisions.engine=fast,discrete', 'effects.collisions.discrete_ticks=1,4'])
+    engine, steps = 'effects.collisions.engine', 'effects.collisions.discrete_ticks'
     expected = [{engine: 'fast'}, {engine: 'discrete', steps: 1}, {engine: 'discrete', steps: 4}]
     assert combinations(data, vary) == expected
     with pytest.raises(ValueError, match='effects.collisions.engin: no such scene key or simulator parameter'):

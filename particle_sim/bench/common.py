@@ -24,7 +24,7 @@ def gas_box_side(n: int, packing: float, radius: float) -> float:
 
 
 def gas_world(n: int, packing: float, engine: str = 'fast', mode: str = 'wrap', radius: float = 0.05,
-              seed: int = 0, rate: float = 30.0, discrete_steps: int = 1, budget: int = 10**9,
+              seed: int = 0, rate: float = 30.0, discrete_ticks: int = 1, budget: int = 10**9,
               neighbours: str = 'auto') -> World:
     """A hard-sphere gas on a shuffled lattice in a box, Gaussian velocities with zero total momentum."""
     side = gas_box_side(n, packing, radius)
@@ -37,7 +37,7 @@ def gas_world(n: int, packing: float, engine: str = 'fast', mode: str = 'wrap', 
     velocities -= velocities.mean(axis=0)
     scene = Scene.from_dict({
         'rate': rate, 'seed': seed, 'particles': {'radius': radius, 'max_count': n},
-        'effects': {'collisions': {'engine': engine, 'discrete_steps': discrete_steps,
+        'effects': {'collisions': {'engine': engine, 'discrete_ticks': discrete_ticks,
                                    'max_events_per_frame': budget, 'neighbours': neighbours},
                     'bounds': {'min': [0.0, 0.0, 0.0], 'max': [side] * 3, 'mode': mode}}})
     world = World(scene)

@@ -51,7 +51,7 @@ def engine_rows() -> list[dict]:
                 row[f'estimated_{n}'] = True
                 continue
             # Measured as the sweep measures a run: particle_sim.sweep.measure, against the exact engine.
-            world = gas_world(n, PACKING, engine=engine, mode='reflect', discrete_steps=substeps)
+            world = gas_world(n, PACKING, engine=engine, mode='reflect', discrete_ticks=substeps)
             exact = gas_world(n, PACKING, mode='reflect')
             exact.step(1)
             m = measure(world, FRAMES, exact)
@@ -90,7 +90,7 @@ def tunnelled_fraction(engine: str, substeps: int) -> float:
     """Particles at 30 m/s (one metre per frame) aimed at the obstacle that pass through it untouched."""
     scene = Scene.from_dict({'rate': 30.0, 'obstacle': {'center': [0, 0, 0], 'radius': 0.3},
                              'particles': {'radius': 0.05, 'max_count': 200},
-                             'effects': {'collisions': {'engine': engine, 'discrete_steps': substeps,
+                             'effects': {'collisions': {'engine': engine, 'discrete_ticks': substeps,
                                                         'particles': False}}})
     world = World(scene)
     rng = np.random.default_rng(7)

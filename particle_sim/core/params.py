@@ -113,7 +113,7 @@ TABLE: tuple[Param, ...] = (
     P('effects.collisions.obstacle', 'bool', True, 'particles collide with the obstacle'),
     P('effects.collisions.engine', 'choice', 'fast',
       'fast: exact event-driven (an event queue, partners from cells or neighbour lists: see neighbours); '
-      'reference: exact O(N^2) per event; discrete: overlap tests in discrete_steps steps a flight (inexact, '
+      'reference: exact O(N^2) per event; discrete: overlap tests at discrete_ticks ticks a flight (inexact, '
       'for comparison)',
       choices=('fast', 'reference', 'discrete')),
     P('effects.collisions.neighbours', 'choice', 'auto',
@@ -135,8 +135,9 @@ TABLE: tuple[Param, ...] = (
     P('effects.collisions.max_events_per_frame', 'int', 1000000,
       'event budget per frame; when hit, flight stops for the rest of the frame (no overlap)', '',
       1, 10**12, runtime=True, ros_name='max_events_per_frame'),
-    P('effects.collisions.discrete_steps', 'int', 1, 'discrete engine only: move-then-resolve steps per part '
-      '(not the kick substeps)', '', 1, 1024, runtime=True, ros_name='discrete_steps'),
+    P('effects.collisions.discrete_ticks', 'int', 1, 'discrete engine only: move-then-resolve ticks per part '
+      '(not the kick substeps, nor frames; discrete_steps, its old name, is taken too)', '', 1, 1024, runtime=True,
+      ros_name='discrete_ticks'),
     P('effects.bounds.min', 'vec3', (-5.0, -5.0, -5.0), 'lower corner of the box', 'm', -MAX_COORDINATE,
       MAX_COORDINATE),
     P('effects.bounds.max', 'vec3', (5.0, 5.0, 5.0), 'upper corner of the box', 'm', -MAX_COORDINATE,
@@ -208,7 +209,9 @@ del P
 
 BY_PATH: dict[str, Param] = {p.path: p for p in TABLE}
 # Keys that were renamed: a scene that still uses one is refused with the new name.
-RENAMED = {'effects.collisions.substeps': 'effects.collisions.discrete_steps'}
+RENAMED = {'effects.collisions.substeps': 'effects.collisions.discrete_ticks'}  # refused: it read as the kick substeps
+OLD_KEYS = {'effects.collisions.discrete_steps': 'effects.collisions.discrete_ticks'}  # taken, with a note
+OLD_ROS_NAMES = {'discrete_steps': 'discrete_ticks'}
 BY_ROS_NAME: dict[str, Param] = {p.ros_name: p for p in TABLE if p.ros_name}
 SECTION_KEYS: dict[str, set] = {}
 for _p in TABLE:

@@ -6,12 +6,23 @@ kernel sees the values.
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import ItemsView
 from typing import Any
 
 import numpy as np
 
-from .params import BY_PATH, MAX_CURVE_VERTICES, OPTIONAL_SECTIONS, RENAMED, SECTION_KEYS, TABLE, coerce, short
+from .params import (
+    BY_PATH,
+    MAX_CURVE_VERTICES,
+    OLD_KEYS,
+    OPTIONAL_SECTIONS,
+    RENAMED,
+    SECTION_KEYS,
+    TABLE,
+    coerce,
+    short,
+)
 from .yaml_file import load_yaml
 
 ALWAYS_SECTIONS = ('', 'particles')
@@ -149,6 +160,9 @@ def _flatten(data: dict, prefix: str, flat: dict, present: set, source: str):
     for key, value in data.items():
         name = key if isinstance(key, str) else short(key)  # YAML keys may be lists, even alias trees
         path = f'{prefix}.{name}' if prefix else name
+        if path in OLD_KEYS:
+            warnings.warn(f'{source}: {path} is now called {OLD_KEYS[path]}', FutureWarning, stacklevel=2)
+            path = OLD_KEYS[path]
         if path in BY_PATH:
             flat[path] = value
             continue

@@ -25,7 +25,7 @@ from visualization_msgs.msg import MarkerArray
 
 from ..core import Scene, UnstableStep, World
 from ..core.jit import cache_location, compile_counts
-from ..core.params import NODE_TABLE, TABLE, coerce
+from ..core.params import NODE_TABLE, OLD_ROS_NAMES, TABLE, coerce
 from . import markers
 from .cloud import cloud_cdr, read_spawn_cloud
 from .config import resolve_scene
@@ -199,6 +199,9 @@ class SimulatorNode(Node):
     def widen_callback(self, parameters: list[Parameter]) -> list[Parameter]:
         """Pre-set: names the undeclared ones (rclpy's own refusal lists none), then widens integers for doubles."""
         undeclared = [p.name for p in parameters if not self.has_parameter(p.name)]
+        renamed = [f'{name} is now {OLD_ROS_NAMES[name]}' for name in undeclared if name in OLD_ROS_NAMES]
+        if renamed:
+            raise ParameterNotDeclaredException(f'{", ".join(undeclared)} ({"; ".join(renamed)})')
         if undeclared:
             raise ParameterNotDeclaredException(f'{", ".join(undeclared)} (`param list '
                                                 f'{self.get_fully_qualified_name()}` shows the ones this scene '

@@ -1,4 +1,4 @@
-"""What most engines do, kept for the accuracy study: in each of ``discrete_steps`` steps of a flight move
+"""What most engines do, kept for the accuracy study: in each of ``discrete_ticks`` steps of a flight move
 everyone, then resolve the pairs
 that overlap and approach. Cheap, and wrong in known ways: it misses collisions, tunnels, and leaves
 overlaps.

@@ -92,9 +92,9 @@ class Flight:
             self.elastic_below = scene.get('effects.collisions.elastic_below')
             self.contact_time = scene.get('effects.collisions.contact_time')
             self.budget = scene.get('effects.collisions.max_events_per_frame')
-            self.discrete_steps = scene.get('effects.collisions.discrete_steps')
+            self.discrete_ticks = scene.get('effects.collisions.discrete_ticks')
         else:
-            self.restitution, self.elastic_below, self.budget, self.discrete_steps = 1.0, 0.0, 10**12, 1
+            self.restitution, self.elastic_below, self.budget, self.discrete_ticks = 1.0, 0.0, 10**12, 1
             self.contact_time = 0.0
         self.contacts = Contacts(pairs=bool(self.collide_pairs), obstacle=bool(self.collide_obstacle),
                                  center=self.obstacle_c, radius=float(self.obstacle_r),
@@ -132,7 +132,7 @@ class Flight:
             flown = reference_flight(pos, vel, radius, mass, alive, last_hit, duration, self.contacts, self.box,
                                      budget, self.counters, self.pair_log)
         else:
-            flown = discrete_flight(pos, vel, radius, mass, alive, last_hit, duration, self.discrete_steps,
+            flown = discrete_flight(pos, vel, radius, mass, alive, last_hit, duration, self.discrete_ticks,
                                     self.contacts, self.box, plan_grid(pos, alive, radius, self.box), self.counters,
                                     self.pair_log)
         last_hit -= flown  # the next flight's clock starts where this one stopped
