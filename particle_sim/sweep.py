@@ -33,7 +33,7 @@ import yaml
 
 from .core import Scene, SceneError, World
 from .core.collisions.contact import PP
-from .core.params import BY_PATH, BY_ROS_NAME
+from .core.params import BY_PATH, BY_ROS_NAME, OLD_ROS_NAMES
 from .core.yaml_file import load_yaml
 
 REFERENCE = {'substeps': 64, 'integrator': 'strang', 'effects.collisions.engine': 'fast',
@@ -50,6 +50,9 @@ def scene_key(name: str) -> str:
         return name
     if name in BY_ROS_NAME:
         return BY_ROS_NAME[name].path
+    if name in OLD_ROS_NAMES:
+        print(f'note: {name} is now called {OLD_ROS_NAMES[name]}', file=sys.stderr)
+        return BY_ROS_NAME[OLD_ROS_NAMES[name]].path
     raise ValueError(f'{name}: no such scene key or simulator parameter (see docs/parameters.md)')
 
 
