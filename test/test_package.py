@@ -70,7 +70,7 @@ def imported_keys(folder: Path) -> set:
     """The rosdep keys of every third-party module imported under ``folder``."""
     import ast
 
-    ours = {'particle_sim', 'support'} | {p.stem for p in (ROOT / 'test').glob('*.py')}
+    ours = {'particle_sim', 'support'} | {p.stem for folder in ('test', 'tools') for p in (ROOT / folder).glob('*.py')}
     keys = set()
     for path in folder.rglob('*.py'):
         for node in ast.walk(ast.parse(path.read_text())):
