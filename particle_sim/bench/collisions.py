@@ -64,8 +64,9 @@ def main(argv=None):
     print('traced memory / N)')
     print('| packing | N | neighbours | collisions/s | C EDMD code | ratio | bytes/particle |')
     print('|---|---|---|---|---|---|---|')
+    rates = {}
     for packing in (0.10, 0.25, 0.45):
-        for n in (4000, 32000):
+        for n in (4000, 32000) if packing < 0.2 else (4000, 32000, 256000):
             tracemalloc.start()
             world = gas_world(n, packing)
             rate, _ = collisions_per_second(world, seconds)
@@ -74,7 +75,11 @@ def main(argv=None):
             reference = REFERENCE_C.get((packing, n))
             ratio = f'{rate / reference:.2f}' if reference else '-'
             print(f'| {packing:.2f} | {n} | {neighbours_of(world)} | {rate:.3g} | {reference or "-":} | {ratio} | '
-                  f'{peak / n:.0f} |')
+                  f'{peak / n:.0f} |', flush=True)
+            rates[packing, n] = rate
+    print()
+    print('growing N: the rate at 256 000 as a fraction of the rate at 4 000: ' + ', '.join(
+        f'packing {packing:.2f}: {rates[packing, 256000] / rates[packing, 4000]:.2f}' for packing in (0.25, 0.45)))
     print()
     print('## frame by frame: a dilute gas as the simulator steps it (5 000 spheres, packing 0.10, reflecting box,')
     print('no kicks); wall s per simulated s (target 0.05 at 240 frames/s), events and collisions per frame, the')
