@@ -189,6 +189,8 @@ def test_a_frame_that_goes_bad_takes_back_its_spawn_and_goes_on(harness):  # noq
     h.spin(lambda: len(h.clocks) >= clocks + 5)  # /clock goes on
     assert h.simulator.world.count_alive == 20
     assert np.abs(h.simulator.world.velocities).max() < 50.0
+    assert h.simulator.spawn_counts['accepted'] == 0 and h.simulator.spawn_counts['refused'] == 1  # once, refused
+    assert h.simulator.spawn_counts['last'].startswith('spawn taken back with its frame')
 
 
 def test_a_particle_that_goes_bad_with_no_change_to_blame_is_removed(harness):  # noqa: F811

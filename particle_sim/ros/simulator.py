@@ -322,6 +322,7 @@ class SimulatorNode(Node):
             by_path = {p.path: name for name, p in self.by_ros_name.items()}
             undone = [by_path[path] for path in old] + ([f'the spawn of {spawned} particles'] if spawned else [])
             for stamp in self.frame_spawns:
+                self.spawn_counts['accepted'] -= 1  # counted when it was added: now it is refused instead
                 self._spawn_result(stamp, f'spawn taken back with its frame, nothing added: {error}')
             self.get_logger().warn(f'rolled back {", ".join(undone)}: {error}; the simulation goes on from the '
                                    'state before them')
