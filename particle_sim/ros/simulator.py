@@ -416,6 +416,7 @@ class SimulatorNode(Node):
             if cloud_bytes is not None:
                 self.live_view.log('particles_cloud', cloud_bytes, stamp_ns)
             self.live_view.log('clock', serialize_message(clock), stamp_ns)
+            self.live_view.time(stamp_ns)
 
     # The controls, each under the world: the Trigger services below and the simulation_interfaces services
     # (simulation_services.py) call them. Each returns (success, message).
@@ -518,6 +519,8 @@ class SimulatorNode(Node):
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = Time(nanoseconds=round(self.world.time * 1e9)).to_msg()
         self.diagnostics.publish(msg)
+        if self.live_view is not None:
+            self.live_view.log('diagnostics', serialize_message(msg), round(self.world.time * 1e9))
 
     def _log_start(self, scene_path: Path, seconds: float):
         compiled, cached = compile_counts()
