@@ -100,3 +100,80 @@ def test_the_foxglove_clock_follows_the_simulated_time_and_diagnostics_are_a_cha
     assert {'/particles', '/particles_cloud', '/clock', '/diagnostics'} <= received['topics']
     frames = round(received['time'] * 30 / 1e9)  # the time of a frame of the 30 Hz gas, one that had been made
     assert abs(received['time'] - frames * 1e9 / 30) <= 1 and 0 < received['time'] <= round(frame_time * 1e9)
+
+
+def foxglove_tuner(port: int, log: dict):
+    """What the app does to tune: read the server's capabilities and services, get k, set k to 5 (an integer, as
+    typed), set it to -1 (refused), call the pause service, then follow gravity_softening while the simulator
+    changes it. Answers are collected in ``log``."""
+    from websockets.sync.client import connect
+
+    def until(test):
+        while True:
+            message = ws.recv(timeout=20)
+            data = json.loads(message) if isinstance(message, str) else message
+            if test(data):
+                return data
+
+    def is_op(op, **fields):
+        return lambda d: isinstance(d, dict) and d.get('op') == op and all(d.get(k) == v for k, v in fields.items())
+
+    with connect(f'ws://127.0.0.1:{port}', subprotocols=['foxglove.sdk.v1'], open_timeout=20) as ws:
+        log['info'] = until(is_op('serverInfo'))
+        services = until(is_op('advertiseServices'))['services']
+        log['services'] = {s['name']: s for s in services}
+        ws.send(json.dumps({'op': 'getParameters', 'parameterNames': ['k'], 'id': 'get'}))
+        log['get'] = until(is_op('parameterValues', id='get'))['parameters']
+        ws.send(json.dumps({'op': 'setParameters', 'parameters': [{'name': 'k', 'value': 5}], 'id': 'five'}))
+        log['five'] = until(is_op('parameterValues', id='five'))['parameters']
+        ws.send(json.dumps({'op': 'setParameters', 'parameters': [{'name': 'k', 'value': -1.0}], 'id': 'bad'}))
+        log['refusal'] = until(is_op('status'))
+        log['bad'] = until(is_op('parameterValues', id='bad'))['parameters']
+        pause = log['services']['/simulator/pause']
+        encoding = b'cdr'
+        ws.send(struct.pack('<BIII', 0x02, pause['id'], 41, len(encoding)) + encoding + b'\x00\x01\x00\x00')
+        answer = until(lambda d: isinstance(d, bytes) and d[0] == 0x03)
+        service_id, call_id, length = struct.unpack_from('<III', answer, 1)
+        log['pause'] = (service_id == pause['id'], call_id, answer[13 + length:])
+        ws.send(json.dumps({'op': 'subscribeParameterUpdates', 'parameterNames': ['gravity_softening']}))
+        log['subscribed'] = True  # the test now sets it in the simulator, as `param set` would
+        log['update'] = until(lambda d: isinstance(d, dict) and d.get('op') == 'parameterValues' and
+                              d['parameters'][0]['name'] == 'gravity_softening')['parameters']
+
+
+def test_foxglove_tunes_parameters_and_calls_the_controls(ros_context):
+    from rclpy.serialization import deserialize_message
+    from std_srvs.srv import Trigger
+
+    port = free_port()
+    simulator = SimulatorNode(context=ros_context, parameter_overrides=[
+        Parameter('scene', value='orbit'), Parameter('foxglove_port', value=port)])
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(simulator)
+    log = {}
+    client = threading.Thread(target=foxglove_tuner, args=(port, log), daemon=True)
+    client.start()
+    try:
+        while client.is_alive():
+            executor.spin_once(timeout_sec=0.05)
+            if log.pop('subscribed', False):
+                assert simulator.set_parameters([Parameter('gravity_softening', value=0.05)])[0].successful
+        k, paused, frame = simulator.get_parameter('k').value, simulator.paused, simulator.world.frame
+        for _ in range(10):
+            executor.spin_once(timeout_sec=0.05)
+        frames_after = simulator.world.frame
+    finally:
+        executor.shutdown()
+        simulator.destroy_node()
+    assert {'parameters', 'parametersSubscribe', 'services', 'time'} <= set(log['info']['capabilities'])
+    assert set(log['services']) == {f'/simulator/{verb}' for verb in ('pause', 'resume', 'step', 'reset', 'clear')}
+    assert log['get'] == [{'name': 'k', 'type': 'float64', 'value': 1.0}]
+    assert log['five'][0]['value'] == 5.0 and k == 5.0  # the integer 5 taken for the double, as param set does
+    assert log['refusal']['level'] == 2 and log['refusal']['message'] == (  # an error, with rclpy's own reason
+        'k: not set: Parameter k out of range Min: 0.0, Max: 1000000.0, value: -1.0')
+    assert log['bad'][0]['value'] == 5.0  # the refused value left the old one
+    matched, call_id, payload = log['pause']
+    response = deserialize_message(payload, Trigger.Response)
+    assert matched and call_id == 41 and response.success and response.message == 'paused'
+    assert paused and frames_after == frame  # paused: no frame advanced
+    assert log['update'] == [{'name': 'gravity_softening', 'type': 'float64', 'value': 0.05}]  # set elsewhere

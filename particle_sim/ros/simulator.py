@@ -13,7 +13,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterNotDeclaredException
+from rclpy.exceptions import ParameterException, ParameterNotDeclaredException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
@@ -97,6 +97,7 @@ class SimulatorNode(Node):
         # for all of them would starve every other callback of it behind a timer of period 0.
         self.world_lock = threading.Lock()
         self.stopping = False  # destroy_node has begun: no frame starts
+        self.live_view: LiveView | None = None
         if self.get_parameter('use_sim_time').value:
             # The simulator is the clock: it publishes /clock and paces frames by the wall clock. Under
             # use_sim_time rclpy would subscribe it to its own /clock (a thousand messages a second at
@@ -170,10 +171,12 @@ class SimulatorNode(Node):
         self._pace()
         self.diagnostics_timer = self.create_timer(1.0, self.diagnostics_callback, clock=wall,
                                                    callback_group=self.control_group)
-        self.live_view: LiveView | None = None
         if self.get_parameter('foxglove_port').value:
             self.live_view = LiveView(self.get_parameter('foxglove_host').value,
-                                      self.get_parameter('foxglove_port').value, self.get_namespace())
+                                      self.get_parameter('foxglove_port').value, self.get_namespace(),
+                                      self._parameter_values, self._set_from_foxglove,
+                                      {f'{self.get_fully_qualified_name()}/{name}': control
+                                       for name, control in controls.items()})
             self.get_logger().info(f'Foxglove live view on ws://{self.get_parameter("foxglove_host").value}:'
                                    f'{self.live_view.port} (open a connection to it in the Foxglove app)')
 
@@ -244,6 +247,26 @@ class SimulatorNode(Node):
                     self.pending_scene = (self.pending_scene or self.world.scene).with_value(param.path, value)
             elif p.name == 'real_time_factor':
                 self._pace()
+        if self.live_view is not None:
+            self.live_view.parameters_changed({p.name: p.value for p in parameters})
+
+    def _parameter_values(self, names: list[str]) -> dict:
+        """{name: value} of the declared parameters among ``names`` (all of them for none), for the live view."""
+        names = names or sorted(self._parameters)
+        return {name: self.get_parameter(name).value for name in names if self.has_parameter(name)}
+
+    def _set_from_foxglove(self, values: dict) -> list[str]:
+        """Set parameters as ``param set`` does, one by one, through the same callbacks; the refusal reasons."""
+        reasons = []
+        for name, value in values.items():
+            try:
+                result = self.set_parameters([Parameter(name, value=value)])[0]
+            except (ParameterException, TypeError, ValueError) as error:
+                reasons.append(f'{name}: not set: {error}')
+                continue
+            if not result.successful:
+                reasons.append(f'{name}: not set: {result.reason}')
+        return reasons
 
     def _apply_pending(self) -> tuple[tuple | None, dict, int]:
         """Apply the waiting parameter changes and spawn clouds; returns the world's snapshot from before them
