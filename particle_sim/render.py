@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .colors import speed_colormap, speed_colors
+from .colors import SPEED_COLOR_STOPS, speed_colormap, speed_colors
 
 OBSTACLE_COLOR, GENERATOR_COLOR, CURVE_COLOR = (0.6, 0.6, 0.65), (1.0, 0.65, 0.0), (0.1, 0.75, 0.9)
 
@@ -118,7 +118,10 @@ class Picture:
         from matplotlib.patches import Circle
 
         self.plt, self.scene, self.dpi = plt, scene, dpi
-        self.fig, self.axes = plt.subplots(1, 2, figsize=(width, width * 0.48), constrained_layout=True)
+        # Even pixel sides: H.264 in yuv420p needs them, and padding would add a black row to every video frame.
+        pixels_wide, pixels_high = (2 * round(side * dpi / 2) for side in (width, width * 0.5))
+        self.fig, self.axes = plt.subplots(1, 2, figsize=(pixels_wide / dpi, pixels_high / dpi),
+                                           layout='constrained')
         limits = view_limits(frames)
         self.particles, self.lines = [], []
         first = frames[0]
@@ -142,7 +145,7 @@ class Picture:
             ax.set_xlabel(f'{"xyz"[a]} [m]')
             ax.set_ylabel(f'{"xyz"[b]} [m]')
             ax.grid(True, alpha=0.2)
-        legend = [Line2D([], [], marker='o', ls='', color='tab:green', label='particles (true size)')]
+        legend = [Line2D([], [], marker='o', ls='', color=tuple(SPEED_COLOR_STOPS[4]), label='particles (true size)')]
         if first.obstacle is not None:
             legend.append(Line2D([], [], marker='o', ls='', ms=10, color=OBSTACLE_COLOR, label='obstacle'))
         if first.generator is not None:
@@ -150,7 +153,8 @@ class Picture:
                                  label='generator'))
         if first.curve is not None:
             legend.append(Line2D([], [], color=CURVE_COLOR, lw=1.5, label='field curve'))
-        self.axes[0].legend(handles=legend, loc='upper left', fontsize=8, framealpha=0.8)
+        # Below the views, never over the scene.
+        self.fig.legend(handles=legend, loc='outside lower center', ncols=len(legend), fontsize=8)
         mappable = ScalarMappable(Normalize(0.0, color_scale), speed_colormap())
         self.fig.colorbar(mappable, ax=self.axes, shrink=0.85, label='speed [m/s]', extend='max')
 
@@ -219,7 +223,7 @@ def render_video(frames: list[Frame], out: Path, fps: float, scene: str = 'parti
         import imageio_ffmpeg
 
         matplotlib.rcParams['animation.ffmpeg_path'] = imageio_ffmpeg.get_ffmpeg_exe()
-        # H.264 in yuv420p wants even sides: pad by a pixel where the figure's size is odd.
+        # H.264 in yuv420p wants even sides: Picture makes them so; the pad is a guard that then adds nothing.
         writer = FFMpegWriter(fps=fps, codec='libx264',  # type: ignore[arg-type]
                               extra_args=['-vf', 'pad=ceil(iw/2)*2:ceil(ih/2)*2', '-pix_fmt', 'yuv420p'])
     else:
@@ -240,7 +244,7 @@ def plot(world, path, color_scale: float | None = None) -> Path:
     if color_scale is None:
         speeds = np.linalg.norm(world.velocities, axis=1)
         color_scale = float(np.percentile(speeds, 95)) if len(speeds) and speeds.max() > 0 else 1.0
-    render(world_frame(world, color_scale), Path(path), Path(world.scene.source).stem, color_scale)
+    render(world_frame(world, color_scale), Path(path), world.scene.name, color_scale)
     return Path(path)
 
 

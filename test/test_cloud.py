@@ -5,6 +5,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import PointCloud2, PointField
 
 from particle_sim import Scene, World
+from particle_sim.colors import SPEED_COLOR_STOPS
 from particle_sim.ros.cloud import cloud_cdr, read_spawn_cloud, spawn_cloud
 
 
@@ -24,8 +25,9 @@ def reference_cloud(world, color_scale):
                       'formats': ['<f4', '<f4', '<f4', '<u4', '<f4', '<u4'], 'offsets': [0, 4, 8, 12, 16, 20],
                       'itemsize': 24})
     speed = np.linalg.norm(world.velocities, axis=1)
-    s = np.minimum(speed / color_scale, 1.0)
-    channels = [np.clip(2 * s - 1, 0, 1), 1 - np.abs(2 * s - 1), np.clip(1 - 2 * s, 0, 1)]
+    s = np.minimum(speed / color_scale, 1.0)  # viridis through its stops, interpolated by numpy
+    grid = np.linspace(0.0, 1.0, len(SPEED_COLOR_STOPS))
+    channels = [np.interp(s, grid, SPEED_COLOR_STOPS[:, channel]) for channel in range(3)]
     red, green, blue = [np.floor(255 * c + 0.5).astype(np.uint32) for c in channels]
     points = np.zeros(len(speed), dtype)
     for axis, name in enumerate('xyz'):

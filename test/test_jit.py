@@ -1,5 +1,6 @@
 """Numba's cache goes somewhere writable when the package folder is not."""
 import os
+from pathlib import Path
 
 import pytest
 
@@ -27,13 +28,21 @@ def test_a_changed_helper_in_another_file_gets_a_cache_of_its_own(tmp_path):
     """numba would load a kernel compiled with the old helper inlined: the cache folder follows the sources."""
     import shutil
 
-    copy = tmp_path / 'core'
-    shutil.copytree(os.path.dirname(jit.__file__), copy, ignore=shutil.ignore_patterns('__pycache__'))
+    copy = tmp_path / 'particle_sim'
+    shutil.copytree(Path(jit.__file__).parents[1], copy, ignore=shutil.ignore_patterns('__pycache__'))
     before = jit.source_digest(copy)
     assert before == jit.SOURCE_DIGEST
-    contact = copy / 'collisions' / 'contact.py'
+    contact = copy / 'core' / 'collisions' / 'contact.py'
     contact.write_text(contact.read_text().replace('SEPARATION_ULPS = 64.0', 'SEPARATION_ULPS = 32.0'))
-    assert jit.source_digest(copy) != before
+    changed = jit.source_digest(copy)
+    assert changed != before
+    colors = copy / 'colors.py'  # a helper outside the core, inlined by the cloud's writer
+    colors.write_text(colors.read_text().replace('(0.267004, 0.004874, 0.329415)', '(0.0, 0.0, 0.0)'))
+    with_colors = jit.source_digest(copy)
+    assert with_colors != changed
+    sweep = copy / 'sweep.py'  # no kernel in it: the same cache
+    sweep.write_text(sweep.read_text() + '\n')
+    assert jit.source_digest(copy) == with_colors
 
 
 def test_an_explicit_cache_dir_wins(monkeypatch, tmp_path):

@@ -10,7 +10,7 @@ from PIL import Image
 import particle_sim
 from particle_sim import Scene, World
 from particle_sim.bag import BagWriter
-from particle_sim.render import render_video, world_frame
+from particle_sim.render import Picture, render_video, world_frame
 from particle_sim.ros.markers import describe, to_cdr
 
 FOUNTAIN = Path(__file__).resolve().parents[1] / 'config' / 'scenes' / 'fountain.yaml'
@@ -49,6 +49,12 @@ def test_a_video_has_one_frame_per_frame_given(tmp_path, suffix):
 
         count, seconds = imageio_ffmpeg.count_frames_and_secs(str(out))
         assert count == 12 and seconds == pytest.approx(1.2, abs=0.15)
+        reader = imageio_ffmpeg.read_frames(str(out))
+        width, height = next(reader)['size']
+        first = np.frombuffer(next(reader), np.uint8).reshape(height, width, 3)
+        reader.close()
+        assert (width, height) == (480, 240)  # the figure's own even size at 80 dpi: nothing padded
+        assert first[-1].mean() > 100  # the bottom row is the figure's white, not a black pad
 
 
 @pytest.mark.slow
@@ -103,3 +109,17 @@ def test_render_names_a_missing_bag_plainly(tmp_path):
     (tmp_path / 'cut').mkdir()
     cut = subprocess.run([render, str(tmp_path / 'cut')], capture_output=True, text=True, timeout=60)
     assert cut.returncode == 1 and 'reindex' in cut.stderr and 'PosixPath' not in cut.stderr
+
+
+def test_the_legend_sits_below_the_views_and_a_dict_scene_is_titled_scene():
+    world = World(Scene.from_yaml(FOUNTAIN))
+    world.step(30)
+    picture = Picture([world_frame(world, 2.0)], world.scene.name, 2.0, width=6)
+    picture.show(world_frame(world, 2.0))
+    renderer = picture.fig.canvas.get_renderer()
+    picture.fig.draw(renderer)
+    legend = picture.fig.legends[0].get_window_extent(renderer)
+    assert not any(legend.overlaps(ax.get_window_extent(renderer)) for ax in picture.axes)
+    assert picture.fig._suptitle.get_text().startswith('fountain: t = ')
+    picture.close()
+    assert Scene.from_dict({'effects': {'gravity': {}}}).name == 'scene'

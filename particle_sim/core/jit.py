@@ -11,19 +11,24 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+KERNEL_MARKS = (b'@kernel', b'@helper', b'@parallel_kernel')
+
 
 def source_digest(folder: Path) -> str:
-    """A digest of every .py file under ``folder``: numba keys a cached kernel by its own file alone, so a kernel
-    that inlines a helper of another file (the engines inline contact.py's responses) would load stale code
-    after that file changed; a cache folder per digest cannot."""
+    """A digest of every .py file under ``folder`` that defines kernels or helpers (all of the core, colors.py,
+    the cloud's writer): numba keys a cached kernel by its own file alone, so a kernel that inlines a helper of
+    another file (the engines inline contact.py's responses, the cloud inlines the speed colours) would load
+    stale code after that file changed; a cache folder per digest cannot."""
     digest = hashlib.sha1()
     for path in sorted(folder.rglob('*.py')):
-        digest.update(path.relative_to(folder).as_posix().encode())
-        digest.update(path.read_bytes())
+        text = path.read_bytes()
+        if any(mark in text for mark in KERNEL_MARKS) or path.parent.name == 'core':
+            digest.update(path.relative_to(folder).as_posix().encode())
+            digest.update(text)
     return digest.hexdigest()[:12]
 
 
-SOURCE_DIGEST = source_digest(Path(__file__).resolve().parent)
+SOURCE_DIGEST = source_digest(Path(__file__).resolve().parents[1])
 
 
 def _choose_cache_dir() -> str | None:

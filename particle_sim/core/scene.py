@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import warnings
 from collections.abc import ItemsView
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -44,6 +45,11 @@ class Scene:
         self._values = dict(values)
         self.sections = sections
         self.source = source
+
+    @property
+    def name(self) -> str:
+        """What titles say: the file's name without .yaml, or 'scene' for one built from a mapping."""
+        return 'scene' if self.source == '<dict>' else Path(self.source).stem
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike) -> Scene:

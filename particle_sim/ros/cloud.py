@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from sensor_msgs.msg import PointCloud2, PointField
 
+from ..colors import speed_color
 from ..core.jit import parallel_kernel, prange
 from .cdr import CdrWriter, new_bytes
 
@@ -95,10 +96,8 @@ def fill_cloud(pos: np.ndarray, vel: np.ndarray, ids: np.ndarray, full_scale: fl
     """Write each particle's 24-byte point into ``words`` (uint32, (n, 6)) and its float32 view ``floats``."""
     for i in prange(pos.shape[0]):
         speed = math.sqrt(vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1] + vel[i, 2] * vel[i, 2])
-        s = min(speed / full_scale, 1.0)  # blue (slow) through green to red, as the markers
-        red = int(255.0 * min(max(2.0 * s - 1.0, 0.0), 1.0) + 0.5)
-        green = int(255.0 * (1.0 - abs(2.0 * s - 1.0)) + 0.5)
-        blue = int(255.0 * min(max(1.0 - 2.0 * s, 0.0), 1.0) + 0.5)
+        r, g, b = speed_color(speed, full_scale)  # as the markers and the pictures
+        red, green, blue = int(255.0 * r + 0.5), int(255.0 * g + 0.5), int(255.0 * b + 0.5)
         for axis in range(3):  # a particle past float32's range (1e38 m, an unbounded scene) stays finite
             floats[i, axis] = min(max(pos[i, axis], -FLOAT32_MAX), FLOAT32_MAX)
         words[i, 3] = (red << 16) | (green << 8) | blue
