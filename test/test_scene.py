@@ -39,6 +39,7 @@ BAD = [
     ({'obstacle': {}, 'effects': {'gravity': {'center': [1, 0, 0]}}},
      r'effects.gravity.center: refused in a scene with obstacle'),
     ({'effts': {}}, r'effts: unknown key \(known here: effects, integrator, obstacle, particles, '),
+    ({'particles': {'initial': 2, 'max_count': 1}}, r'particles.initial: 2 is more than particles.max_count = 1'),
 ]
 
 

@@ -131,6 +131,9 @@ class Scene:
     def _check_consistency(self):
         """Checks that involve more than one value."""
         radius = self.get('particles.radius')
+        if self.get('particles.initial') > self.get('particles.max_count'):
+            self._fail('particles.initial', f'{self.get("particles.initial")} is more than particles.max_count = '
+                       f'{self.get("particles.max_count")}')
         if self.has('effects.bounds'):
             low, high = np.array(self.get('effects.bounds.min')), np.array(self.get('effects.bounds.max'))
             if np.any(low >= high):
