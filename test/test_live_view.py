@@ -1,5 +1,6 @@
 """The Foxglove live view: a WebSocket client subscribes, as the Foxglove app does, and decodes a frame; the
 app's clock follows the simulated time."""
+import contextlib
 import json
 import socket
 import struct
@@ -17,6 +18,33 @@ def free_port() -> int:
     with socket.socket() as probe:
         probe.bind(('127.0.0.1', 0))
         return probe.getsockname()[1]
+
+
+@contextlib.contextmanager
+def live_view_simulator(context, scene: str):
+    """A simulator of ``scene`` serving the live view on a free port, spun by an executor of its own:
+    (simulator, executor, port); both go at the end."""
+    port = free_port()
+    simulator = SimulatorNode(context=context, parameter_overrides=[
+        Parameter('scene', value=scene), Parameter('foxglove_port', value=port)])
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(simulator)
+    try:
+        yield simulator, executor, port
+    finally:
+        executor.shutdown()
+        simulator.destroy_node()
+
+
+def spin_beside(executor, client, *args, each=None) -> None:
+    """Run ``client(*args)`` on a thread of its own and spin the executor until it ends (``each`` after every
+    spin)."""
+    thread = threading.Thread(target=client, args=args, daemon=True)
+    thread.start()
+    while thread.is_alive():
+        executor.spin_once(timeout_sec=0.05)
+        if each is not None:
+            each()
 
 
 def foxglove_client(port: int, topic: str, received: dict):
@@ -40,20 +68,9 @@ def foxglove_client(port: int, topic: str, received: dict):
 
 
 def test_a_foxglove_client_receives_a_marker_array(ros_context):
-    port = free_port()
-    simulator = SimulatorNode(context=ros_context, parameter_overrides=[
-        Parameter('scene', value='gas'), Parameter('foxglove_port', value=port)])
-    executor = SingleThreadedExecutor(context=ros_context)
-    executor.add_node(simulator)
     received = {}
-    client = threading.Thread(target=foxglove_client, args=(port, '/particles', received), daemon=True)
-    client.start()
-    try:
-        while client.is_alive():
-            executor.spin_once(timeout_sec=0.05)
-    finally:
-        executor.shutdown()
-        simulator.destroy_node()
+    with live_view_simulator(ros_context, 'gas') as (_, executor, port):
+        spin_beside(executor, foxglove_client, port, '/particles', received)
     assert received['channel']['encoding'] == 'cdr' and received['channel']['schemaEncoding'] == 'ros2msg'
     assert received['channel']['schemaName'] == 'visualization_msgs/msg/MarkerArray'
     message = deserialize_message(received['payload'], MarkerArray)
@@ -81,21 +98,10 @@ def foxglove_time_client(port: int, received: dict):
 
 
 def test_the_foxglove_clock_follows_the_simulated_time_and_diagnostics_are_a_channel(ros_context):
-    port = free_port()
-    simulator = SimulatorNode(context=ros_context, parameter_overrides=[
-        Parameter('scene', value='gas'), Parameter('foxglove_port', value=port)])
-    executor = SingleThreadedExecutor(context=ros_context)
-    executor.add_node(simulator)
     received = {}
-    client = threading.Thread(target=foxglove_time_client, args=(port, received), daemon=True)
-    client.start()
-    try:
-        while client.is_alive():
-            executor.spin_once(timeout_sec=0.05)
+    with live_view_simulator(ros_context, 'gas') as (simulator, executor, port):
+        spin_beside(executor, foxglove_time_client, port, received)
         frame_time = simulator.world.time
-    finally:
-        executor.shutdown()
-        simulator.destroy_node()
     assert 'time' in received['capabilities']
     assert {'/particles', '/particles_cloud', '/clock', '/diagnostics'} <= received['topics']
     frames = round(received['time'] * 30 / 1e9)  # the time of a frame of the 30 Hz gas, one that had been made
@@ -145,26 +151,17 @@ def test_foxglove_tunes_parameters_and_calls_the_controls(ros_context):
     from rclpy.serialization import deserialize_message
     from std_srvs.srv import Trigger
 
-    port = free_port()
-    simulator = SimulatorNode(context=ros_context, parameter_overrides=[
-        Parameter('scene', value='orbit'), Parameter('foxglove_port', value=port)])
-    executor = SingleThreadedExecutor(context=ros_context)
-    executor.add_node(simulator)
     log = {}
-    client = threading.Thread(target=foxglove_tuner, args=(port, log), daemon=True)
-    client.start()
-    try:
-        while client.is_alive():
-            executor.spin_once(timeout_sec=0.05)
+    with live_view_simulator(ros_context, 'orbit') as (simulator, executor, port):
+        def set_when_subscribed():  # as `param set` would, once the client follows the parameter
             if log.pop('subscribed', False):
                 assert simulator.set_parameters([Parameter('gravity_softening', value=0.05)])[0].successful
+
+        spin_beside(executor, foxglove_tuner, port, log, each=set_when_subscribed)
         k, paused, frame = simulator.get_parameter('k').value, simulator.paused, simulator.world.frame
         for _ in range(10):
             executor.spin_once(timeout_sec=0.05)
         frames_after = simulator.world.frame
-    finally:
-        executor.shutdown()
-        simulator.destroy_node()
     assert {'parameters', 'parametersSubscribe', 'services', 'time'} <= set(log['info']['capabilities'])
     assert set(log['services']) == {f'/simulator/{verb}' for verb in ('pause', 'resume', 'step', 'reset', 'clear')}
     assert log['get'] == [{'name': 'k', 'type': 'float64', 'value': 1.0}]
