@@ -154,3 +154,12 @@ def obstacle_response(vel: np.ndarray, i: int, rx: float, ry: float, rz: float, 
     vel[i, first + 1] -= scale * ry
     vel[i, first + 2] -= scale * rz
     return True
+
+
+@helper
+def logged_pairs_in_caller_rows(pair_log: np.ndarray, logged: int, counters: np.ndarray, order: np.ndarray) -> None:
+    """The pairs logged since ``logged`` named by the caller's rows: an engine logs its own rows (``order`` maps
+    them back)."""
+    for k in range(logged, min(counters[PP], pair_log.shape[0])):
+        pair_log[k, 0] = order[pair_log[k, 0]]
+        pair_log[k, 1] = order[pair_log[k, 1]]

@@ -49,6 +49,7 @@ from .contact import (
     Box,
     Contacts,
     face_time,
+    logged_pairs_in_caller_rows,
     obstacle_response,
     pair_response,
     time_of_impact,
@@ -455,7 +456,5 @@ def list_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
     logged = counters[PP]
     flown = list_events(duration, rebuild, contacts, box, grid, state, budget, counters, pair_log)
     scatter_lists(state, box, pos, vel, alive, last_hit)
-    for k in range(logged, min(counters[PP], pair_log.shape[0])):
-        pair_log[k, 0] = state.order[pair_log[k, 0]]
-        pair_log[k, 1] = state.order[pair_log[k, 1]]
+    logged_pairs_in_caller_rows(pair_log, logged, counters, state.order)
     return flown
