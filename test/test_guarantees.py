@@ -18,7 +18,7 @@ from test_simulator_control import GAS, harness  # noqa: F401  (the fixture)
 
 from particle_sim import Scene, SceneError, World
 from particle_sim.core.yaml_file import MAX_DEPTH, MAX_VALUES
-from particle_sim.ros.cloud import cloud_cdr, read_spawn_cloud, spawn_cloud
+from particle_sim.ros.cloud import cloud_cdr, cloud_from_cdr, read_points, read_spawn_cloud, spawn_cloud
 from particle_sim.ros.controller import load_schedule
 
 FRAME_BUDGET_S = 0.5
@@ -162,10 +162,8 @@ def test_a_cloud_with_padded_rows_is_read_row_by_row():
 def test_the_float32_cloud_stays_finite_for_a_particle_beyond_its_range():
     world = World(Scene.from_yaml('config/scenes/orbit.yaml'))
     world.particles.pos[0] = [1e39, -1e39, 0.0]  # past float32's range, as a long unbounded flight could go
-    data = np.frombuffer(cloud_cdr(world, 'world', 0, 0), np.uint8)
-    n = world.count_alive
-    points = data[len(data) - 1 - 24 * n:-1].view(np.float32).reshape(n, 6)
-    assert np.isfinite(points[:, [0, 1, 2, 4]]).all() and points[0, 0] > 3e38
+    points = read_points(cloud_from_cdr(cloud_cdr(world, 'world', 0, 0)), ('x', 'y', 'z', 'speed'), (), 10**6)
+    assert all(np.isfinite(points[name]).all() for name in points.dtype.names) and points['x'][0] > 3e38
 
 
 def test_a_spawn_faster_than_the_limit_is_refused_and_the_simulation_goes_on(harness):  # noqa: F811

@@ -7,7 +7,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from visualization_msgs.msg import MarkerArray
 
 from particle_sim import Scene, World
-from particle_sim.ros.markers import SPHERE_LIST, describe, to_cdr, to_message
+from particle_sim.ros.markers import SPHERE_LIST, describe, from_cdr, to_cdr, to_message
 
 FOUNTAIN = Path(__file__).resolve().parents[1] / 'config' / 'scenes' / 'fountain.yaml'
 
@@ -30,6 +30,43 @@ def test_cdr_bytes_deserialize_to_the_message_built_the_slow_way(count):
     assert deserialize_message(raw, MarkerArray) == slow
     # rclpy leaves its padding bytes uninitialised, so compare sizes, not bytes.
     assert len(raw) == len(serialize_message(slow))
+
+
+def same_specs(read, written):
+    """Specs equal in what a viewer draws: kind, place, size, colour, points."""
+    assert [(s.ns, s.id, s.type, s.action, s.lifetime) for s in read] == \
+        [(s.ns, s.id, s.type, s.action, s.lifetime) for s in written]
+    for a, b in zip(read, written):
+        np.testing.assert_array_equal(a.position, b.position)
+        np.testing.assert_array_equal(a.scale, b.scale)
+        np.testing.assert_array_equal(a.color, np.float32(b.color))
+        np.testing.assert_array_equal(a.points, np.reshape(b.points, (-1, 3)))
+        np.testing.assert_array_equal(a.colors, np.reshape(b.colors, (-1, 4)).astype(np.float32))
+
+
+@pytest.mark.parametrize('count', [0, 1, 500])
+def test_marker_bytes_read_back_to_the_specs_that_wrote_them(count):
+    specs = describe(fountain_with(count))
+    same_specs(from_cdr(to_cdr(specs, 'world', 1, 2)), specs)
+
+
+def test_markers_of_another_publisher_read_with_text_mesh_and_texture_fields():
+    """rclpy's serializer, with the fields the simulator leaves empty filled, reads to the same specs."""
+    specs = describe(fountain_with(20))
+    message = to_message(specs, 'map', 3, 4)
+    for marker in message.markers:
+        marker.text, marker.mesh_resource, marker.texture_resource = 'label', 'package://x/y.dae', 'file:///t.png'
+        marker.mesh_file.data, marker.texture.data = [1, 2, 3], [9] * 5
+        marker.texture.header.frame_id, marker.frame_locked = 'cam', True
+    same_specs(from_cdr(serialize_message(message)), specs)
+
+
+def test_marker_bytes_cut_short_are_refused_with_a_reason():
+    raw = to_cdr(describe(fountain_with(50)), 'world', 0, 0)
+    with pytest.raises(ValueError, match='runs past the end|ends at byte'):
+        from_cdr(raw[:len(raw) // 2])
+    with pytest.raises(ValueError, match='not a little-endian CDR'):
+        from_cdr(b'\x00\x00')
 
 
 def test_one_sphere_list_per_radius_with_diameter_scale_and_speed_colours():

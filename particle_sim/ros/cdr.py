@@ -1,5 +1,6 @@
-"""Serialized ROS messages written directly (CDR, as rclpy's serialize_message writes them), for the messages
-of every frame: building message objects point by point costs more than the physics at 10 000 particles."""
+"""Serialized ROS messages written and read directly (CDR, as rclpy's serialize_message writes them), for the
+messages of every frame: building message objects point by point costs more than the physics at 10 000 particles
+(and reading 100 000 points into rclpy objects, 70 ms for a cloud, 860 ms for markers)."""
 from __future__ import annotations
 
 import ctypes
@@ -72,3 +73,54 @@ class CdrWriter:
             target[offset:offset + len(part)] = np.frombuffer(part, np.uint8) if isinstance(part, bytearray) else part
             offset += len(part)
         return out
+
+
+class CdrReader:
+    """Little-endian CDR (XCDR1) reader of a message's bytes; arrays come back as numpy views, not copied.
+
+    Data too short for what is read raises ValueError.
+    """
+
+    def __init__(self, data: bytes) -> None:
+        if len(data) < 4 or data[1] != 1:
+            raise ValueError('not a little-endian CDR message')
+        self.data = memoryview(data)
+        self.offset = 4
+
+    def align(self, size: int) -> None:
+        self.offset += -(self.offset - 4) % size
+
+    def unpack(self, fmt: str, *, alignment: int) -> tuple:
+        self.align(alignment)
+        try:
+            values = struct.unpack_from('<' + fmt, self.data, self.offset)
+        except struct.error:
+            raise ValueError(f'the message ends at byte {len(self.data)}, inside a field at {self.offset}') from None
+        self.offset += struct.calcsize('<' + fmt)
+        return values
+
+    def string(self) -> str:
+        (size,) = self.unpack('I', alignment=4)
+        if self.offset + size > len(self.data):
+            raise ValueError(f'a string of {size} bytes at {self.offset} runs past the end ({len(self.data)})')
+        text = bytes(self.data[self.offset:self.offset + max(size - 1, 0)]).decode()
+        self.offset += size
+        return text
+
+    def array(self, dtype: str, alignment: int, width: int = 1) -> np.ndarray:
+        """A sequence written by ``CdrWriter.array``: (count,) or (count, width) elements of ``dtype``."""
+        (count,) = self.unpack('I', alignment=4)
+        if count:
+            self.align(alignment)
+        item = np.dtype(dtype).itemsize * width
+        if self.offset + count * item > len(self.data):
+            raise ValueError(f'a sequence of {count} x {item} bytes at {self.offset} runs past the end '
+                             f'({len(self.data)})')
+        values = np.frombuffer(self.data, dtype, count * width, self.offset)
+        self.offset += count * item
+        return values.reshape(count, width) if width > 1 else values
+
+    def header(self) -> tuple[int, int, str]:
+        """std_msgs/Header: (sec, nanosec, frame_id)."""
+        sec, nanosec = self.unpack('iI', alignment=4)
+        return sec, nanosec, self.string()

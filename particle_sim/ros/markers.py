@@ -1,8 +1,9 @@
 """The world as visualization_msgs/MarkerArray: one description, two builders.
 
 ``describe`` turns a world into marker specs (plain numpy). ``to_cdr`` writes the CDR bytes of the
-MarkerArray with numpy (the fast path, published as bytes); ``to_message`` builds the rclpy objects
-(the slow path, kept as the reference the bytes are tested against).
+MarkerArray with numpy (the fast path, published as bytes) and ``from_cdr`` reads any MarkerArray's bytes back
+into specs (the viewer's path); ``to_message`` builds the rclpy objects (the slow path, kept as the reference the
+bytes are tested against).
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import numpy as np
 from visualization_msgs.msg import Marker
 
 from ..colors import speed_colors
-from .cdr import CdrWriter
+from .cdr import CdrReader, CdrWriter
 
 if TYPE_CHECKING:
     from visualization_msgs.msg import MarkerArray
@@ -105,6 +106,33 @@ def to_cdr(specs: list[MarkerSpec], frame_id: str, sec: int, nanosec: int) -> by
         w.array(np.zeros(0, np.uint8), 1)  # mesh_file.data
         w.pack('?', False, alignment=1)  # mesh_use_embedded_materials
     return w.bytes()
+
+
+def from_cdr(data: bytes) -> list[MarkerSpec]:
+    """The markers of a serialized MarkerArray as specs, points and colors as numpy views of ``data`` (the pose's
+    orientation, frame_locked, text, texture and mesh are read past). ValueError for bytes that are not one."""
+    r = CdrReader(data)
+    specs = []
+    for _ in range(r.unpack('I', alignment=4)[0]):
+        r.header()
+        ns = r.string()
+        marker_id, marker_type, action = r.unpack('iii', alignment=4)
+        position = r.unpack('7d', alignment=8)[:3]
+        scale = r.unpack('3d', alignment=8)
+        color = r.unpack('4f', alignment=4)
+        lifetime = r.unpack('iI?', alignment=4)[:2]
+        points, colors = r.array('<f8', 8, 3), r.array('<f4', 4, 4)
+        r.string()  # texture_resource
+        r.header()  # texture.header
+        r.string()  # texture.format
+        r.array('u1', 1)  # texture.data
+        r.array('<f4', 4, 2)  # uv_coordinates
+        r.string(), r.string(), r.string()  # text, mesh_resource, mesh_file.filename
+        r.array('u1', 1)  # mesh_file.data
+        r.unpack('?', alignment=1)  # mesh_use_embedded_materials
+        specs.append(MarkerSpec(ns, marker_id, marker_type, scale, color, position, points.reshape(-1, 3),
+                                colors.reshape(-1, 4), action, lifetime))
+    return specs
 
 
 def frame_of(data: bytes) -> int | None:
