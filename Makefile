@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test test-fast lint report bench soak clean simulation-interfaces
+.PHONY: venv demo test test-fast lint report bench soak clean simulation-interfaces browser
 
 # The editable install in compat mode is a path entry, not an import hook, so a clone folder named
 # particle_sim in the working directory (a namespace package) cannot shadow the package.
@@ -28,6 +28,12 @@ $(INTERFACES): $(STAMP) requirements-interfaces.txt tools/build_simulation_inter
 
 simulation-interfaces: $(INTERFACES)
 
+# The viewer's browser test drives headless Chromium (Debian's package; WebGL in software).
+browser:
+	@command -v chromium >/dev/null || { [ "$$(id -u)" = 0 ] && \
+		{ apt-get install -y -q chromium || { apt-get update -q && apt-get install -y -q chromium; }; }; } || \
+		{ echo "make: the viewer's browser test needs Chromium: sudo apt install chromium"; exit 1; }
+
 demo: $(STAMP)
 	$(PY) -m particle_sim.demo
 
@@ -36,7 +42,7 @@ lint: $(STAMP)
 	$(VENV)/bin/mypy  # setup.cfg: all of particle_sim
 	$(PY) tools/check_words.py  # no words of how the project was made (also a pre-commit hook)
 
-test: lint $(INTERFACES)
+test: lint $(INTERFACES) browser
 	$(PY) -m pytest -q test
 
 test-fast: lint  # the edit-run loop: everything but the process, colcon and long tests

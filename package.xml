@@ -28,13 +28,13 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <!-- No rosdep key exists for mcap, zstandard, lz4, imageio-ffmpeg, foxglove-sdk or distributed:
+  <exec_depend>python3-websockets</exec_depend>
+  <!-- No rosdep key exists for mcap, zstandard, lz4, imageio-ffmpeg, foxglove-sdk, distributed or viser:
        pip installs them from requirements-pip.txt (README, "With ROS 2 Jazzy installed"). -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>mcap-ros2-support</test_depend>
-  <test_depend>python3-websockets</test_depend>
   <test_depend>python3-pil</test_depend>
 
   <export>

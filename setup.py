@@ -30,11 +30,13 @@ setup(
     # (or from requirements-ros.txt on a machine without ROS).
     # mcap writes the bags (zstandard, lz4: its chunk compressions); rosbags reads them.
     # imageio-ffmpeg: the ffmpeg binary for `render --video x.mp4`; foxglove-sdk: the live view;
-    # distributed, tqdm: the sweep's runs on Dask and its progress bar.
+    # distributed, tqdm: the sweep's runs on Dask and its progress bar; viser: the viewer's page (its client bundled);
+    # websockets: the DevTools client of bench.browser (headless Chromium).
     # numba is bounded: the kernels' design (inlined helpers, no per-call reference counting) was measured on
     # 0.60-0.68; constraints.txt pins what `make` installs.
     install_requires=['numpy', 'numba>=0.60,<0.69', 'pyyaml', 'rosbags>=0.10.11', 'mcap>=1.2', 'zstandard', 'lz4',
-                      'matplotlib>=3.9', 'imageio-ffmpeg', 'foxglove-sdk', 'distributed', 'tqdm'],
+                      'matplotlib>=3.9', 'imageio-ffmpeg', 'foxglove-sdk', 'distributed', 'tqdm', 'viser>=1.1,<2',
+                      'websockets'],
     zip_safe=True,
     maintainer='particle_sim maintainers',
     maintainer_email='maintainers@particle-sim.dev',
@@ -51,6 +53,7 @@ setup(
             'reindex = particle_sim.bag:main',
             'play = particle_sim.ros.player:main',
             'sweep = particle_sim.sweep:main',
+            'viewer = particle_sim.ros.viewer:main',
         ],
     },
 )

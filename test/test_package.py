@@ -57,7 +57,7 @@ ROSDEP_INDEX = {'python3-numpy', 'python3-numba', 'python3-yaml', 'python3-matpl
                 'python3-rosbags-pip', 'mcap-ros2-support'}
 # Imports with no rosdep key: requirements-pip.txt names them, by their PyPI name.
 PIP_ONLY = {'mcap': 'mcap', 'zstandard': 'zstandard', 'lz4': 'lz4', 'imageio_ffmpeg': 'imageio-ffmpeg',
-            'foxglove': 'foxglove-sdk', 'distributed': 'distributed'}
+            'foxglove': 'foxglove-sdk', 'distributed': 'distributed', 'viser': 'viser'}
 # Imports whose rosdep key is not the module's own name.
 ROSDEP_KEYS = {'numpy': 'python3-numpy', 'numba': 'python3-numba', 'yaml': 'python3-yaml',
                'matplotlib': 'python3-matplotlib', 'rosbags': 'python3-rosbags-pip', 'pytest': 'python3-pytest',

@@ -1,0 +1,298 @@
+"""The viewer node: a web page (viser) that shows a simulator live and tunes it through its services.
+
+A ROS node of its own, like foxglove_bridge: it subscribes to the target's ``particles_cloud`` and markers
+and to /diagnostics and /parameter_events, and sets parameters and presses the Trigger controls through the
+target's services, so it runs on any host of the graph and takes nothing from the simulator's frames.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterEvent
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from sensor_msgs.msg import PointCloud2
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
+
+from .cloud import cloud_from_cdr, read_points
+from .markers import from_cdr
+from .page import CONTROLS, FLOAT16_ABOVE, Page, marker_particles, scene_points
+from .param import plain
+from .qos import PARTICLES_QOS
+from .run import node_logger, run_node
+
+USAGE = """usage: ros2 run particle_sim viewer [--ros-args -p port:=8080 -p target:=/simulator ...]
+       .venv/bin/viewer [--ros-args ...]        (a machine with ROS from PyPI, after `make venv`)
+
+Serves a web page that shows a running simulator live and tunes it: open http://localhost:8080 (the port
+in the log) in a browser. The page works offline (viser's client is in its wheel).
+
+  the scene       particles at their radius in the simulator's speed colours (particles_cloud, or the
+                  SPHERE_LIST markers of a simulator publishing markers only), obstacle, generator and field
+                  curve; drag a curve point and release it to set the curve
+  the panel       every parameter of the target from its descriptors: sliders or number fields within the
+                  stated range, checkboxes, text for lists; read-only ones greyed; a refusal shown with its
+                  reason; values follow changes made elsewhere (controller, param set) via /parameter_events
+  the buttons     pause, resume, step, reset, clear (the target's std_srvs/Trigger services)
+  the status      simulated time, frame time, real-time factor and particle count from /diagnostics; says
+                  when the target is gone and rebuilds the panel when it comes back
+
+Parameters:
+  port        port of the page (default 8080; the next free one if taken)
+  host        address to listen on (default 127.0.0.1; 0.0.0.0 for other machines)
+  target      the simulator node (default /simulator); its topics are those of its namespace
+  max_rate    frames per second sent to the page at most (default 30)
+  max_points  particles shown at most: beyond, every k-th (default 200000; the page says so)"""
+
+STALE_FRAMES = 3.0  # [s] without a frame from a running target before the page says so
+CONNECT_PERIOD = 1.0  # [s] between looks for the target (gone, new instance)
+SET_PERIOD = 0.05  # [s] between parameter requests: a dragged slider sends its newest value, one at a time
+
+
+class ViewerNode(Node):
+    """The page and the ROS side of it: frames in, parameter and control requests out."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('viewer', **kwargs)
+        self.declare_parameter('port', 8080)
+        self.declare_parameter('host', '127.0.0.1')
+        self.declare_parameter('target', '/simulator')
+        self.declare_parameter('max_rate', 30.0)
+        self.declare_parameter('max_points', 200_000)
+        target = self.get_parameter('target').value
+        self.target = target if target.startswith('/') else '/' + target
+        namespace = self.target.rsplit('/', 1)[0]
+        max_rate, self.max_points = self.get_parameter('max_rate').value, self.get_parameter('max_points').value
+        if not max_rate > 0 or self.max_points < 1:
+            raise ValueError(f'max_rate {max_rate} and max_points {self.max_points}: both must be positive')
+        self.page = Page(self.get_parameter('host').value, self.get_parameter('port').value,
+                         f'particle_sim {self.target}', self._queue_set, self._queue_control)
+        self.lock = threading.Lock()  # the page's requests come from viser's threads
+        self.pending_sets: dict[str, Any] = {}
+        self.pending_controls: list[str] = []
+        self.in_flight = False
+        self.cloud: bytes | None = None
+        self.cloud_time = 0.0
+        self.markers: bytes | None = None
+        self.markers_shown: bytes | None = None
+        self.specs: list = []  # the newest scene markers read
+        self.shown_cloud: bytes | None = None
+        self.frames_sent, self.rate_window = 0, (time.monotonic(), 0)
+        self.diagnostics: dict[str, str] = {}
+        self.instance: str | None = None
+        self.present = False
+        self.probing = 0.0
+        self.parameters = AsyncParameterClient(self, self.target)
+        self.triggers = {name: self.create_client(Trigger, f'{self.target}/{name}') for name in CONTROLS}
+        self.create_subscription(PointCloud2, f'{namespace}/particles_cloud', self._cloud, PARTICLES_QOS, raw=True)
+        self.create_subscription(MarkerArray, f'{namespace}/particles', self._markers, PARTICLES_QOS, raw=True)
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._diagnostics, 10)
+        self.create_subscription(ParameterEvent, '/parameter_events', self._parameter_event, 100)
+        self.create_timer(1.0 / max_rate, self._draw)
+        self.create_timer(SET_PERIOD, self._send_requests)
+        self.create_timer(CONNECT_PERIOD, self._look_for_target)
+        self._show_status()
+        self.get_logger().info(f'viewer of {self.target} on http://{self.get_parameter("host").value}:'
+                               f'{self.page.port} (open it in a browser)')
+
+    # -- frames ----------------------------------------------------------------------------------------------
+
+    def _cloud(self, data: bytes) -> None:
+        self.cloud, self.cloud_time = data, time.monotonic()
+
+    def _markers(self, data: bytes) -> None:
+        self.markers = data
+
+    def _draw(self) -> None:
+        """The newest frame to the page, once: a page slower than the frames gets the newest of them."""
+        if self.markers is not None and self.markers is not self.markers_shown:
+            self.markers_shown = self.markers
+            try:
+                specs = from_cdr(self.markers)
+            except ValueError as error:
+                self.get_logger().warn(f'markers not read: {error}', throttle_duration_sec=10.0)
+                specs = []
+            self.page.show_markers(specs)
+            self.specs = specs
+            if time.monotonic() - self.cloud_time > 1.0:  # no cloud: the markers carry the particles, if any
+                found = marker_particles(specs)
+                if found is not None:
+                    self._show(*found)
+        if self.cloud is not None and self.cloud is not self.shown_cloud:
+            self.shown_cloud = self.cloud
+            try:
+                points = read_points(cloud_from_cdr(self.cloud), ('x', 'y', 'z'), ('rgb', 'radius'), 10**8)
+            except ValueError as error:
+                self.get_logger().warn(f'particles_cloud not read: {error}', throttle_duration_sec=10.0)
+                return
+            names = points.dtype.names or ()
+            positions = np.column_stack([points['x'], points['y'], points['z']]).astype(np.float32)
+            if 'rgb' in names and points.dtype['rgb'].itemsize == 4:
+                rgb = points['rgb'].view(np.uint32)
+                colors = np.column_stack([(rgb >> 16) & 255, (rgb >> 8) & 255, rgb & 255]).astype(np.uint8)
+            else:
+                colors = np.full((len(points), 3), 200, np.uint8)
+            self._show(positions, colors, points['radius'] if 'radius' in names else None)
+        self._show_status()
+
+    def _show(self, positions: np.ndarray, colors: np.ndarray, radii: np.ndarray | None) -> None:
+        count = len(positions)
+        every = max(1, math.ceil(count / self.max_points))
+        if every > 1:
+            positions, colors = positions[::every], colors[::every]
+            radii = None if radii is None else radii[::every]
+        self.page.show_particles(positions, colors, radii, default_radius=0.02)
+        if not self.page.camera_set and (self.specs or count):
+            self.page.aim(scene_points(self.specs, positions))
+        self.frames_sent += 1
+        notes = [f'every {every}th of {count} particles shown (max_points {self.max_points})'] if every > 1 else []
+        if len(positions) > FLOAT16_ABOVE:
+            notes.append(f'positions as float16 beyond {FLOAT16_ABOVE} particles (about 1 mm in 1 m)')
+        self.view_note = '; '.join(notes)
+
+    # -- the target: found, gone, restarted ------------------------------------------------------------------
+
+    def _look_for_target(self) -> None:
+        if not self.parameters.services_are_ready():
+            if self.present:
+                self.get_logger().warn(f'{self.target} went away; waiting for it to come back')
+            self.present, self.instance = False, None
+            self.page.enable(False)
+            return
+        if not self.probing or time.monotonic() - self.probing > 3.0:  # a request to a killed server: again
+            self.probing = time.monotonic()
+            self.parameters.get_parameters(['instance']).add_done_callback(self._instance)
+
+    def _instance(self, future: Any) -> None:
+        self.probing = 0.0
+        response = future.result()
+        if response is None or not response.values:
+            return
+        instance = response.values[0].string_value or 'no instance parameter'
+        if instance == self.instance:  # known, or its panel on the way
+            return
+        self.instance = instance
+        self.parameters.list_parameters().add_done_callback(self._listed)
+
+    def _listed(self, future: Any) -> None:
+        names = sorted(future.result().result.names)
+        described = self.parameters.describe_parameters(names)
+        described.add_done_callback(lambda f: self._described(f, names))
+
+    def _described(self, future: Any, names: list[str]) -> None:
+        descriptors = future.result().descriptors
+        self.parameters.get_parameters(names).add_done_callback(lambda f: self._build(f, names, descriptors))
+
+    def _build(self, future: Any, names: list[str], descriptors: list) -> None:
+        values = {name: plain(value) for name, value in zip(names, future.result().values)}
+        self.page.build_panel(descriptors, values)
+        came_back = not self.present
+        self.present = True
+        self.page.enable(True)
+        self.page.show_message(f'{self.target}: {len(self.page.widgets)} parameters ({self.instance})')
+        self.get_logger().info(f'{self.target} ({"new instance " if came_back else ""}{self.instance}): '
+                               f'{len(self.page.widgets)} parameters on the panel')
+
+    def _parameter_event(self, event: ParameterEvent) -> None:
+        if event.node != self.target:
+            return
+        for parameter in list(event.new_parameters) + list(event.changed_parameters):
+            self.page.show_value(parameter.name, plain(parameter.value))
+
+    def _diagnostics(self, message: DiagnosticArray) -> None:
+        for status in message.status:
+            if status.name == f'particle_sim: {self.target}':
+                self.diagnostics = {kv.key: kv.value for kv in status.values}
+                self.diagnostics['message'] = status.message
+
+    def _show_status(self) -> None:
+        now = time.monotonic()
+        start, sent = self.rate_window
+        if now - start >= 2.0:
+            self.sent_rate = (self.frames_sent - sent) / (now - start)
+            self.rate_window = (now, self.frames_sent)
+        if not self.present:
+            text = f'**{self.target}: not found** — waiting for it (`ros2 run particle_sim simulator`)'
+        else:
+            d = self.diagnostics
+            state = 'paused' if d.get('paused') == 'True' else 'running'
+            text = f'**{self.target}** {state}'
+            if d:
+                text += (f' · t {float(d["simulated_s"]):.2f} s · frame {float(d["frame_ms"]):.1f} ms · '
+                         f'real-time ×{float(d["real_time_factor"]):.2f} · {d["particles"]} particles')
+            if state == 'running' and self.cloud is not None and now - self.cloud_time > STALE_FRAMES \
+                    and self.markers_shown is None:
+                text += f' · no frame for {now - self.cloud_time:.0f} s'
+        note = getattr(self, 'view_note', '')
+        rate = getattr(self, 'sent_rate', None)
+        shown = f'page: {rate:.1f} frames/s' if rate is not None else ''
+        self.page.show_status(text + '\n\n' + ' · '.join(x for x in (shown, note) if x))
+
+    # -- requests from the page ------------------------------------------------------------------------------
+
+    def _queue_set(self, name: str, value: Any) -> None:
+        with self.lock:
+            self.pending_sets[name] = value
+
+    def _queue_control(self, name: str) -> None:
+        with self.lock:
+            self.pending_controls.append(name)
+
+    def _send_requests(self) -> None:
+        """One request at a time, the newest value of each parameter: a dragged slider never queues up."""
+        if self.in_flight or not self.present:
+            return
+        with self.lock:
+            controls, self.pending_controls = self.pending_controls, []
+            sets, self.pending_sets = self.pending_sets, {}
+        for name in controls:
+            self.triggers[name].call_async(Trigger.Request()).add_done_callback(
+                lambda f, name=name: self._controlled(f, name))
+        if sets:
+            self.in_flight = True
+            parameters = [Parameter(name, value=value) for name, value in sets.items()]
+            self.parameters.set_parameters(parameters).add_done_callback(lambda f: self._set(f, sets))
+
+    def _controlled(self, future: Any, name: str) -> None:
+        response = future.result()
+        self.page.show_message(f'{name}: {response.message}', error=not response.success)
+
+    def _set(self, future: Any, sets: dict) -> None:
+        self.in_flight = False
+        results = future.result().results
+        refused = {name: result.reason for name, result in zip(sets, results) if not result.successful}
+        for name, reason in refused.items():
+            self.get_logger().info(f'{self.target} refused {name}: {reason}')
+        if refused:
+            self.page.show_message('; '.join(f'{name} refused: {reason}' for name, reason in refused.items()),
+                                   error=True)
+            self.parameters.get_parameters(list(refused)).add_done_callback(
+                lambda f: self._show_values(list(refused), f.result().values))
+        else:
+            self.page.show_message('set: ' + ', '.join(
+                f'{name} = {value:g}' if isinstance(value, float) else name for name, value in sets.items()))
+
+    def _show_values(self, names: list[str], values: list) -> None:
+        """The target's values back on the panel (after a refusal the widget showed what was refused)."""
+        for name, value in zip(names, values):
+            self.page.show_value(name, plain(value))
+
+    def destroy_node(self) -> None:
+        self.page.close()
+        node_logger(self).info('viewer stopped')
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    raise SystemExit(run_node(ViewerNode, USAGE, args))
+
+
+if __name__ == '__main__':
+    main()
