@@ -278,7 +278,7 @@ def test_recorder_refuses_to_overwrite(tmp_path):
 
 @pytest.mark.slow
 def test_console_scripts_print_help_without_ros():
-    for executable in ('simulator', 'controller', 'recorder'):
+    for executable in ('simulator', 'controller', 'recorder', 'viewer'):
         result = subprocess.run([str(Path(sys.executable).with_name(executable)), '--help'], capture_output=True,
                                 text=True, timeout=30)
         assert result.returncode == 0 and result.stdout.startswith('usage:'), executable

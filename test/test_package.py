@@ -45,6 +45,10 @@ def test_colcon_build_installs_an_ament_python_package_that_ros2_run_finds(tmp_p
     result = subprocess.run(['sh', '-c', f'. install/setup.sh && {param} --help'], cwd=workspace, env=env,
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 0 and 'ros2 run particle_sim param set /simulator k 5' in result.stdout, result
+    viewer = Path(prefix) / 'lib' / 'particle_sim' / 'viewer'  # `ros2 run particle_sim viewer`
+    result = subprocess.run(['sh', '-c', f'. install/setup.sh && {viewer} --help'], cwd=workspace, env=env,
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0 and result.stdout.startswith('usage: ros2 run particle_sim viewer'), result
 
 
 # Every key package.xml may name: the ROS packages of the Jazzy distribution file, and the keys of rosdistro's

@@ -16,7 +16,7 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from std_srvs.srv import Trigger
 from support import call, interrupt, ros2_param_get, ros2_param_set, start_node
 
-from particle_sim import Scene
+from particle_sim import Scene, World
 from particle_sim.colors import SPEED_COLOR_STOPS
 from particle_sim.ros.descriptors import descriptor, runtime_params, to_ros
 from particle_sim.ros.markers import LINE_STRIP, SPHERE, SPHERE_LIST, MarkerSpec
@@ -125,6 +125,35 @@ def test_releasing_a_dragged_curve_point_sets_the_whole_curve(fountain_page):
     assert not page.dragging and requests == [('field_curve', moved.reshape(-1).tolist())]
     page.show_value('field_curve', curve.reshape(-1).tolist())  # the simulator's answer moves the handles
     np.testing.assert_allclose([h.position for h in page.curve_handles], curve)
+
+
+def test_the_viewer_draws_the_cloud_or_else_the_markers_thinned_beyond_max_points(ros_context):
+    from rclpy.parameter import Parameter
+
+    from particle_sim.ros.cloud import cloud_cdr, cloud_from_cdr, read_points
+    from particle_sim.ros.markers import describe, to_cdr
+    from particle_sim.ros.viewer import ViewerNode
+
+    world = World(Scene.from_yaml(FOUNTAIN))
+    world.step(60)  # two seconds: some hundred particles out of the generator
+    n = world.count_alive
+    viewer = ViewerNode(context=ros_context, parameter_overrides=[
+        Parameter('port', value=free_port()), Parameter('max_points', value=n // 2 + 1)])
+    try:
+        viewer._markers(to_cdr(describe(world), 'world', 0, 0))  # markers only: a simulator without the cloud
+        viewer._draw()
+        shown = viewer.page.particle_nodes[0]
+        assert len(shown.points) == -(-n // 2) and shown.point_size == pytest.approx(0.1)  # radius 0.05
+        assert f'1 in 2 of {n} particles shown' in viewer.frame_note
+        assert set(viewer.page.marker_keys) == {'obstacle', 'generator', 'field_curve'}
+        cloud = cloud_cdr(world, 'world', 0, 0)
+        viewer._cloud(cloud)  # the cloud, once it comes, carries the particles
+        viewer._draw()
+        np.testing.assert_allclose(shown.points, np.float32(world.positions[::2]))
+        rgb = read_points(cloud_from_cdr(cloud), ('rgb',), (), 10**6)['rgb'].view(np.uint32)[::2]
+        np.testing.assert_array_equal(shown.colors, np.column_stack([rgb >> 16, rgb >> 8 & 255, rgb & 255]))
+    finally:
+        viewer.destroy_node()
 
 
 def viridis_pixels(path: Path) -> int:

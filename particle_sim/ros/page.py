@@ -24,7 +24,7 @@ MAX_SLIDER_SPAN = 100.0  # a wider range (k: 0 to 1e6) gets a number field: a sl
 MAX_CURVE_HANDLES = 64  # a longer curve is drawn but has no draggable points (say so on the page)
 MAX_RADIUS_GROUPS = 8  # viser draws one size per cloud: more distinct radii are drawn at their groups' medians
 FLOAT16_ABOVE = 20_000  # particles beyond which positions travel as float16 (1 mm in 1 m, 8 mm at 10 m)
-VIEW_DIRECTION = np.array([0.55, -0.7, 0.45])  # the camera looks from the front right, a little above
+VIEW_DIRECTION = np.array([0.3, 0.25, 1.0])  # the camera looks from the front (+z), a little right and above
 POINTS_NOTE = '(flat x, y, z triples)'  # the descriptors of curve parameters end so (descriptors.descriptor)
 # rcl_interfaces ParameterType codes
 BOOL, INTEGER, DOUBLE, STRING, DOUBLE_ARRAY, STRING_ARRAY = 1, 2, 3, 4, 8, 9
@@ -68,10 +68,13 @@ class Page:
 
     def __init__(self, host: str, port: int, title: str, on_set: Callable[[str, Any], None],
                  on_control: Callable[[str], None]) -> None:
-        import viser
-
+        try:
+            import viser
+        except ImportError:
+            raise ImportError('the viewer needs viser: pip install -r requirements-pip.txt (or pip install viser)') \
+                from None
         self.server = viser.ViserServer(host=host, port=port, label=title, verbose=False)
-        self.server.scene.set_up_direction('+z')
+        self.server.scene.set_up_direction('+y')  # as render's front view (x, y): the shipped scenes rise in y
         self.on_set, self.on_control = on_set, on_control
         gui = self.server.gui
         self.status = gui.add_markdown('**starting**')
@@ -263,13 +266,14 @@ class Page:
             for node in self.particle_nodes[len(groups):]:
                 node.remove()
             del self.particle_nodes[len(groups):]
+        self.server.flush()  # out now, not after viser's 1/60 s window: a frame waiting there is replaced
 
     def aim(self, points: np.ndarray) -> None:
         """Point every camera (and a page opened later) at ``points`` from outside them, once: a person may
         move it afterwards."""
         low, high = np.percentile(points, [1, 99], axis=0)
         center, size = (low + high) / 2, float(max(np.max(high - low), 1.0))
-        position = center + VIEW_DIRECTION * 1.8 * size
+        position = center + VIEW_DIRECTION * 1.4 * size
         self.server.initial_camera.look_at, self.server.initial_camera.position = tuple(center), tuple(position)
         for client in self.server.get_clients().values():
             client.camera.look_at, client.camera.position = tuple(center), tuple(position)

@@ -51,7 +51,7 @@ def run_node(node_factory: Callable[..., Node], usage: str, args: list[str] | No
             executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (SceneError, ValueError, OSError, ParameterException) as error:  # OSError: e.g. a full disk
+    except (SceneError, ValueError, OSError, ImportError, ParameterException) as error:  # OSError: e.g. a full disk
         print(f'error: {error}', file=sys.stderr)
         return 1
     except Exception:

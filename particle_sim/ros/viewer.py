@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -53,6 +54,8 @@ Parameters:
 
 STALE_FRAMES = 3.0  # [s] without a frame from a running target before the page says so
 CONNECT_PERIOD = 1.0  # [s] between looks for the target (gone, new instance)
+REQUEST_TIMEOUT = 5.0  # [s] a parameter request may go unanswered before it is sent again
+BURST = 2.0  # frames drawn at once after a gap, within max_rate on average
 SET_PERIOD = 0.05  # [s] between parameter requests: a dragged slider sends its newest value, one at a time
 
 
@@ -77,7 +80,8 @@ class ViewerNode(Node):
         self.lock = threading.Lock()  # the page's requests come from viser's threads
         self.pending_sets: dict[str, Any] = {}
         self.pending_controls: list[str] = []
-        self.in_flight = False
+        self.sets_in_flight: dict[str, Any] = {}
+        self.sets_sent_at = 0.0
         self.cloud: bytes | None = None
         self.cloud_time = 0.0
         self.markers: bytes | None = None
@@ -85,6 +89,9 @@ class ViewerNode(Node):
         self.specs: list = []  # the newest scene markers read
         self.shown_cloud: bytes | None = None
         self.frames_sent, self.rate_window = 0, (time.monotonic(), 0)
+        self.sent_rate: float | None = None
+        self.frame_note = ''  # how the frames are thinned or packed, said on the page
+        self.frame_time = 0.0  # when the newest cloud or markers came
         self.diagnostics: dict[str, str] = {}
         self.instance: str | None = None
         self.present = False
@@ -95,7 +102,9 @@ class ViewerNode(Node):
         self.create_subscription(MarkerArray, f'{namespace}/particles', self._markers, PARTICLES_QOS, raw=True)
         self.create_subscription(DiagnosticArray, '/diagnostics', self._diagnostics, 10)
         self.create_subscription(ParameterEvent, '/parameter_events', self._parameter_event, 100)
-        self.create_timer(1.0 / max_rate, self._draw)
+        self.period = 1.0 / max_rate
+        self.allowance, self.allowance_at = BURST, time.monotonic()
+        self.create_timer(self.period / 2, self._tick)
         self.create_timer(SET_PERIOD, self._send_requests)
         self.create_timer(CONNECT_PERIOD, self._look_for_target)
         self._show_status()
@@ -105,10 +114,28 @@ class ViewerNode(Node):
     # -- frames ----------------------------------------------------------------------------------------------
 
     def _cloud(self, data: bytes) -> None:
-        self.cloud, self.cloud_time = data, time.monotonic()
+        self.cloud = data
+        self.cloud_time = self.frame_time = time.monotonic()
+        self._draw_if_due()
 
     def _markers(self, data: bytes) -> None:
-        self.markers = data
+        self.markers, self.frame_time = data, time.monotonic()
+
+    def _tick(self) -> None:
+        self._draw_if_due()
+        self._show_status()
+
+    def _draw_if_due(self) -> None:
+        """Draw what is new as it comes while the rate allows: max_rate frames a second on average, BURST at
+        once after a pause, so frames that come bunched are not lost; one held back goes at the next tick. (A
+        timer alone at the simulator's rate beats against its frames and drops some.)"""
+        now = time.monotonic()
+        self.allowance = min(BURST, self.allowance + (now - self.allowance_at) / self.period)
+        self.allowance_at = now
+        new = self.cloud is not self.shown_cloud or self.markers is not self.markers_shown
+        if new and self.allowance >= 1.0:
+            self.allowance -= 1.0
+            self._draw()
 
     def _draw(self) -> None:
         """The newest frame to the page, once: a page slower than the frames gets the newest of them."""
@@ -124,7 +151,9 @@ class ViewerNode(Node):
             if time.monotonic() - self.cloud_time > 1.0:  # no cloud: the markers carry the particles, if any
                 found = marker_particles(specs)
                 if found is not None:
-                    self._show(*found)
+                    positions, colors, radii = found
+                    every = self._every(len(positions))
+                    self._show(positions[::every], colors[::every], radii[::every], len(positions))
         if self.cloud is not None and self.cloud is not self.shown_cloud:
             self.shown_cloud = self.cloud
             try:
@@ -132,30 +161,26 @@ class ViewerNode(Node):
             except ValueError as error:
                 self.get_logger().warn(f'particles_cloud not read: {error}', throttle_duration_sec=10.0)
                 return
-            names = points.dtype.names or ()
-            positions = np.column_stack([points['x'], points['y'], points['z']]).astype(np.float32)
-            if 'rgb' in names and points.dtype['rgb'].itemsize == 4:
-                rgb = points['rgb'].view(np.uint32)
-                colors = np.column_stack([(rgb >> 16) & 255, (rgb >> 8) & 255, rgb & 255]).astype(np.uint8)
-            else:
-                colors = np.full((len(points), 3), 200, np.uint8)
-            self._show(positions, colors, points['radius'] if 'radius' in names else None)
-        self._show_status()
+            count = len(points)
+            kept = points[::self._every(count)]
+            positions, colors = frame_arrays(kept)
+            self._show(positions, colors, kept['radius'] if 'radius' in (points.dtype.names or ()) else None, count)
 
-    def _show(self, positions: np.ndarray, colors: np.ndarray, radii: np.ndarray | None) -> None:
-        count = len(positions)
-        every = max(1, math.ceil(count / self.max_points))
-        if every > 1:
-            positions, colors = positions[::every], colors[::every]
-            radii = None if radii is None else radii[::every]
+    def _every(self, count: int) -> int:
+        """Every how many-th of ``count`` particles is shown: max_points at most."""
+        return max(1, math.ceil(count / self.max_points))
+
+    def _show(self, positions: np.ndarray, colors: np.ndarray, radii: np.ndarray | None, count: int) -> None:
+        """Particles to the page: ``positions`` those kept (every k-th) of the ``count`` in the frame."""
+        every = self._every(count)
         self.page.show_particles(positions, colors, radii, default_radius=0.02)
         if not self.page.camera_set and (self.specs or count):
             self.page.aim(scene_points(self.specs, positions))
         self.frames_sent += 1
-        notes = [f'every {every}th of {count} particles shown (max_points {self.max_points})'] if every > 1 else []
+        notes = [f'1 in {every} of {count} particles shown (max_points {self.max_points})'] if every > 1 else []
         if len(positions) > FLOAT16_ABOVE:
             notes.append(f'positions as float16 beyond {FLOAT16_ABOVE} particles (about 1 mm in 1 m)')
-        self.view_note = '; '.join(notes)
+        self.frame_note = '; '.join(notes)
 
     # -- the target: found, gone, restarted ------------------------------------------------------------------
 
@@ -172,7 +197,7 @@ class ViewerNode(Node):
 
     def _instance(self, future: Any) -> None:
         self.probing = 0.0
-        response = future.result()
+        response = answer(future)
         if response is None or not response.values:
             return
         instance = response.values[0].string_value or 'no instance parameter'
@@ -181,17 +206,28 @@ class ViewerNode(Node):
         self.instance = instance
         self.parameters.list_parameters().add_done_callback(self._listed)
 
+    # The panel comes from three answers in turn; one lost (the target went meanwhile) starts it again.
+
     def _listed(self, future: Any) -> None:
-        names = sorted(future.result().result.names)
+        if (response := answer(future)) is None:
+            self.instance = None
+            return
+        names = sorted(response.result.names)
         described = self.parameters.describe_parameters(names)
         described.add_done_callback(lambda f: self._described(f, names))
 
     def _described(self, future: Any, names: list[str]) -> None:
-        descriptors = future.result().descriptors
+        if (response := answer(future)) is None:
+            self.instance = None
+            return
+        descriptors = response.descriptors
         self.parameters.get_parameters(names).add_done_callback(lambda f: self._build(f, names, descriptors))
 
     def _build(self, future: Any, names: list[str], descriptors: list) -> None:
-        values = {name: plain(value) for name, value in zip(names, future.result().values)}
+        if (response := answer(future)) is None:
+            self.instance = None
+            return
+        values = {name: plain(value) for name, value in zip(names, response.values)}
         self.page.build_panel(descriptors, values)
         came_back = not self.present
         self.present = True
@@ -227,13 +263,10 @@ class ViewerNode(Node):
             if d:
                 text += (f' · t {float(d["simulated_s"]):.2f} s · frame {float(d["frame_ms"]):.1f} ms · '
                          f'real-time ×{float(d["real_time_factor"]):.2f} · {d["particles"]} particles')
-            if state == 'running' and self.cloud is not None and now - self.cloud_time > STALE_FRAMES \
-                    and self.markers_shown is None:
-                text += f' · no frame for {now - self.cloud_time:.0f} s'
-        note = getattr(self, 'view_note', '')
-        rate = getattr(self, 'sent_rate', None)
-        shown = f'page: {rate:.1f} frames/s' if rate is not None else ''
-        self.page.show_status(text + '\n\n' + ' · '.join(x for x in (shown, note) if x))
+            if state == 'running' and now - self.frame_time > STALE_FRAMES:
+                text += f' · no frame for {now - self.frame_time:.0f} s'
+        shown = f'page: {self.sent_rate:.1f} frames/s' if self.sent_rate is not None else ''
+        self.page.show_status(text + '\n\n' + ' · '.join(x for x in (shown, self.frame_note) if x))
 
     # -- requests from the page ------------------------------------------------------------------------------
 
@@ -246,9 +279,16 @@ class ViewerNode(Node):
             self.pending_controls.append(name)
 
     def _send_requests(self) -> None:
-        """One request at a time, the newest value of each parameter: a dragged slider never queues up."""
-        if self.in_flight or not self.present:
+        """One request at a time, the newest value of each parameter: a dragged slider never queues up. A set
+        unanswered for REQUEST_TIMEOUT (its target went) goes again with the next, unless a newer value came."""
+        if not self.present:
             return
+        if self.sets_in_flight:
+            if time.monotonic() - self.sets_sent_at < REQUEST_TIMEOUT:
+                return
+            with self.lock:
+                self.pending_sets = {**self.sets_in_flight, **self.pending_sets}
+            self.sets_in_flight = {}
         with self.lock:
             controls, self.pending_controls = self.pending_controls, []
             sets, self.pending_sets = self.pending_sets, {}
@@ -256,17 +296,19 @@ class ViewerNode(Node):
             self.triggers[name].call_async(Trigger.Request()).add_done_callback(
                 lambda f, name=name: self._controlled(f, name))
         if sets:
-            self.in_flight = True
+            self.sets_in_flight, self.sets_sent_at = sets, time.monotonic()
             parameters = [Parameter(name, value=value) for name, value in sets.items()]
             self.parameters.set_parameters(parameters).add_done_callback(lambda f: self._set(f, sets))
 
     def _controlled(self, future: Any, name: str) -> None:
-        response = future.result()
-        self.page.show_message(f'{name}: {response.message}', error=not response.success)
+        if (response := answer(future)) is not None:
+            self.page.show_message(f'{name}: {response.message}', error=not response.success)
 
     def _set(self, future: Any, sets: dict) -> None:
-        self.in_flight = False
-        results = future.result().results
+        if sets is not self.sets_in_flight or (response := answer(future)) is None:
+            return  # given up on already, or lost: sent again
+        self.sets_in_flight = {}
+        results = response.results
         refused = {name: result.reason for name, result in zip(sets, results) if not result.successful}
         for name, reason in refused.items():
             self.get_logger().info(f'{self.target} refused {name}: {reason}')
@@ -274,20 +316,44 @@ class ViewerNode(Node):
             self.page.show_message('; '.join(f'{name} refused: {reason}' for name, reason in refused.items()),
                                    error=True)
             self.parameters.get_parameters(list(refused)).add_done_callback(
-                lambda f: self._show_values(list(refused), f.result().values))
+                lambda f: self._show_values(list(refused), f))
         else:
             self.page.show_message('set: ' + ', '.join(
                 f'{name} = {value:g}' if isinstance(value, float) else name for name, value in sets.items()))
 
-    def _show_values(self, names: list[str], values: list) -> None:
+    def _show_values(self, names: list[str], future: Any) -> None:
         """The target's values back on the panel (after a refusal the widget showed what was refused)."""
-        for name, value in zip(names, values):
+        response = answer(future)
+        for name, value in zip(names, response.values if response is not None else []):
             self.page.show_value(name, plain(value))
 
     def destroy_node(self) -> None:
         self.page.close()
         node_logger(self).info('viewer stopped')
         super().destroy_node()
+
+
+def answer(future: Any) -> Any:
+    """A service call's response, or None when it failed (the server went while it was asked)."""
+    try:
+        return future.result()
+    except Exception:  # rclpy sets the exception of a call that could not complete
+        return None
+
+
+def frame_arrays(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (float16 beyond FLOAT16_ABOVE points, as the page sends them: no second cast) and uint8
+    colours from the packed rgb field (grey without one) of a cloud's structured points."""
+    count = len(points)
+    positions = np.empty((count, 3), np.float16 if count > FLOAT16_ABOVE else np.float32)
+    for axis, name in enumerate('xyz'):
+        positions[:, axis] = points[name]
+    colors = np.full((count, 3), 200, np.uint8)
+    fields: Mapping = points.dtype.fields or {}
+    if 'rgb' in fields and fields['rgb'][0].itemsize == 4:
+        rgb = points['rgb'].view(np.uint32)  # 0x00RRGGBB
+        colors[:, 0], colors[:, 1], colors[:, 2] = rgb >> 16 & 255, rgb >> 8 & 255, rgb & 255
+    return positions, colors
 
 
 def main(args: list[str] | None = None) -> None:
