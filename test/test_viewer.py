@@ -156,6 +156,22 @@ def test_the_viewer_draws_the_cloud_or_else_the_markers_thinned_beyond_max_point
         viewer.destroy_node()
 
 
+def test_the_viewer_parameters_take_yaml_integers_and_refuse_out_of_range_naming_the_parameter(ros_context):
+    from rclpy.parameter import Parameter
+
+    from particle_sim.ros.viewer import ViewerNode
+
+    with pytest.raises(ValueError, match=r'parameter max_rate: 0 is outside \(0, 240\]'):
+        ViewerNode(context=ros_context, parameter_overrides=[Parameter('max_rate', value=0.0)])
+    viewer = ViewerNode(context=ros_context, parameter_overrides=[  # `-p max_rate:=20` is an INTEGER
+        Parameter('max_rate', value=20), Parameter('port', value=free_port())])
+    try:
+        assert viewer.period == pytest.approx(0.05)
+        assert viewer.describe_parameter('max_rate').read_only
+    finally:
+        viewer.destroy_node()
+
+
 def viridis_pixels(path: Path) -> int:
     """Pixels within a small distance of the speed colour map (its stops interpolated), as particles show."""
     grid = np.linspace(0, 1, len(SPEED_COLOR_STOPS))

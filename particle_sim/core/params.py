@@ -205,6 +205,18 @@ NODE_TABLE: tuple[Param, ...] = (
     P('particles_depth', 'int', 5, 'queue depth of `particles` and `particles_cloud` (more: fewer frames lost by a '
       'slow subscriber, more memory); set at start', '', 1, 1000, ros_name='particles_depth'),
 )
+
+# The viewer node's parameters (the browser page), all read at start.
+VIEWER_TABLE: tuple[Param, ...] = (
+    P('port', 'int', 8080, 'port of the page (the next free one if taken)', '', 1, 65535, ros_name='port'),
+    P('host', 'string', '127.0.0.1', 'address the page listens on (0.0.0.0: every interface)', ros_name='host'),
+    P('target', 'string', '/simulator', 'the simulator node shown and tuned; its topics are those of its namespace',
+      ros_name='target'),
+    P('max_rate', 'float', 30.0, 'frames a second sent to the page at most', 'Hz', 0.0, 240.0, low_open=True,
+      ros_name='max_rate'),
+    P('max_points', 'int', 200_000, 'particles shown at most: beyond, 1 in k (said on the page)', '', 1, 10**8,
+      ros_name='max_points'),
+)
 del P
 
 BY_PATH: dict[str, Param] = {p.path: p for p in TABLE}
@@ -326,11 +338,15 @@ def markdown_reference() -> str:
         default = p.default if p.kind != 'points' else [list(point) for point in p.default]
         lines.append(f'| `{p.path}` | {f"`{p.ros_name}`" if p.ros_name else "(load time)"} | {p.kind} | '
                      f'`{default}` | {p.range_text()} | {p.unit} | {p.description} |')
-    lines += ['', '## Simulator node parameters', '',
-              'Not scene keys: they change how the `simulator` node runs and publishes, never the physics.', '',
-              '| ROS parameter | type | default | allowed | unit | description |', '|---|---|---|---|---|---|']
-    for p in NODE_TABLE:
-        lines.append(f'| `{p.ros_name}` | {p.kind} | `{p.default}` | {p.range_text()} | {p.unit} | {p.description} |')
+    for title, text, table in (
+            ('Simulator node parameters', 'Not scene keys: they change how the `simulator` node runs and publishes, '
+             'never the physics.', NODE_TABLE),
+            ('Viewer node parameters', 'The `viewer` node (the browser page, README "Watch and tune it in a '
+             'browser"), read at start.', VIEWER_TABLE)):
+        lines += ['', f'## {title}', '', text, '',
+                  '| ROS parameter | type | default | allowed | unit | description |', '|---|---|---|---|---|---|']
+        lines += [f'| `{p.ros_name}` | {p.kind} | `{p.default}` | {p.range_text()} | {p.unit} | {p.description} |'
+                  for p in table]
     return '\n'.join(lines) + '\n'
 
 

@@ -22,7 +22,9 @@ from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
+from ..core.params import VIEWER_TABLE, coerce
 from .cloud import cloud_from_cdr, read_points
+from .descriptors import ROS_TYPES, descriptor, widen
 from .markers import from_cdr
 from .page import CONTROLS, FLOAT16_ABOVE, Page, marker_particles, scene_points
 from .param import plain
@@ -45,12 +47,9 @@ in the log) in a browser. The page works offline (viser's client is in its wheel
   the status      simulated time, frame time, real-time factor and particle count from /diagnostics; says
                   when the target is gone and rebuilds the panel when it comes back
 
-Parameters:
-  port        port of the page (default 8080; the next free one if taken)
-  host        address to listen on (default 127.0.0.1; 0.0.0.0 for other machines)
-  target      the simulator node (default /simulator); its topics are those of its namespace
-  max_rate    frames per second sent to the page at most (default 30)
-  max_points  particles shown at most: beyond, every k-th (default 200000; the page says so)"""
+Parameters (docs/parameters.md):
+"""
+USAGE += '\n'.join(f'  {p.path:<11} {p.description}; default {p.default}' for p in VIEWER_TABLE)
 
 STALE_FRAMES = 3.0  # [s] without a frame from a running target before the page says so
 CONNECT_PERIOD = 1.0  # [s] between looks for the target (gone, new instance)
@@ -64,19 +63,24 @@ class ViewerNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('viewer', **kwargs)
-        self.declare_parameter('port', 8080)
-        self.declare_parameter('host', '127.0.0.1')
-        self.declare_parameter('target', '/simulator')
-        self.declare_parameter('max_rate', 30.0)
-        self.declare_parameter('max_points', 200_000)
-        target = self.get_parameter('target').value
+        # `-p max_rate:=20` is an INTEGER, as YAML types it: widened to the declared double first.
+        declared = {p.path: ROS_TYPES[p.kind] for p in VIEWER_TABLE}
+        self._parameter_overrides.update({p.name: p for p in widen(list(self._parameter_overrides.values()),
+                                                                   declared)})
+        values = {}
+        for p in VIEWER_TABLE:
+            value = self.declare_parameter(p.path, p.default, descriptor(p)).value
+            try:
+                values[p.path] = coerce(p, value)
+            except ValueError as error:  # run_node ends with this one line
+                raise ValueError(f'parameter {error}') from None
+        target = values['target']
         self.target = target if target.startswith('/') else '/' + target
         namespace = self.target.rsplit('/', 1)[0]
-        max_rate, self.max_points = self.get_parameter('max_rate').value, self.get_parameter('max_points').value
-        if not max_rate > 0 or self.max_points < 1:
-            raise ValueError(f'max_rate {max_rate} and max_points {self.max_points}: both must be positive')
-        self.page = Page(self.get_parameter('host').value, self.get_parameter('port').value,
-                         f'particle_sim {self.target}', self._queue_set, self._queue_control)
+        self.max_points = values['max_points']
+        max_rate = values['max_rate']
+        self.page = Page(values['host'], values['port'], f'particle_sim {self.target}', self._queue_set,
+                         self._queue_control)
         self.lock = threading.Lock()  # the page's requests come from viser's threads
         self.pending_sets: dict[str, Any] = {}
         self.pending_controls: list[str] = []
@@ -108,8 +112,8 @@ class ViewerNode(Node):
         self.create_timer(SET_PERIOD, self._send_requests)
         self.create_timer(CONNECT_PERIOD, self._look_for_target)
         self._show_status()
-        self.get_logger().info(f'viewer of {self.target} on http://{self.get_parameter("host").value}:'
-                               f'{self.page.port} (open it in a browser)')
+        self.get_logger().info(f'viewer of {self.target} on http://{values["host"]}:{self.page.port} '
+                               '(open it in a browser)')
 
     # -- frames ----------------------------------------------------------------------------------------------
 
