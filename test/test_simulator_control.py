@@ -211,6 +211,28 @@ effects:
     assert np.abs(h.simulator.world.velocities).max() <= 1.0 + 1e-9
 
 
+def test_a_new_curve_is_checked_once_and_two_changes_in_a_row_both_arrive(harness, monkeypatch):
+    h = harness("""
+rate: 30.0
+effects:
+  field: {curve: [[-5.0, 0.0, 0.0], [5.0, 0.0, 0.0]], speed: 1.0, influence: 1.0, blend: 1.0}
+""")
+    checks = []
+    with_values = Scene.with_values
+    monkeypatch.setattr(Scene, 'with_values', lambda self, values: checks.append(list(values)) or
+                        with_values(self, values))
+    curve = np.column_stack([np.linspace(-5, 5, 2000), np.zeros(2000), np.zeros(2000)])
+    assert h.simulator.set_parameters([Parameter('field_curve', value=curve.reshape(-1).tolist())])[0].successful
+    assert checks == [['effects.field.curve']]  # validated once: the queue takes the checked scene
+    assert h.simulator.set_parameters([Parameter('blend', value=0.5)])[0].successful  # on top of the waiting curve
+    assert h.simulator.pending_scene.get('effects.field.blend') == 0.5
+    assert len(h.simulator.pending_scene.get('effects.field.curve')) == 2000
+    frame = h.simulator.world.frame
+    h.spin(lambda: h.simulator.world.frame > frame)
+    assert h.simulator.world.scene.get('effects.field.blend') == 0.5
+    np.testing.assert_array_equal(h.simulator.world.scene.get('effects.field.curve'), curve)
+
+
 @pytest.mark.slow
 def test_sim_time_recording_at_full_speed_follows_the_clock(client_node, tmp_path):
     from rosbags.highlevel import AnyReader

@@ -78,7 +78,7 @@ class Page:
         self.on_set, self.on_control = on_set, on_control
         gui = self.server.gui
         self.status = gui.add_markdown('**starting**')
-        self.view_note = gui.add_markdown('')
+        self.curve_note = gui.add_markdown('')
         with gui.add_folder('Controls'):
             self.buttons = {name: gui.add_button(name) for name in CONTROLS}
         for name, button in self.buttons.items():
@@ -211,7 +211,7 @@ class Page:
     def _add_curve_handles(self, flat: list) -> None:
         points = np.reshape(np.asarray(flat, float), (-1, 3))
         if len(points) > MAX_CURVE_HANDLES:
-            self.view_note.content = (f'{self.curve_name}: {len(points)} points, more than the '
+            self.curve_note.content = (f'{self.curve_name}: {len(points)} points, more than the '
                                       f'{MAX_CURVE_HANDLES} that get handles: edit it in the panel')
             return
         size = float(np.ptp(points, axis=0).max()) if len(points) > 1 else 1.0

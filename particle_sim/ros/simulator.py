@@ -133,6 +133,8 @@ class SimulatorNode(Node):
         # The world's scene with the pending changes, validated once as they come: a request is checked against
         # it, so that a waiting 10 000-point curve is not checked again with every request (25 ms each).
         self.pending_scene: Scene | None = None
+        # (the request, the scene it was checked against, its values read, the scene checked): validate_callback's
+        self.validated: tuple = ((), None, {}, None)
         self.spawns: list[dict] = []
         # Parameter requests are answered on a thread of their own (run_node's executor has three), so that they
         # never wait for a frame; what they and the frames share is taken under this lock.
@@ -220,32 +222,44 @@ class SimulatorNode(Node):
             raise ValueError(f'parameter {name}: {error}') from None
 
     def validate_callback(self, parameters: list[Parameter]) -> SetParametersResult:
-        """Only validates: against the scene with the changes already waiting, as one file would be."""
+        """Only validates: against the scene with the changes already waiting, as one file would be. The scene
+        it checked and the values it read wait for ``queue_callback`` (a 10 000-point curve: 25 ms a check)."""
         with self.pending_lock:
-            scene = self.pending_scene or self.world.scene
+            base = scene = self.pending_scene or self.world.scene
+        values = {}
         for p in parameters:
             try:
                 if p.name in NODE_PARAMS:
                     coerce(NODE_PARAMS[p.name], p.value)
                 elif p.name in self.by_ros_name:
                     param = self.by_ros_name[p.name]
-                    scene = scene.with_value(param.path, from_ros(param, p.value))
+                    values[p.name] = from_ros(param, p.value)
+                    scene = scene.with_value(param.path, values[p.name])
             except ValueError as error:
                 reason = str(error).removeprefix(f'{scene.source}: ')
                 reason = reason if reason.startswith(f'{p.name}: ') else f'{p.name}: {reason}'  # said once
                 return SetParametersResult(successful=False, reason=reason)
+        self.validated = (parameters, base, values, scene)
         return SetParametersResult(successful=True)
 
     def queue_callback(self, parameters: list[Parameter]) -> None:
-        """After a successful set: scene changes wait for the next frame; the pace changes now."""
-        for p in parameters:
-            if p.name in self.by_ros_name and not self.reverting:
-                param = self.by_ros_name[p.name]
-                value = from_ros(param, p.value)
-                with self.pending_lock:
+        """After a successful set: scene changes wait for the next frame; the pace changes now. The request's
+        scene is the one ``validate_callback`` checked, unless another change came in between."""
+        validated, base, values, scene = self.validated
+        checked = validated is parameters
+        with self.pending_lock:
+            reuse = checked and (self.pending_scene or self.world.scene) is base
+            for p in parameters:
+                if p.name in self.by_ros_name and not self.reverting:
+                    param = self.by_ros_name[p.name]
+                    value = values[p.name] if checked else from_ros(param, p.value)
                     self.pending[param.path] = value
-                    self.pending_scene = (self.pending_scene or self.world.scene).with_value(param.path, value)
-            elif p.name == 'real_time_factor':
+                    if not reuse:
+                        self.pending_scene = (self.pending_scene or self.world.scene).with_value(param.path, value)
+            if reuse and values and not self.reverting:
+                self.pending_scene = scene
+        for p in parameters:
+            if p.name == 'real_time_factor':
                 self._pace()
         if self.live_view is not None:
             self.live_view.parameters_changed({p.name: p.value for p in parameters})
