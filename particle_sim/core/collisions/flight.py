@@ -46,8 +46,11 @@ class Planned(NamedTuple):
 
 
 # Events per engine call when a flight has a deadline: about 0.1 s of the slowest events here, and the
-# gather and scatter of 100 000 particles around each call (about 1 ms) stay under 1 % of it.
+# gather and scatter of 100 000 particles around each call (about 1 ms) stay under 1 % of it. Near the deadline
+# a call gets only the events that fit in the time left at the last call's pace, MIN_DEADLINE_EVENTS at least:
+# a whole last chunk overran it by up to 0.2 s (a fuzzed frame of 0.501 s against the 0.5 s guaranteed).
 DEADLINE_EVENTS = 100_000
+MIN_DEADLINE_EVENTS = 2_000
 
 
 class Flight:
@@ -161,11 +164,13 @@ class Flight:
         """Fly with the fast engine, on rows sorted by cell (fast_cells.py's docstring); a neighbour list that
         outgrows its capacity stops a call, which then goes on with 1.5 times the capacity, or with cells from
         there on where that would pass LONGEST_LISTS (particles of very different sizes). With a ``deadline``
-        the engine is called for DEADLINE_EVENTS events at a time, and flight stops at the deadline as it does
-        at the end of the budget."""
+        the engine is called for DEADLINE_EVENTS events at a time, fewer as the deadline nears, and flight stops
+        at the deadline as it does at the end of the budget."""
         flown = 0.0
+        chunk = DEADLINE_EVENTS
         while True:
-            call_budget = min(budget, DEADLINE_EVENTS) if deadline is not None else budget
+            call_budget = min(budget, chunk) if deadline is not None else budget
+            called = time.perf_counter()
             rebuild = self.planned is None
             if self.planned is None:
                 self.planned = self._plan(pos, alive, radius)
@@ -176,8 +181,11 @@ class Flight:
             used = int(self.counters[EVENTS] - events)
             budget -= used
             chunk_ended = flown < duration and used >= call_budget and budget > 0
-            if chunk_ended and deadline is not None and time.perf_counter() < deadline:
+            now = time.perf_counter()
+            if chunk_ended and deadline is not None and now < deadline:
                 self.counters[BUDGET_HITS] -= 1  # the end of a chunk, not of the frame's budget
+                fitting = (deadline - now) / max(now - called, 1e-9) * used
+                chunk = int(min(DEADLINE_EVENTS, max(MIN_DEADLINE_EVENTS, fitting)))
                 continue
             if not neighbours.overflowed(state):
                 break
