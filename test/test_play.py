@@ -56,19 +56,22 @@ def receive(client_node, command, seconds=20.0, use_sim_time=False):
     executor.add_node(node)
     process = subprocess.Popen([PLAY, *command], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        spin_until(executor, lambda: node.count_publishers('/chatter') > 0, timeout=30.0)
-        offered = node.get_publishers_info_by_topic('/chatter')[0].qos_profile
-        assert offered.reliability == ReliabilityPolicy.RELIABLE  # as stored in the bag
-        deadline = time.monotonic() + seconds
-        while process.poll() is None and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.01)
-        for _ in range(20):
-            executor.spin_once(timeout_sec=0.01)
+        spin_until(executor, lambda: node.count_publishers('/chatter') > 0 or process.poll() is not None, 30.0)
+        discovered = node.count_publishers('/chatter') > 0
+        if discovered:
+            offered = node.get_publishers_info_by_topic('/chatter')[0].qos_profile
+            assert offered.reliability == ReliabilityPolicy.RELIABLE  # as stored in the bag
+            deadline = time.monotonic() + seconds
+            while process.poll() is None and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.01)
+            for _ in range(20):
+                executor.spin_once(timeout_sec=0.01)
     finally:
         code, output = interrupt(process) if process.poll() is None else (process.returncode,
                                                                           process.communicate()[0])
         executor.shutdown()
         node.destroy_node()
+    assert discovered, f'play ended (exit {code}) before its publisher was discovered: {output}'
     return received, others, code, output
 
 
@@ -85,8 +88,9 @@ def test_play_publishes_every_message_in_order_at_the_recorded_pace(client_node,
 
 @pytest.mark.slow
 def test_play_at_twice_the_rate_with_clock_drives_a_sim_time_node(client_node, bag):
-    received, _, code, output = receive(client_node, [str(bag), '--rate', '2', '--clock', '100', '--start', '0.5'],
-                                        use_sim_time=True)
+    # --delay: the played part lasts under a second, so the player stays long enough to be discovered under load
+    received, _, code, output = receive(client_node, [str(bag), '--rate', '2', '--clock', '100', '--start', '0.5',
+                                                      '--delay', '2.0'], use_sim_time=True)
     assert code == 0, output
     stamps = [(wall, sim) for wall, _, sim in received if sim > 0]
     assert [text for _, text, _ in received] == [f'frame {i}' for i in range(10, COUNT)]  # 0.5 s skipped
