@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import threading
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -31,24 +32,21 @@ def run_node(node_factory: Callable[..., Node], usage: str, args: list[str] | No
     from .memory import keep_freed_memory
 
     keep_freed_memory()  # once per process, before the first large message
-    if threads > 1:
-        # rclpy's handler shuts the context down at once, under callbacks still running on the other threads
-        # (a SIGSEGV at exit, once in a CI run): here a signal ends the spin, and the threads finish first.
-        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-        signal.signal(signal.SIGTERM, _interrupt)
-        signal.signal(signal.SIGINT, _interrupt)
-    else:
-        rclpy.init(args=argv)
+    # rclpy's handler shuts the context down at once, from the signal, under a callback or a take in flight (a
+    # SIGSEGV at exit, in CI runs: a multi-threaded simulator, and a recorder stopped and resumed). Here a signal
+    # during start-up (a first compile can take a minute) stops it at once; once spinning, a signal only asks the
+    # spin to end between callbacks, and then the executor, the node and the context go, in order.
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    handle_signals(_interrupt)
     node = None
     executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
     try:
         node = node_factory()
         executor.add_node(node)
-        if threads > 1:
-            while rclpy.ok():  # wakes at least every 0.2 s, so that a signal (our handler) ends it
-                executor.spin_once(timeout_sec=0.2)
-        else:
-            executor.spin()
+        handle_signals(lambda *_: stop.set())
+        while rclpy.ok() and not stop.is_set():  # wakes at least every 0.2 s to see a signal
+            executor.spin_once(timeout_sec=0.2)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (SceneError, ValueError, OSError, ImportError, ParameterException) as error:  # OSError: e.g. a full disk
@@ -69,8 +67,13 @@ def run_node(node_factory: Callable[..., Node], usage: str, args: list[str] | No
     return 0
 
 
+def handle_signals(handler: Callable) -> None:
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(signum, handler)
+
+
 def _interrupt(signum: int, frame: Any) -> None:
-    """SIGINT or SIGTERM of a multi-threaded node: end the spin in the main thread, as Ctrl-C does."""
+    """SIGINT or SIGTERM while a node starts: stop it there, as Ctrl-C does."""
     raise KeyboardInterrupt
 
 
