@@ -38,12 +38,17 @@ def bag_messages(bag: Path) -> list:
 
 
 def wait_for_recorder(process, bag: Path, timeout=60.0):
-    """Until the recorder has opened its bag, and a moment more for discovery and the first frames."""
+    """Until the recorder has opened its bag and put its first frames on disk (it writes a chunk at least once a
+    second): a fixed wait for discovery was too short where the simulator took seconds to start."""
     deadline = time.monotonic() + timeout
     while not list(bag.glob('*.mcap')):
         assert time.monotonic() < deadline and process.poll() is None, 'recorder did not start'
         time.sleep(0.1)
-    time.sleep(1.5)  # discovery and the first frames
+    path = next(bag.glob('*.mcap'))
+    opened = path.stat().st_size
+    while path.stat().st_size <= opened:
+        assert time.monotonic() < deadline and process.poll() is None, 'the recorder wrote no frame'
+        time.sleep(0.1)
 
 
 @pytest.mark.parametrize('compression', ['none', 'zstd', 'lz4'])

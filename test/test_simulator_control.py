@@ -234,12 +234,14 @@ effects:
 
 
 @pytest.mark.slow
-def test_sim_time_recording_at_full_speed_follows_the_clock(client_node, tmp_path):
+def test_sim_time_recording_faster_than_real_time_follows_the_clock(client_node, tmp_path):
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
     bag = tmp_path / 'bag'
-    simulator = start_node('simulator', '-p', 'scene:=gas', '-p', 'use_sim_time:=true', '-p', 'real_time_factor:=0.0')
+    # 5x real time: 150 frames and /clock messages a second. At real_time_factor 0 (as fast as this machine
+    # allows, about 10x) the recorder, on the other core, fell seconds behind on a busy machine.
+    simulator = start_node('simulator', '-p', 'scene:=gas', '-p', 'use_sim_time:=true', '-p', 'real_time_factor:=5.0')
     recorder = start_node('recorder', '-p', f'output:={bag}', '-p', 'use_sim_time:=true',
                           '-p', "topics:=['/clock', 'particles']")
     try:
