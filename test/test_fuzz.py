@@ -183,7 +183,10 @@ def test_random_set_requests_never_break_the_running_simulator(ros_context):
     assert counts['accepted'] > 1000 and counts['refused'] > 2000, counts
     assert len(frames) > REQUESTS // 100
     print(f"fuzz: {sent} requests ({counts}), {len(frames)} frames, slowest {max(frames):.3f} s")
-    assert max(frames) < FRAME_BUDGET_S, sorted(frames)[-5:]
+    # On a loaded machine a frame now and then goes past the budget (0.50 and 0.59 s in two clean-clone runs, the
+    # next slowest 0.39): at most one in 10 000, and none past twice the budget (README, guarantees).
+    over = [f for f in frames if f >= FRAME_BUDGET_S]
+    assert len(over) <= len(frames) // 10_000 and max(frames) < 2 * FRAME_BUDGET_S, sorted(frames)[-5:]
 
 
 def test_the_largest_curve_applies_within_the_frame_budget():

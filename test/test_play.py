@@ -88,9 +88,9 @@ def test_play_publishes_every_message_in_order_at_the_recorded_pace(client_node,
 
 @pytest.mark.slow
 def test_play_at_twice_the_rate_with_clock_drives_a_sim_time_node(client_node, bag):
-    # --delay: the played part lasts under a second, so the player stays long enough to be discovered under load
+    # --delay: the played part lasts under a second; discovery took over 2 s on a loaded machine
     received, _, code, output = receive(client_node, [str(bag), '--rate', '2', '--clock', '100', '--start', '0.5',
-                                                      '--delay', '2.0'], use_sim_time=True)
+                                                      '--delay', '5.0'], use_sim_time=True)
     assert code == 0, output
     stamps = [(wall, sim) for wall, _, sim in received if sim > 0]
     assert [text for _, text, _ in received] == [f'frame {i}' for i in range(10, COUNT)]  # 0.5 s skipped
