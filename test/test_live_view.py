@@ -2,22 +2,16 @@
 app's clock follows the simulated time."""
 import contextlib
 import json
-import socket
 import struct
 import threading
 
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
+from support import free_port
 from visualization_msgs.msg import MarkerArray
 
 from particle_sim.ros.simulator import SimulatorNode
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(('127.0.0.1', 0))
-        return probe.getsockname()[1]
 
 
 @contextlib.contextmanager

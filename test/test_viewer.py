@@ -4,7 +4,6 @@ simulator, values set elsewhere reaching the page, the simulator's restart."""
 import os
 import re
 import shutil
-import socket
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -14,7 +13,7 @@ import pytest
 from PIL import Image
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from std_srvs.srv import Trigger
-from support import call, interrupt, ros2_param_get, ros2_param_set, start_node
+from support import call, free_port, interrupt, ros2_param_get, ros2_param_set, start_node
 
 from particle_sim import Scene, World
 from particle_sim.colors import SPEED_COLOR_STOPS
@@ -32,12 +31,6 @@ from particle_sim.ros.page import (
 )
 
 FOUNTAIN = Path(__file__).resolve().parents[1] / 'config' / 'scenes' / 'fountain.yaml'
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(('127.0.0.1', 0))
-        return probe.getsockname()[1]
 
 
 def test_units_steps_and_lists_as_the_panel_reads_them():
