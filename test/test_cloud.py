@@ -82,6 +82,17 @@ def test_a_cloud_of_rows_from_another_publisher_reads_from_its_bytes():
         cloud_from_cdr(serialize_message(cloud)[:150])
 
 
+def test_a_field_of_another_type_is_refused_naming_the_types_taken():
+    cloud = spawn_cloud([[1, 2, 3]], [[0, 0, 1]])
+    cloud.fields[3].datatype = PointField.UINT32  # vx: spawn fields are floats
+    with pytest.raises(ValueError, match=r'^field vx: expected one FLOAT32 or FLOAT64 value per point$'):
+        read_spawn_cloud(cloud, 10)
+    assert read_points(cloud, ('x', 'vx'), (), 10).dtype['vx'] == np.uint32  # taken where UINT32 is
+    cloud.fields[0].count = 2
+    with pytest.raises(ValueError, match=r'^field x: expected one FLOAT32, FLOAT64 or UINT32 value per point$'):
+        read_points(cloud, ('x',), (), 10)
+
+
 def test_spawn_cloud_round_trip_with_float64_fields_and_rows():
     cloud = spawn_cloud([[1, 2, 3], [4, 5, 6]], [[0, 0, 1], [0, 1, 0]], masses=[2.0, 3.0])
     table = read_spawn_cloud(cloud, 1000)

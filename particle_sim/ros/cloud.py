@@ -29,6 +29,7 @@ SPAWN_FIELDS = ('x', 'y', 'z', 'vx', 'vy', 'vz')
 OPTIONAL_FIELDS = ('radius', 'mass')
 FLOAT_TYPES = {PointField.FLOAT32: '<f4', PointField.FLOAT64: '<f8'}
 POINT_TYPES = {**FLOAT_TYPES, PointField.UINT32: '<u4'}
+TYPE_NAMES = {PointField.FLOAT32: 'FLOAT32', PointField.FLOAT64: 'FLOAT64', PointField.UINT32: 'UINT32'}
 
 
 def spawn_cloud(positions: ArrayLike, velocities: ArrayLike, radii: ArrayLike | None = None,
@@ -87,8 +88,10 @@ def cloud_from_cdr(data: bytes) -> CloudView:
     return CloudView(frame_id, height, width, fields, is_bigendian, point_step, row_step, r.array('u1', 1))
 
 
-def read_points(cloud: PointCloud2 | CloudView, required: tuple, optional: tuple, max_points: int) -> np.ndarray:
-    """The cloud's points as a structured array of the ``required`` fields and those of ``optional`` it has.
+def read_points(cloud: PointCloud2 | CloudView, required: tuple, optional: tuple, max_points: int,
+                types: dict = POINT_TYPES) -> np.ndarray:
+    """The cloud's points as a structured array of the ``required`` fields and those of ``optional`` it has,
+    each one value of one of ``types`` (PointField datatype: numpy format).
 
     ValueError says what is missing or malformed (fields, types, sizes). The header is checked against the
     data's length and ``max_points`` before any point is read, so a hostile header costs nothing.
@@ -102,13 +105,14 @@ def read_points(cloud: PointCloud2 | CloudView, required: tuple, optional: tuple
         raise ValueError('big-endian clouds are not supported')
     wanted = [name for name in required + optional if name in fields]
     for name in wanted:
-        if fields[name].datatype not in POINT_TYPES or fields[name].count != 1:
-            raise ValueError(f'field {name}: expected one FLOAT32, FLOAT64 or UINT32 value per point')
+        if fields[name].datatype not in types or fields[name].count != 1:
+            kinds = [TYPE_NAMES[datatype] for datatype in types]
+            raise ValueError(f'field {name}: expected one {", ".join(kinds[:-1])} or {kinds[-1]} value per point')
     width, height, point_step, row_step = cloud.width, cloud.height, cloud.point_step, cloud.row_step
     count = width * height
     if count > max_points:
         raise ValueError(f'{width} x {height} points: more than the {max_points} the simulator has room for')
-    end = max(fields[n].offset + np.dtype(POINT_TYPES[fields[n].datatype]).itemsize for n in wanted)
+    end = max(fields[n].offset + np.dtype(types[fields[n].datatype]).itemsize for n in wanted)
     if point_step < end:
         raise ValueError(f'point_step {point_step}: the fields need {end} bytes a point')
     if height > 1 and row_step < point_step * width:
@@ -119,7 +123,7 @@ def read_points(cloud: PointCloud2 | CloudView, required: tuple, optional: tuple
     if len(data) < needed:
         raise ValueError(f'{len(data)} data bytes are too few for {count} points of {point_step} bytes '
                          f'({height} rows of {row_step} bytes)')
-    dtype = np.dtype({'names': wanted, 'formats': [POINT_TYPES[fields[n].datatype] for n in wanted],
+    dtype = np.dtype({'names': wanted, 'formats': [types[fields[n].datatype] for n in wanted],
                       'offsets': [fields[n].offset for n in wanted], 'itemsize': point_step})
     if not count:
         return np.zeros(0, dtype)
@@ -131,11 +135,8 @@ def read_points(cloud: PointCloud2 | CloudView, required: tuple, optional: tuple
 
 def read_spawn_cloud(cloud: PointCloud2, max_points: int) -> dict:
     """{'positions', 'velocities', and 'radii', 'masses' when present} as float64 arrays; ValueError as
-    ``read_points`` gives it, or for a field that is not a float."""
-    for f in cloud.fields:
-        if f.name in SPAWN_FIELDS + OPTIONAL_FIELDS and (f.datatype not in FLOAT_TYPES or f.count != 1):
-            raise ValueError(f'field {f.name}: expected one FLOAT32 or FLOAT64 value per point')
-    points = read_points(cloud, SPAWN_FIELDS, OPTIONAL_FIELDS, max_points)
+    ``read_points`` gives it (every field a float)."""
+    points = read_points(cloud, SPAWN_FIELDS, OPTIONAL_FIELDS, max_points, FLOAT_TYPES)
     table = {'positions': np.column_stack([points[n] for n in 'xyz']).astype(float),
              'velocities': np.column_stack([points[n] for n in ('vx', 'vy', 'vz')]).astype(float)}
     for name, key in (('radius', 'radii'), ('mass', 'masses')):
