@@ -20,15 +20,15 @@ BOX = 2.0  # side of the box of ``world_of`` [m]
 
 
 def engine_keys(engine: str) -> dict:
-    """The collisions keys of an engine name: a collisions engine, or 'cells' / 'lists' for the fast engine
+    """The collisions keys of an engine name: a collisions engine, or 'cells' / 'lists' / 'swept' for the fast engine
     with those neighbours."""
-    return {'engine': 'fast', 'neighbours': engine} if engine in ('cells', 'lists') else {'engine': engine}
+    return {'engine': 'fast', 'neighbours': engine} if engine in ('cells', 'lists', 'swept') else {'engine': engine}
 
 
 def world_of(engine='fast', bounds=None, obstacle=None, restitution=1.0, budget=10**9, rate=30.0, **collisions):
     """A world of r = 0.05 particles with collisions, optionally in a BOX-sided box and around an obstacle.
 
-    ``engine``: a collisions engine, or 'cells' / 'lists' for the fast engine with those neighbours.
+    ``engine``: a collisions engine, or 'cells' / 'lists' / 'swept' for the fast engine with those neighbours.
     """
     data = {'rate': rate, 'particles': {'radius': 0.05},
             'effects': {'collisions': {**engine_keys(engine), 'restitution': restitution,

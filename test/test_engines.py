@@ -14,7 +14,7 @@ from particle_sim.bench.common import gas_world, kinetic_energy
 
 # -- textbook collisions -----------------------------------------------------------------------------------
 
-@pytest.mark.parametrize('engine', ['cells', 'lists', 'reference', 'discrete'])
+@pytest.mark.parametrize('engine', ['cells', 'lists', 'swept', 'reference', 'discrete'])
 def test_head_on_equal_masses_exchange_velocities(engine):
     world = world_of(engine)
     world.add_particles([[0, 0, 0], [1, 0, 0]], [[1, 0, 0], [-0.5, 0, 0]])
@@ -65,7 +65,7 @@ def test_unequal_masses_conserve_momentum_and_energy():
 
 # -- the four classic failures ------------------------------------------------------------------------------
 
-@pytest.mark.parametrize('engine', ['cells', 'lists', 'reference'])
+@pytest.mark.parametrize('engine', ['cells', 'lists', 'swept', 'reference'])
 def test_newtons_cradle_passes_velocity_to_last_ball(engine):
     world = world_of(engine)
     row = [[0.1 * k, 0, 0] for k in range(5)]
@@ -77,7 +77,7 @@ def test_newtons_cradle_passes_velocity_to_last_ball(engine):
     assert world.stats['pp_collisions'] == 5
 
 
-@pytest.mark.parametrize('engine', ['cells', 'lists', 'reference'])
+@pytest.mark.parametrize('engine', ['cells', 'lists', 'swept', 'reference'])
 def test_simultaneous_pairs_are_all_processed(engine):
     world = world_of(engine)
     world.add_particles([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]],
@@ -87,7 +87,7 @@ def test_simultaneous_pairs_are_all_processed(engine):
     assert world.stats['pp_collisions'] == 2
 
 
-@pytest.mark.parametrize('engine', ['cells', 'lists', 'reference'])
+@pytest.mark.parametrize('engine', ['cells', 'lists', 'swept', 'reference'])
 def test_touching_approaching_pair_collides_at_time_zero(engine):
     world = world_of(engine, rate=1e3)
     world.add_particles([[0, 0, 0], [0.1, 0, 0]], [[1, 0, 0], [0, 0, 0]])
@@ -95,7 +95,7 @@ def test_touching_approaching_pair_collides_at_time_zero(engine):
     np.testing.assert_allclose(world.velocities, [[0, 0, 0], [1, 0, 0]], atol=1e-12)
 
 
-@pytest.mark.parametrize('engine', ['cells', 'lists', 'reference'])
+@pytest.mark.parametrize('engine', ['cells', 'lists', 'swept', 'reference'])
 def test_storm_hits_the_budget_and_ends_with_no_overlap(engine):
     world = gas_world(300, 0.4, **engine_keys(engine), mode='reflect', budget=200)
     world.step(3)
@@ -114,7 +114,7 @@ def test_inelastic_collapse_is_prevented_by_the_elastic_threshold():
     assert world.deepest_overlap() < 1e-9
 
 
-@pytest.mark.parametrize('engine', ['cells', 'lists', 'reference'])
+@pytest.mark.parametrize('engine', ['cells', 'lists', 'swept', 'reference'])
 @pytest.mark.parametrize('contact_time', [0.0, 0.5])
 def test_a_collision_within_the_contact_time_of_another_is_elastic(engine, contact_time):
     """The TC model: A hits B at t = 0.01 s (e = 0.5: B leaves at 0.75 m/s, A keeps 0.25), B hits C 0.0133 s
@@ -128,7 +128,7 @@ def test_a_collision_within_the_contact_time_of_another_is_elastic(engine, conta
 
 
 @pytest.mark.parametrize('restitution', [0.0, 5e-324])
-@pytest.mark.parametrize('neighbours', ['cells', 'lists'])
+@pytest.mark.parametrize('neighbours', ['cells', 'lists', 'swept'])
 def test_perfectly_inelastic_piles_under_strong_gravity_run_at_bounded_event_rates(restitution, neighbours):
     """The fountain's obstacle coated by a pile pulled at a = 1e6 / r^2, with e = 0 and no event budget to
     speak of: the TC model and the separation floor keep every frame to a bounded number of events."""
@@ -175,7 +175,7 @@ def test_discrete_tunnels_where_fast_does_not():
 @pytest.mark.parametrize('bounds', ['reflect', 'wrap', 'remove', None])
 @pytest.mark.parametrize('obstacle', [None, 0.4])
 @pytest.mark.parametrize('seed', [0, 1])
-@pytest.mark.parametrize('neighbours', ['cells', 'lists'])
+@pytest.mark.parametrize('neighbours', ['cells', 'lists', 'swept'])
 def test_fast_matches_reference(bounds, obstacle, seed, neighbours):
     if bounds == 'wrap' and obstacle:
         obstacle = None  # a periodic box has no single obstacle image
@@ -196,7 +196,7 @@ def test_fast_matches_reference(bounds, obstacle, seed, neighbours):
 
 
 @pytest.mark.parametrize('bounds', ['reflect', 'wrap'])
-@pytest.mark.parametrize('neighbours', ['cells', 'lists'])
+@pytest.mark.parametrize('neighbours', ['cells', 'lists', 'swept'])
 def test_fast_matches_reference_with_mixed_radii_and_masses(bounds, neighbours):
     rng = np.random.default_rng(11)
     radii = rng.uniform(0.02, 0.12, 80)
@@ -222,7 +222,7 @@ def test_fast_matches_reference_with_mixed_radii_and_masses(bounds, neighbours):
         np.testing.assert_allclose((fast.masses[:, None] * fast.velocities).sum(axis=0), momentum, atol=1e-9)
 
 
-@pytest.mark.parametrize('neighbours', ['cells', 'lists'])
+@pytest.mark.parametrize('neighbours', ['cells', 'lists', 'swept'])
 def test_fast_and_reference_collide_the_same_pairs_in_the_same_order(neighbours):
     positions, velocities = random_layout(5, 80, None)
     logs = []
@@ -241,7 +241,7 @@ def test_fast_and_reference_collide_the_same_pairs_in_the_same_order(neighbours)
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 10**6), n=st.integers(2, 40), mode=st.sampled_from(['reflect', 'wrap']),
        obstacle=st.sampled_from([None, 0.3]), rate=st.sampled_from([5.0, 30.0]),
-       neighbours=st.sampled_from(['cells', 'lists']))
+       neighbours=st.sampled_from(['cells', 'lists', 'swept']))
 def test_frames_keep_no_overlap_finite_values_and_energy(seed, n, mode, obstacle, rate, neighbours):
     if mode == 'wrap':
         obstacle = None
@@ -259,7 +259,7 @@ def test_frames_keep_no_overlap_finite_values_and_energy(seed, n, mode, obstacle
         np.testing.assert_allclose(world.velocities.sum(axis=0), momentum, atol=1e-9)
 
 
-@pytest.mark.parametrize('neighbours', ['cells', 'lists'])
+@pytest.mark.parametrize('neighbours', ['cells', 'lists', 'swept'])
 def test_predictions_carry_over_between_frames_without_kicks(neighbours):
     carried, rebuilt = gas_world(200, 0.2, neighbours=neighbours), gas_world(200, 0.2, neighbours=neighbours)
     carried.step(1)
@@ -297,7 +297,7 @@ def test_add_particles_refuses_the_obstacle_and_outside_the_bounds():
         world.add_particles([[0.1, 0.1, 0.1], [BOX + 1, 0.1, 0.1]], [[0, 0, 0]] * 2)
 
 
-@pytest.mark.parametrize('neighbours', ['cells', 'lists'])
+@pytest.mark.parametrize('neighbours', ['cells', 'lists', 'swept'])
 def test_fast_matches_reference_in_a_kicked_dense_pile(neighbours):
     """Gravity kicks every part (each flight starts from a rebuild) and the pile stays dense: the engine's rows are
     gathered again after every kick, and its pairs, counts and states match the reference's."""
@@ -321,3 +321,25 @@ def test_fast_matches_reference_in_a_kicked_dense_pile(neighbours):
     np.testing.assert_array_equal(fast.recorded_pairs, reference.recorded_pairs)
     np.testing.assert_allclose(fast.positions, reference.positions, atol=1e-9)
     np.testing.assert_allclose(fast.velocities, reference.velocities, atol=1e-9)
+
+
+def test_swept_spheres_let_kicked_particles_fly_freely_without_events():
+    """A sparse spray kicked by gravity every part, at speeds from 0 to 2.7 diameters a frame (spheres on all
+    three levels of the grid): in spheres sized by each part's flight nothing happens, where cells cross cells."""
+    rng = np.random.default_rng(3)
+    g = np.arange(-12.0, 12.1, 6.0)  # 6 m apart: no two come within 0.6 m over the 2.7 m they fly
+    lattice = np.stack(np.meshgrid(g, g, g, indexing='ij'), axis=-1).reshape(-1, 3) + 40.0
+    directions = rng.normal(0.0, 1.0, lattice.shape)
+    velocities = directions / np.linalg.norm(directions, axis=1, keepdims=True) * rng.uniform(0, 8, (len(lattice), 1))
+    worlds = {}
+    for neighbours in ('cells', 'swept'):
+        world = World(Scene.from_dict({
+            'rate': 30.0, 'substeps': 2, 'particles': {'radius': 0.05, 'max_count': len(lattice)},
+            'obstacle': {'center': [0.0] * 3, 'radius': 0.5},
+            'effects': {'gravity': {'k': 50.0}, 'collisions': {'neighbours': neighbours}}}))
+        world.add_particles(lattice, velocities)
+        world.step(10)
+        worlds[neighbours] = world
+    assert worlds['cells'].stats['events'] > 1000
+    assert worlds['swept'].stats['events'] == 0
+    np.testing.assert_allclose(worlds['swept'].positions, worlds['cells'].positions, atol=1e-9)

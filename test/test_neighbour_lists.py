@@ -18,13 +18,15 @@ def images(d, length):
     return d if length is None else d - length * np.round(d / length)
 
 
-@pytest.mark.parametrize('mode', ['wrap', 'reflect'])
-def test_lists_are_symmetric_complete_and_hold_their_particles(mode):
+@pytest.mark.parametrize('mode, neighbours, rate', [('wrap', 'lists', 30.0), ('reflect', 'lists', 30.0),
+                                                   ('reflect', 'swept', 240.0)])
+def test_lists_are_symmetric_complete_and_hold_their_particles(mode, neighbours, rate):
     """After frames of a dense gas, j is listed by i exactly when their bounding spheres overlap, both ways,
-    once; and every particle is inside its sphere."""
-    world = gas_world(400, 0.4, mode=mode, neighbours='lists')
+    once; and every particle is inside its sphere (swept spheres, sized by a frame's flight, at 240 frames/s:
+    at 30 a dense gas's lists outgrow LONGEST_LISTS)."""
+    world = gas_world(400, 0.4, mode=mode, neighbours=neighbours, rate=rate)
     world.step(3)
-    assert world.flight.neighbours_in_use == 'lists'
+    assert world.flight.neighbours_in_use == neighbours
     state = world.flight.planned.state
     length = world.flight.high - world.flight.low if mode == 'wrap' else None
     n = len(state.motion)
@@ -34,13 +36,17 @@ def test_lists_are_symmetric_complete_and_hold_their_particles(mode):
         assert len(set(partners)) == len(partners), f'{i} lists a partner twice'
         listed[i, partners] = True
     np.testing.assert_array_equal(listed, listed.T)
-    apart = np.linalg.norm(images(state.center[None, :, :] - state.center[:, None, :], length), axis=-1)
-    reach = state.radius[:, None] + state.radius[None, :] + 2 * state.shell
+    centers = state.sphere[:, :3]
+    apart = np.linalg.norm(images(centers[None, :, :] - centers[:, None, :], length), axis=-1)
+    reach = state.radius[:, None] + state.radius[None, :] + state.shell[:, None] + state.shell[None, :]
     overlapping = (apart < reach) & ~np.eye(n, dtype=bool)
-    assert overlapping.sum(axis=1).mean() > 5
+    assert overlapping.sum(axis=1).mean() > 4
     np.testing.assert_array_equal(listed, overlapping)
-    strayed = np.linalg.norm(images(state.motion[:, :3] - state.center, length), axis=1)
-    assert strayed.max() <= state.shell * (1 + 1e-9)
+    if neighbours == 'swept':  # sized by speed: spheres on both levels of the grid
+        levels = np.searchsorted(state.level_offset, state.cell_key, side='right') - 1
+        assert set(levels[state.alive]) == {0, 1}
+    strayed = np.linalg.norm(images(state.motion[:, :3] - centers, length), axis=1)
+    assert np.all(strayed <= state.shell * (1 + 1e-9))
     if mode == 'wrap':
         assert np.all((world.positions >= world.flight.low) & (world.positions < world.flight.high))
 
@@ -78,7 +84,7 @@ def test_the_smallest_periodic_box_lists_each_partner_once_by_its_nearest_image(
     np.testing.assert_allclose(listed.positions, reference.positions, atol=1e-9)
 
 
-def test_auto_lists_dense_gases_kicked_or_not_and_leaves_dilute_scenes_to_cells():
+def test_auto_lists_dense_gases_kicked_or_not_sweeps_kicked_sprays_and_leaves_dilute_gases_to_cells():
     chosen = {}
     for packing in (0.1, 0.45):
         world = gas_world(300, packing)
@@ -97,7 +103,7 @@ def test_auto_lists_dense_gases_kicked_or_not_and_leaves_dilute_scenes_to_cells(
     fountain = World(Scene.from_yaml(SCENES / 'fountain.yaml'))
     fountain.step(3)
     assert chosen == {0.1: 'cells', 0.45: 'lists'}
-    assert fountain.flight.neighbours_for(fountain.radii, np.ones(fountain.count_alive, bool)) == 'cells'
+    assert fountain.flight.neighbours_for(fountain.radii, np.ones(fountain.count_alive, bool)) == 'swept'
 
 
 def test_lists_too_long_for_their_limit_hand_the_flight_to_cells_and_stay_exact():

@@ -100,7 +100,7 @@ def test_huge_k_with_an_obstacle_never_tunnels():
     assert np.isfinite(world.velocities).all()
 
 
-@pytest.mark.parametrize('engine', ['cells', 'lists', 'reference'])
+@pytest.mark.parametrize('engine', ['cells', 'lists', 'swept', 'reference'])
 def test_a_particle_many_diameters_per_frame_bounces_off_the_obstacle(engine):
     world = world_of(engine, obstacle=0.3, rate=1.0)
     world.add_particles([[-50.0, 1.0, 1.0]], [[100.0, 0.0, 0.0]])
@@ -116,7 +116,7 @@ def test_discrete_tunnels_through_the_obstacle_at_that_speed():
     assert world.stats['po_collisions'] == 0  # the known fault the exact engines fix
 
 
-@pytest.mark.parametrize('neighbours', ['cells', 'lists'])
+@pytest.mark.parametrize('neighbours', ['cells', 'lists', 'swept'])
 def test_jammed_packing_pressed_onto_the_obstacle_hits_the_budget_without_overlap(neighbours):
     scene = Scene.from_dict({'rate': 30.0, 'substeps': 2, 'particles': {'radius': 0.05, 'max_count': 500},
                              'obstacle': {'center': [0, 0, 0], 'radius': 0.5},
@@ -139,7 +139,7 @@ def test_jammed_packing_pressed_onto_the_obstacle_hits_the_budget_without_overla
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize('neighbours', ['cells', 'lists'])
+@pytest.mark.parametrize('neighbours', ['cells', 'lists', 'swept'])
 def test_a_million_collisions_of_an_elastic_gas_keep_energy(neighbours):
     world = gas_world(2000, 0.3, mode='wrap', neighbours=neighbours)
     energy = kinetic_energy(world)
@@ -181,7 +181,7 @@ def test_awkward_curves_give_finite_kicks(curve, closed):
 @settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 10**6), n=st.integers(1, 30), k=st.sampled_from([0.0, 1.0, 50.0]),
        blend=st.sampled_from([0.0, 0.3, 1.0]), restitution=st.sampled_from([0.5, 1.0]),
-       substeps=st.sampled_from([1, 3]), neighbours=st.sampled_from(['cells', 'lists']))
+       substeps=st.sampled_from([1, 3]), neighbours=st.sampled_from(['cells', 'lists', 'swept']))
 def test_random_scenes_stay_sound_every_frame(seed, n, k, blend, restitution, substeps, neighbours):
     scene = Scene.from_dict({
         'rate': 30.0, 'substeps': substeps, 'obstacle': {'center': [1, 1, 1], 'radius': 0.3},

@@ -48,7 +48,7 @@ def frame_by_frame(n: int, packing: float, rate: float, seconds: float = 1.0) ->
 
 
 def neighbours_of(world) -> str:
-    """'lists' or 'cells': what the fast engine of ``world`` flies with now."""
+    """'cells', 'lists' or 'swept': what the fast engine of ``world`` flies with now."""
     return world.flight.neighbours_in_use
 
 

@@ -120,9 +120,10 @@ TABLE: tuple[Param, ...] = (
       'fast engine only: how it finds partners. lists: neighbour lists in bounding spheres (fewest partners, '
       f'for dense gases; cells instead once a list would need over {LONGEST_LISTS} slots, as with very unequal '
       f'radii); cells: the 27 cells around each particle, with cell crossings (faster below packing '
-      f'{LISTS_FROM_PACKING:g}, and in a sparse spray); auto: lists in a box filled to packing '
-      f'{LISTS_FROM_PACKING:g} or more, else cells',
-      choices=('auto', 'lists', 'cells')),
+      f'{LISTS_FROM_PACKING:g}); swept: neighbour lists in spheres that hold each particle\'s flight to the next '
+      'kick, so that free flight costs no event (for kicked sprays; lists in a periodic box); auto: lists in a box '
+      f'filled to packing {LISTS_FROM_PACKING:g} or more, else swept where gravity or the field kicks, else cells',
+      choices=('auto', 'lists', 'cells', 'swept')),
     P('effects.collisions.restitution', 'float', 1.0, 'coefficient of restitution e (1 = elastic, 0 = perfectly '
       'inelastic)', '', 0.0, 1.0, runtime=True, ros_name='restitution'),
     P('effects.collisions.elastic_below', 'float', 1e-6,

@@ -181,16 +181,23 @@ def plan_buckets(grid: Grid, n: int) -> tuple[Grid, int, int]:
 
 @kernel
 def bucket_order(pos: np.ndarray, grid: Grid, mask: int, buckets: int) -> np.ndarray:
-    """Rows sorted by the bucket of their cell (a counting sort): neighbours then sit close in memory, so a
-    scan of a cell's neighbourhood reads a few cache lines instead of one per partner."""
-    n = pos.shape[0]
-    key = np.empty(n, np.int64)
-    start = np.zeros(buckets + 1, np.int64)
-    for i in range(n):
+    """Rows sorted by the bucket of their cell: neighbours then sit close in memory, so a scan of a cell's
+    neighbourhood reads a few cache lines instead of one per partner."""
+    key = np.empty(pos.shape[0], np.int64)
+    for i in range(pos.shape[0]):
         key[i] = flat_cell(pos, i, grid) & mask
+    return order_by_key(key, buckets)
+
+
+@kernel
+def order_by_key(key: np.ndarray, keys: int) -> np.ndarray:
+    """Rows sorted by ``key`` (values 0..keys-1), in their order within a key: a counting sort."""
+    n = key.shape[0]
+    start = np.zeros(keys + 1, np.int64)
+    for i in range(n):
         start[key[i] + 1] += 1
-    for b in range(buckets):
-        start[b + 1] += start[b]
+    for k in range(keys):
+        start[k + 1] += start[k]
     order = np.empty(n, np.int64)
     for i in range(n):
         order[start[key[i]]] = i

@@ -1,12 +1,12 @@
 """Event-driven molecular dynamics with neighbour lists: the exact engine for dense gases that fly on.
 
-Each particle owns a bounding sphere, its position when it last registered (``center``) grown by a shell
+Each particle owns a bounding sphere, its position when it last registered (``sphere``) grown by a shell
 delta, and lists the particles whose bounding spheres overlap its own (Donev, Torquato & Stillinger,
 J. Comput. Phys. 202, 2005). Two particles can only touch while each is inside its sphere if they are listed,
 so a prediction reads the list (10 partners at packing 0.45 against about 23 in the 27 cells around a
 particle in the cell engine's grid), and a particle's one event besides collisions and walls is leaving its
-sphere: it then registers again (new centre, new list from the 27 cells around it in a grid of cells
-1 + 2 delta / sigma contact distances wide). There are no cell crossings. Lists are symmetric: a registration
+sphere: it then registers again (new centre, new list from the cells within reach around it in a grid of
+cells 1 + 2 delta / sigma contact distances wide). There are no cell crossings. Lists are symmetric: a registration
 takes the particle out of its old neighbours' lists and puts it into its new ones', so a partner that collides
 later re-predicts with it. Leaving a sphere changes no velocity, so it stales no one's events.
 
@@ -16,9 +16,21 @@ only when its particle registers, so the engine's positions may lie up to delta 
 are wrapped (``scatter_lists``). A list that would outgrow its capacity stops the call at that time
 (``overflowed``); ``Flight`` then plans again with 1.5 times the capacity and flies the rest.
 
+Swept spheres (``plan_lists(swept=True)``, outside periodic boxes) are sized by motion: a shell of the particle's
+speed times the time left in the call, plus SWEPT_FLOOR contact distances, holds its straight flight to the end
+of the call, so that between kicks free flight costs no event; only a collision that speeds a particle up can
+make it leave and register again (a kicked spray: 25 000 events a frame where cells cross 150 000 times). Their
+sizes then differ by far, so the grid has up to MAX_LEVELS levels, each with cells twice as wide as the one below:
+a sphere registers in the lowest level whose cells are as wide as it is, and finds partners on each level in the
+cells within its radius plus the largest radius registered there (``level_reach``). A rebuild registers the rows
+coarsest first, each looking on its own level and those above; a finer partner registers later and finds it.
+
 A particle's position, its time and its velocity are one row of ``motion``, so a partner costs one cache line
-(measured 1.1x at N = 32 000 against three arrays). Heap and times work as in the cell engine (``fast_cells``), and
-for the reason measured there (reference counting) the per-event path is written inline.
+(measured 1.1x at N = 32 000 against three arrays), and a registration reads a partner's ``sphere`` row and
+cell key, in rows sorted by level and cell (the rebuild of the settled fountain took 3.2x the cell engine's
+with separate centre, radius, shell, level and cell arrays in level-0 order; 1.9x so). Heap and times work as
+in the cell engine (``fast_cells``), and for the reason measured there (reference counting) the per-event path
+is written inline.
 """
 from __future__ import annotations
 
@@ -28,7 +40,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..jit import helper, kernel
-from .cells import Grid, alive_extent, bucket_of, bucket_order, neighbour_along, plan_buckets, plan_grid
+from .cells import Grid, alive_extent, bucket_of, bucket_order, neighbour_along, order_by_key, plan_buckets, plan_grid
 from .contact import (
     BOUNDS_REFLECT,
     BOUNDS_REMOVE,
@@ -62,6 +74,11 @@ SHELL = 0.2
 # Listed when bounding spheres overlap to within this relative margin: rounding cannot lose a touching pair.
 REACH_MARGIN = 1e-9
 FIRST_CAPACITY = 16
+# Swept spheres: a shell of |v| times the time left in the call plus this floor, in contact distances, so that a
+# particle flying freely never leaves its sphere; the grid has MAX_LEVELS levels of cells, each twice as wide.
+SWEPT_FLOOR = 0.05
+MAX_LEVELS = 3
+LEVEL_MARGIN = 1e-8  # a sphere's diameter stays this much under its level's cell width
 IMAGE_BITS, IMAGE_MASK = 5, 31  # a list entry's low bits name the partner's image (27 codes); rows < 2**26
 
 
@@ -72,13 +89,21 @@ class ListState(NamedTuple):
     motion: np.ndarray  # (n, 8) each particle's x, y, z [m] at time t [s] (within the call), vx, vy, vz [m/s],
     # and the time of its last collision [s] (the TC model's memory, on the call's clock)
     collisions: np.ndarray  # (n,) int64 per-particle collision counter: events naming an old value are stale
-    center: np.ndarray  # (n, 3) [m] centre of each bounding sphere: the position at its registration
-    cell: np.ndarray  # (n, 3) int32 the cell of each centre
+    sphere: np.ndarray  # (n, 4) [m] each bounding sphere: its centre (the position at registration) and radius
+    # (particle radius + shell), a cache line for what a registration reads of a partner
+    cell_key: np.ndarray  # (n,) int64 the flat index of the cell each centre registered in, on its level
     next_in_cell: np.ndarray  # (n,) int32 doubly linked list of each bucket (-1: none)
     prev_in_cell: np.ndarray  # (n,) int32
     head: np.ndarray  # (buckets,) int32 first particle of each bucket
     bucket_mask: int  # a cell's bucket is its flat index & bucket_mask: buckets - 1, or -1 (a bucket per cell)
-    shell: float  # [m] delta: bounding sphere radius minus particle radius
+    shell: np.ndarray  # (n,) [m] delta: each bounding sphere's radius minus its particle's radius
+    level_width: np.ndarray  # (levels, 3) [m] the cell widths of each level: level 0's (the grid's) times 2**level
+    level_dims: np.ndarray  # (levels, 3) int64 the cells of each level per axis
+    level_offset: np.ndarray  # (levels,) int64 the flat index of each level's first cell
+    level_reach: np.ndarray  # (levels,) [m] the largest radius + shell registered on each level since the rebuild
+    swept: bool  # shells sized by motion (``shell_and_level``); False: every shell is shell_floor
+    shell_floor: float  # [m] the shell of a particle at rest (the fixed shell when not swept)
+    shell_cap: float  # [m] the thickest shell: a sphere that fits the top level's cells
     neighbours: np.ndarray  # (n, capacity) int32 the listed partners, neighbour_count of them per row, each as
     # partner << IMAGE_BITS | which image of it: 9 (sx + 1) + 3 (sy + 1) + sz + 1 for a shift of s box lengths
     neighbour_count: np.ndarray  # (n,) int32
@@ -105,25 +130,47 @@ def shell_fraction(largest: float, box: Box) -> float:
     return min(SHELL, 0.99 * (float(np.min(box.high - box.low)) / 2.0 - sigma) / (4.0 * sigma))
 
 
-def plan_lists(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
-               capacity: int) -> tuple[Grid, ListState]:
-    """The engine's grid (cells 1 + 2 ``shell_fraction`` contact distances wide) and fresh state with lists of
-    ``capacity``."""
+def plan_lists(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box, capacity: int,
+               duration: float, swept: bool = False) -> tuple[Grid, ListState]:
+    """The engine's grid and fresh state with lists of ``capacity``: shells of ``shell_fraction`` in cells
+    1 + 2 shell contact distances wide, or, ``swept`` outside periodic boxes, shells sized by motion over
+    ``duration`` in up to MAX_LEVELS levels of cells (the lowest 1 + 2 SWEPT_FLOOR contact distances wide, as many
+    as the fastest particle needs)."""
     n = pos.shape[0]
     _, _, _, largest = alive_extent(pos, alive, radius)
-    fraction = shell_fraction(largest, box)
+    swept = swept and box.mode != BOUNDS_WRAP
+    fraction = SWEPT_FLOOR if swept else shell_fraction(largest, box)
     grid, buckets, mask = plan_buckets(plan_grid(pos, alive, radius, box, cell_width=1.0 + 2.0 * fraction), n)
+    floor = fraction * 2.0 * largest
+    levels = 1
+    if swept and largest > 0.0:
+        fastest = float(np.sqrt(np.max(np.sum(vel[alive] ** 2, axis=1), initial=0.0)))
+        needed = 2.0 * (largest + fastest * duration + floor) * (1.0 + LEVEL_MARGIN)
+        levels = min(MAX_LEVELS, 1 + max(math.ceil(math.log2(needed / float(np.min(grid.width)))), 0))
+    scale = (1 << np.arange(levels))[:, None]
+    level_width = grid.width[None, :] * scale
+    level_dims = np.maximum(-(-grid.dims[None, :] // scale), 1)
+    if mask >= 0:  # odd cells per row and plane on every level, as plan_buckets makes level 0's
+        level_dims[1:, 1:] += (level_dims[1:, 1:] > 1) & (level_dims[1:, 1:] % 2 == 0)
+    cells = np.prod(level_dims, axis=1)
+    level_offset = np.concatenate(([0], np.cumsum(cells)[:-1]))
+    if mask < 0:
+        buckets = int(cells.sum())
+    cap = float(np.min(level_width[-1])) / (2.0 * (1.0 + LEVEL_MARGIN)) - largest if swept else floor
     state = ListState(
-        motion=np.zeros((n, 8)), collisions=np.zeros(n, np.int64), center=np.zeros((n, 3)),
-        cell=np.zeros((n, 3), np.int32), next_in_cell=np.full(n, -1, np.int32), prev_in_cell=np.full(n, -1, np.int32),
-        head=np.full(buckets, -1, np.int32), bucket_mask=mask, shell=fraction * 2.0 * largest,
+        motion=np.zeros((n, 8)), collisions=np.zeros(n, np.int64), sphere=np.zeros((n, 4)),
+        cell_key=np.zeros(n, np.int64), next_in_cell=np.full(n, -1, np.int32), prev_in_cell=np.full(n, -1, np.int32),
+        head=np.full(buckets, -1, np.int32), bucket_mask=mask, shell=np.full(n, floor), level_width=level_width,
+        level_dims=level_dims.astype(np.int64), level_offset=level_offset.astype(np.int64),
+        level_reach=np.zeros(levels), swept=swept, shell_floor=floor, shell_cap=max(cap, floor),
         neighbours=np.zeros((n, capacity), np.int32), neighbour_count=np.zeros(n, np.int32),
         overflowed=np.zeros(1, np.bool_), event_time=np.full(n, NEVER), event_kind=np.zeros(n, np.int8),
         event_partner=np.full(n, -1, np.int32), event_partner_collisions=np.zeros(n, np.int64),
         heap=np.arange(n, dtype=np.int32), heap_slot=np.arange(n, dtype=np.int32),
-        order=bucket_order(pos, grid, mask, buckets), radius=np.empty(n), mass=np.empty(n),
-        alive=np.empty(n, np.bool_))
-    return grid, state
+        order=np.empty(0, np.int64), radius=np.empty(n), mass=np.empty(n), alive=np.empty(n, np.bool_))
+    order = bucket_order(pos, grid, mask, buckets) if levels == 1 else sphere_order(pos, vel, radius, duration, grid,
+                                                                                      state)
+    return grid, state._replace(order=order)
 
 
 @kernel
@@ -187,6 +234,54 @@ def _cell_along(c: int, step: int, cells: int, periodic: bool) -> tuple[int, boo
     return o, inside
 
 
+@helper
+def scan_steps(x: float, reach: float, low: float, width: float, cells: int, home: int,
+               periodic: bool) -> tuple[int, int]:
+    """(first, last) step from cell ``home`` on one axis to the cells within ``reach`` of x: those that can hold a
+    sphere overlapping the one at x (-1, 1 in a periodic box, where reach is under a cell width)."""
+    if periodic:
+        return -1, 1
+    first = min(max(int(math.floor((x - reach - low) / width)), 0), cells - 1)
+    last = min(max(int(math.floor((x + reach - low) / width)), 0), cells - 1)
+    return first - home, last - home
+
+
+@kernel
+def sphere_order(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, duration: float, grid: Grid,
+                 state: ListState) -> np.ndarray:
+    """Rows sorted by the level of their swept sphere, coarsest first (the order a rebuild registers them in), then
+    by the bucket of their cell on it (a counting sort): the partners a registration reads sit close in memory."""
+    n = pos.shape[0]
+    levels, buckets = state.level_dims.shape[0], state.head.shape[0]
+    base_width = min(state.level_width[0, 0], state.level_width[0, 1], state.level_width[0, 2])
+    key = np.empty(n, np.int64)
+    for i in range(n):
+        speed = math.sqrt(vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2)
+        own = shell_and_level(speed, duration, radius[i], state.swept, state.shell_floor, state.shell_cap,
+                              base_width, levels)[1]
+        flat = 0
+        for axis in range(3):
+            c = int(math.floor((pos[i, axis] - grid.low[axis]) / state.level_width[own, axis]))
+            flat = flat * state.level_dims[own, axis] + min(max(c, 0), state.level_dims[own, axis] - 1)
+        key[i] = (levels - 1 - own) * buckets + bucket_of(state.level_offset[own] + flat, state.bucket_mask)
+    return order_by_key(key, levels * buckets)
+
+
+@helper
+def shell_and_level(speed: float, remaining: float, radius: float, swept: bool, floor: float, cap: float,
+                    base_width: float, levels: int) -> tuple[float, int]:
+    """(shell, level) of a particle registering with ``remaining`` seconds of the call left: swept, a sphere that
+    holds its straight flight to the end (at most ``cap``) in the lowest level whose cells it fits; else the
+    fixed ``floor`` on level 0."""
+    if not swept:
+        return floor, 0
+    shell = min(speed * remaining * (1.0 + LEVEL_MARGIN) + floor, cap)
+    level = 0
+    while level < levels - 1 and 2.0 * (radius + shell) * (1.0 + LEVEL_MARGIN) > base_width * (1 << level):
+        level += 1
+    return shell, level
+
+
 @kernel
 def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid, state: ListState,
                   budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
@@ -202,8 +297,13 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
     collide_pairs, collide_obstacle = contacts.pairs, contacts.obstacle
     obstacle_c, obstacle_r = contacts.center, contacts.radius
     restitution, elastic_below, contact_time = contacts.restitution, contacts.elastic_below, contacts.contact_time
-    grid_low, cell_width, dims = grid.low, grid.width, grid.dims
-    collisions, center, cell = state.collisions, state.center, state.cell
+    grid_low = grid.low
+    level_width, level_dims, level_offset = state.level_width, state.level_dims, state.level_offset
+    level_reach = state.level_reach
+    levels = level_dims.shape[0]
+    swept, shell_floor, shell_cap = state.swept, state.shell_floor, state.shell_cap
+    base_width = min(level_width[0, 0], level_width[0, 1], level_width[0, 2])
+    collisions, sphere, cell_key = state.collisions, state.sphere, state.cell_key
     next_in_cell, prev_in_cell, head, mask = state.next_in_cell, state.prev_in_cell, state.head, state.bucket_mask
     neighbours, neighbour_count = state.neighbours, state.neighbour_count
     shell = state.shell
@@ -226,10 +326,23 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
     state.overflowed[0] = False
     if rebuild:
         head[:] = -1
+        level_reach[:] = 0.0
         for i in range(n):
             motion[i, 3] = 0.0
             neighbour_count[i] = 0
             queue[i] = i
+        if levels > 1:  # coarse levels first (the rows' order already): each pair is listed by its finer member
+            row_level = np.empty(n, np.int32)
+            for i in range(n):
+                speed = math.sqrt(motion[i, 4] ** 2 + motion[i, 5] ** 2 + motion[i, 6] ** 2)
+                row_level[i] = shell_and_level(speed, duration, radius[i], swept, shell_floor, shell_cap, base_width,
+                                               levels)[1]
+            q = 0
+            for top_down in range(levels - 1, -1, -1):
+                for i in range(n):
+                    if row_level[i] == top_down:
+                        queue[q] = i
+                        q += 1
         queued = registering = n
     t = 0.0
     events = 0
@@ -241,6 +354,12 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
             i = queue[q]
             if not alive[i]:
                 continue
+            speed = math.sqrt(motion[i, 4] ** 2 + motion[i, 5] ** 2 + motion[i, 6] ** 2)
+            shell[i], own = shell_and_level(speed, duration - t, radius[i], swept, shell_floor, shell_cap, base_width,
+                                            levels)
+            sphere[i, 3] = radius[i] + shell[i]
+            level_reach[own] = max(level_reach[own], sphere[i, 3])
+            flat = 0
             for axis in range(3):
                 x = motion[i, axis]
                 if periodic:  # at most a shell outside: one box length brings it back
@@ -249,47 +368,65 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
                     if x >= high[axis]:
                         x -= length[axis]
                     motion[i, axis] = x
-                center[i, axis] = x
-                c = int(math.floor((x - grid_low[axis]) / cell_width[axis]))
-                cell[i, axis] = min(max(c, 0), dims[axis] - 1)
-            b = bucket_of((cell[i, 0] * dims[1] + cell[i, 1]) * dims[2] + cell[i, 2], mask)
+                sphere[i, axis] = x
+                c = int(math.floor((x - grid_low[axis]) / level_width[own, axis]))
+                flat = flat * level_dims[own, axis] + min(max(c, 0), level_dims[own, axis] - 1)
+            cell_key[i] = level_offset[own] + flat
+            b = bucket_of(cell_key[i], mask)
             next_in_cell[i] = head[b]
             prev_in_cell[i] = -1
             if head[b] >= 0:
                 prev_in_cell[head[b]] = i
             head[b] = i
-            # List every registered particle whose sphere overlaps i's, from the 27 cells around (each cell once
-            # where a periodic axis has fewer than 3), and add i to their lists.
-            for dx in range(-1, 2):
-                cx, inside = _cell_along(cell[i, 0], dx, dims[0], periodic)
-                if not inside:
+            # List every registered particle whose sphere overlaps i's, from the cells of each level within the
+            # reach of i's sphere and the largest on that level (each cell once where a periodic axis has fewer
+            # than 3), and add i to their lists. On a rebuild the levels below i's are left out: each finer
+            # particle registers later and finds i.
+            for lv in range(levels):
+                if rebuild and lv < own or level_reach[lv] == 0.0:
                     continue
-                for dy in range(-1, 2):
-                    cy, inside = _cell_along(cell[i, 1], dy, dims[1], periodic)
+                scan_reach = (sphere[i, 3] + level_reach[lv]) * (1.0 + REACH_MARGIN)
+                dims_x, dims_y, dims_z = level_dims[lv, 0], level_dims[lv, 1], level_dims[lv, 2]
+                home_x = min(max(int(math.floor((sphere[i, 0] - grid_low[0]) / level_width[lv, 0])), 0), dims_x - 1)
+                home_y = min(max(int(math.floor((sphere[i, 1] - grid_low[1]) / level_width[lv, 1])), 0), dims_y - 1)
+                home_z = min(max(int(math.floor((sphere[i, 2] - grid_low[2]) / level_width[lv, 2])), 0), dims_z - 1)
+                first_x, last_x = scan_steps(sphere[i, 0], scan_reach, grid_low[0], level_width[lv, 0], dims_x, home_x,
+                                             periodic)
+                first_y, last_y = scan_steps(sphere[i, 1], scan_reach, grid_low[1], level_width[lv, 1], dims_y, home_y,
+                                             periodic)
+                first_z, last_z = scan_steps(sphere[i, 2], scan_reach, grid_low[2], level_width[lv, 2], dims_z, home_z,
+                                             periodic)
+                for dx in range(first_x, last_x + 1):
+                    cx, inside = _cell_along(home_x, dx, dims_x, periodic)
                     if not inside:
                         continue
-                    for dz in range(-1, 2):
-                        cz, inside = _cell_along(cell[i, 2], dz, dims[2], periodic)
+                    for dy in range(first_y, last_y + 1):
+                        cy, inside = _cell_along(home_y, dy, dims_y, periodic)
                         if not inside:
                             continue
-                        j = head[bucket_of((cx * dims[1] + cy) * dims[2] + cz, mask)]
-                        while j >= 0:
-                            # A shared bucket holds other cells too: take j in the cell asked for only, once.
-                            if j != i and (mask < 0 or (cell[j, 0] == cx and cell[j, 1] == cy and cell[j, 2] == cz)):
-                                rx, sx = _nearest(center[j, 0] - center[i, 0], length[0], periodic)
-                                ry, sy = _nearest(center[j, 1] - center[i, 1], length[1], periodic)
-                                rz, sz = _nearest(center[j, 2] - center[i, 2], length[2], periodic)
-                                reach = (radius[i] + radius[j] + 2.0 * shell) * (1.0 + REACH_MARGIN)
-                                if rx * rx + ry * ry + rz * rz < reach * reach:
-                                    if neighbour_count[i] == capacity or neighbour_count[j] == capacity:
-                                        full = True  # the call stops after this scan; its lists are not kept
-                                    else:
-                                        code = 9 * (sx + 1) + 3 * (sy + 1) + sz + 1
-                                        neighbours[i, neighbour_count[i]] = j << IMAGE_BITS | code
-                                        neighbour_count[i] += 1
-                                        neighbours[j, neighbour_count[j]] = i << IMAGE_BITS | (26 - code)
-                                        neighbour_count[j] += 1
-                            j = next_in_cell[j]
+                        for dz in range(first_z, last_z + 1):
+                            cz, inside = _cell_along(home_z, dz, dims_z, periodic)
+                            if not inside:
+                                continue
+                            wanted = level_offset[lv] + (cx * dims_y + cy) * dims_z + cz
+                            j = head[bucket_of(wanted, mask)]
+                            while j >= 0:
+                                # A shared bucket holds other cells too: take j in the cell asked for only, once.
+                                if j != i and (mask < 0 or cell_key[j] == wanted):
+                                    rx, sx = _nearest(sphere[j, 0] - sphere[i, 0], length[0], periodic)
+                                    ry, sy = _nearest(sphere[j, 1] - sphere[i, 1], length[1], periodic)
+                                    rz, sz = _nearest(sphere[j, 2] - sphere[i, 2], length[2], periodic)
+                                    reach = (sphere[i, 3] + sphere[j, 3]) * (1.0 + REACH_MARGIN)
+                                    if rx * rx + ry * ry + rz * rz < reach * reach:
+                                        if neighbour_count[i] == capacity or neighbour_count[j] == capacity:
+                                            full = True  # the call stops after this scan; its lists are not kept
+                                        else:
+                                            code = 9 * (sx + 1) + 3 * (sy + 1) + sz + 1
+                                            neighbours[i, neighbour_count[i]] = j << IMAGE_BITS | code
+                                            neighbour_count[i] += 1
+                                            neighbours[j, neighbour_count[j]] = i << IMAGE_BITS | (26 - code)
+                                            neighbour_count[j] += 1
+                                j = next_in_cell[j]
             if full:
                 break
         if full:
@@ -306,13 +443,13 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
             other_collisions = 0
             if alive[i]:
                 # Leaving the sphere: |d + v s| = shell with |d| <= shell, by the cancellation-free root.
-                rx = motion[i, 0] - center[i, 0]  # both move by a box length together, at a registration only
-                ry = motion[i, 1] - center[i, 1]
-                rz = motion[i, 2] - center[i, 2]
+                rx = motion[i, 0] - sphere[i, 0]  # both move by a box length together, at a registration only
+                ry = motion[i, 1] - sphere[i, 1]
+                rz = motion[i, 2] - sphere[i, 2]
                 vv = motion[i, 4] * motion[i, 4] + motion[i, 5] * motion[i, 5] + motion[i, 6] * motion[i, 6]
                 if vv > 0.0:
                     b = rx * motion[i, 4] + ry * motion[i, 5] + rz * motion[i, 6]
-                    c = min(rx * rx + ry * ry + rz * rz - shell * shell, 0.0)
+                    c = min(rx * rx + ry * ry + rz * rz - shell[i] * shell[i], 0.0)
                     root = math.sqrt(b * b - vv * c)
                     dt = -c / (b + root) if b > 0.0 else (root - b) / vv
                     best, kind = t + dt, EVENT_EXIT
@@ -420,7 +557,7 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
                         break
                 neighbour_count[j] = last
             neighbour_count[i] = 0
-            b = bucket_of((cell[i, 0] * dims[1] + cell[i, 1]) * dims[2] + cell[i, 2], mask)
+            b = bucket_of(cell_key[i], mask)
             if prev_in_cell[i] >= 0:
                 next_in_cell[prev_in_cell[i]] = next_in_cell[i]
             else:

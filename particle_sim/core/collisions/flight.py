@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from functools import partial
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
@@ -26,15 +27,17 @@ class Neighbours(NamedTuple):
     rows (gathering them on a rebuild, scattering them after), ``overflowed``: whether a call stopped because a
     list was full."""
 
-    name: str  # 'cells' or 'lists', as the scene's neighbours key names them
-    plan: Callable[[np.ndarray, np.ndarray, np.ndarray, Box, int], tuple[Grid, Any]]  # pos, alive, radius, box, slots
+    name: str  # 'cells', 'lists' or 'swept', as the scene's neighbours key names them
+    plan: Callable[..., tuple[Grid, Any]]  # (pos, vel, alive, radius, box, list slots, duration)
     fly: Callable[..., float]
     overflowed: Callable[[Any], bool]
 
 
-CELLS = Neighbours('cells', lambda pos, alive, radius, box, slots: plan_cells(pos, alive, radius, box), cell_flight,
-                   lambda state: False)
+CELLS = Neighbours('cells', lambda pos, vel, alive, radius, box, slots, duration: plan_cells(pos, alive, radius, box),
+                   cell_flight, lambda state: False)
 LISTS = Neighbours('lists', plan_lists, list_flight, lambda state: bool(state.overflowed[0]))
+SWEPT = Neighbours('swept', partial(plan_lists, swept=True), list_flight, LISTS.overflowed)
+BY_NAME = {neighbours.name: neighbours for neighbours in (CELLS, LISTS, SWEPT)}
 
 
 class Planned(NamedTuple):
@@ -65,10 +68,12 @@ class Flight:
             self.collide_pairs = scene.get('effects.collisions.particles')
             self.collide_obstacle = obstacle is not None and scene.get('effects.collisions.obstacle')
             self.neighbours = scene.get('effects.collisions.neighbours')
+            self.kicked = scene.has('effects.gravity') or scene.has('effects.field')  # velocities change every part
         else:
             self.engine = 'fast'
             self.collide_pairs = self.collide_obstacle = False
             self.neighbours = 'cells'
+            self.kicked = False
         self.list_capacity = FIRST_CAPACITY  # grows by half when a neighbour list outgrows it
         self.lists_outgrown = False  # a list needed more than LONGEST_LISTS slots: cells from then on
         self.obstacle_c: np.ndarray
@@ -115,7 +120,7 @@ class Flight:
 
     @property
     def neighbours_in_use(self) -> str | None:
-        """'cells' or 'lists': how the fast engine found partners in its last call (None: not planned)."""
+        """'cells', 'lists' or 'swept': how the fast engine found partners in its last call (None: not planned)."""
         return self.planned.neighbours.name if self.planned is not None else None
 
     def fly(self, particles: Particles, duration: float, budget: int,
@@ -141,23 +146,32 @@ class Flight:
         last_hit -= flown  # the next flight's clock starts where this one stopped
         return flown, alive
 
-    def _plan(self, pos: np.ndarray, alive: np.ndarray, radius: np.ndarray) -> Planned:
+    def _plan(self, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, radius: np.ndarray,
+              duration: float) -> Planned:
         """The fast engine's grid and fresh state, with neighbour lists or cells (``neighbours_for``)."""
-        neighbours = LISTS if self.neighbours_for(radius, alive) == 'lists' else CELLS
-        return Planned(neighbours, *neighbours.plan(pos, alive, radius, self.box, self.list_capacity))
+        neighbours = BY_NAME[self.neighbours_for(radius, alive)]
+        return Planned(neighbours, *neighbours.plan(pos, vel, alive, radius, self.box, self.list_capacity, duration))
 
     def neighbours_for(self, radius: np.ndarray, alive: np.ndarray) -> str:
-        """'lists' or 'cells': the scene's choice, or for 'auto' lists where particles fill a box to at least
-        LISTS_FROM_PACKING (the collisions benchmark, cells against lists at N = 4 000: lists 0.8x at packing 0.25,
-        0.9-1.0x at 0.30, 1.4x at 0.35, 1.9x at 0.45; kicks do not change that: 1.8x at 0.4 under gravity)."""
+        """'lists', 'swept' or 'cells': the scene's choice (swept spheres in a periodic box: lists), or for 'auto':
+        lists where particles fill a box to at least LISTS_FROM_PACKING (the collisions benchmark, cells against
+        lists at N = 4 000: lists 0.8x at packing 0.25, 0.9-1.0x at 0.30, 1.4x at 0.35, 1.9x at 0.45; kicks do not
+        change that: 1.8x at 0.4 under gravity); else swept spheres where kicks change the velocities every part
+        outside a periodic box (the settled 96 000-particle fountain: 25 000 events a frame instead of 153 000,
+        flights 1.6-1.7x faster; the 1 000-particle fountain 1.2x); else cells."""
         if self.lists_outgrown:
             return 'cells'
+        if self.neighbours == 'swept' and self.mode == BOUNDS_WRAP:
+            return 'lists'
         if self.neighbours != 'auto':
             return self.neighbours
-        if not self.collide_pairs or self.mode == BOUNDS_NONE:
+        if not self.collide_pairs:
             return 'cells'
-        packing = 4.0 / 3.0 * np.pi * float(np.sum(radius[alive] ** 3)) / float(np.prod(self.high - self.low))
-        return 'lists' if packing >= LISTS_FROM_PACKING else 'cells'
+        if self.mode != BOUNDS_NONE:
+            packing = 4.0 / 3.0 * np.pi * float(np.sum(radius[alive] ** 3)) / float(np.prod(self.high - self.low))
+            if packing >= LISTS_FROM_PACKING:
+                return 'lists'
+        return 'swept' if self.kicked and self.mode != BOUNDS_WRAP else 'cells'
 
     def _fly_fast(self, pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
                   last_hit: np.ndarray, duration: float, budget: int, deadline: float | None) -> float:
@@ -173,7 +187,7 @@ class Flight:
             called = time.perf_counter()
             rebuild = self.planned is None
             if self.planned is None:
-                self.planned = self._plan(pos, alive, radius)
+                self.planned = self._plan(pos, vel, alive, radius, duration - flown)
             neighbours, grid, state = self.planned
             events = self.counters[EVENTS]
             flown += neighbours.fly(pos, vel, radius, mass, alive, last_hit, duration - flown, rebuild, self.contacts,
