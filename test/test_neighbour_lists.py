@@ -19,11 +19,11 @@ def images(d, length):
 
 
 @pytest.mark.parametrize('mode, neighbours, rate', [('wrap', 'lists', 30.0), ('reflect', 'lists', 30.0),
-                                                   ('reflect', 'swept', 240.0)])
+                                                   ('reflect', 'swept', 60.0)])
 def test_lists_are_symmetric_complete_and_hold_their_particles(mode, neighbours, rate):
     """After frames of a dense gas, j is listed by i exactly when their bounding spheres overlap, both ways,
-    once; and every particle is inside its sphere (swept spheres, sized by a frame's flight, at 240 frames/s:
-    at 30 a dense gas's lists outgrow LONGEST_LISTS)."""
+    once; and every particle is inside its sphere (swept spheres, sized by a frame's flight, at 60 frames/s, where
+    they fill two levels of the grid)."""
     world = gas_world(400, 0.4, mode=mode, neighbours=neighbours, rate=rate)
     world.step(3)
     assert world.flight.neighbours_in_use == neighbours
@@ -42,9 +42,9 @@ def test_lists_are_symmetric_complete_and_hold_their_particles(mode, neighbours,
     overlapping = (apart < reach) & ~np.eye(n, dtype=bool)
     assert overlapping.sum(axis=1).mean() > 4
     np.testing.assert_array_equal(listed, overlapping)
-    if neighbours == 'swept':  # sized by speed: spheres on both levels of the grid
+    if neighbours == 'swept':  # sized by speed: spheres on more than one level
         levels = np.searchsorted(state.level_offset, state.cell_key, side='right') - 1
-        assert set(levels[state.alive]) == {0, 1}
+        assert len(set(levels[state.alive])) >= 2
     strayed = np.linalg.norm(images(state.motion[:, :3] - centers, length), axis=1)
     assert np.all(strayed <= state.shell * (1 + 1e-9))
     if mode == 'wrap':

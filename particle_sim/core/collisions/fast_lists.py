@@ -1,14 +1,15 @@
 """Event-driven molecular dynamics with neighbour lists: the exact engine for dense gases that fly on.
 
-Each particle owns a bounding sphere, its position when it last registered (``sphere``) grown by a shell
-delta, and lists the particles whose bounding spheres overlap its own (Donev, Torquato & Stillinger,
-J. Comput. Phys. 202, 2005). Two particles can only touch while each is inside its sphere if they are listed,
-so a prediction reads the list (10 partners at packing 0.45 against about 23 in the 27 cells around a
-particle in the cell engine's grid), and a particle's one event besides collisions and walls is leaving its
-sphere: it then registers again (new centre, new list from the cells within reach around it in a grid of
-cells 1 + 2 delta / sigma contact distances wide). There are no cell crossings. Lists are symmetric: a registration
-takes the particle out of its old neighbours' lists and puts it into its new ones', so a partner that collides
-later re-predicts with it. Leaving a sphere changes no velocity, so it stales no one's events.
+Each particle owns a bounding sphere (``sphere``), its position when it last registered (swept spheres: further
+along its flight) grown by a shell delta, and lists the particles whose bounding spheres overlap its own
+(Donev, Torquato & Stillinger, J. Comput. Phys. 202, 2005). Two particles can only touch while each is inside
+its sphere if they are listed, so a prediction reads the list (10 partners at packing 0.45 against about 23 in
+the 27 cells around a particle in the cell engine's grid), and a particle's one event besides collisions and
+walls is leaving its sphere: it then registers again (new centre, new list from the cells within reach around it
+in a grid of cells 1 + 2 delta / sigma contact distances wide). There are no cell crossings. Lists are
+symmetric: a registration takes the particle out of its old neighbours' lists and puts it into its new ones', so
+a partner that collides later re-predicts with it. Leaving a sphere changes no velocity, so it stales no one's
+events.
 
 In a periodic box a list names, with each partner, the image of it that is listed (in the entry's low bits,
 found from the centres at registration; the shell keeps the listed range under half the box). A position wraps
@@ -16,14 +17,15 @@ only when its particle registers, so the engine's positions may lie up to delta 
 are wrapped (``scatter_lists``). A list that would outgrow its capacity stops the call at that time
 (``overflowed``); ``Flight`` then plans again with 1.5 times the capacity and flies the rest.
 
-Swept spheres (``plan_lists(swept=True)``, outside periodic boxes) are sized by motion: a shell of the particle's
-speed times the time left in the call, plus SWEPT_FLOOR contact distances, holds its straight flight to the end
-of the call, so that between kicks free flight costs no event; only a collision that speeds a particle up can
-make it leave and register again (a kicked spray: 25 000 events a frame where cells cross 150 000 times). Their
-sizes then differ by far, so the grid has up to MAX_LEVELS levels, each with cells twice as wide as the one below:
-a sphere registers in the lowest level whose cells are as wide as it is, and finds partners on each level in the
-cells within its radius plus the largest radius registered there (``level_reach``). A rebuild registers the rows
-coarsest first, each looking on its own level and those above; a finer partner registers later and finds it.
+Swept spheres (``plan_lists(swept=True)``, outside periodic boxes) are sized by motion: centred on the middle of
+the particle's straight flight to the end of the call, with a shell of half its length plus SWEPT_FLOOR contact
+distances, a sphere holds that flight, so that between kicks free flight costs no event; only a collision that
+speeds a particle up can make it leave and register again (a kicked spray: 25 000 events a frame where cells
+cross 150 000 times). Their sizes differ by far, so the grid has up to MAX_LEVELS levels, each with cells twice
+as wide as the one below: a sphere registers in the lowest level whose cells are as wide as it is, and finds
+partners on each level in the cells within its radius plus the largest radius registered there
+(``level_reach``). A rebuild registers the rows coarsest first, each looking on its own level and those above;
+a finer partner registers later and finds it.
 
 A particle's position, its time and its velocity are one row of ``motion``, so a partner costs one cache line
 (measured 1.1x at N = 32 000 against three arrays), and a registration reads a partner's ``sphere`` row and
@@ -74,9 +76,10 @@ SHELL = 0.2
 # Listed when bounding spheres overlap to within this relative margin: rounding cannot lose a touching pair.
 REACH_MARGIN = 1e-9
 FIRST_CAPACITY = 16
-# Swept spheres: a shell of |v| times the time left in the call plus this floor, in contact distances, so that a
-# particle flying freely never leaves its sphere; the grid has MAX_LEVELS levels of cells, each twice as wide.
+# Swept spheres: a shell of half |v| times the time left in the call plus this floor, in contact distances, so
+# that a particle flying freely never leaves its sphere; the grid has MAX_LEVELS levels of cells, each twice as wide.
 SWEPT_FLOOR = 0.05
+SWEPT_CELL = 1.5  # level 0's cell width in contact distances (the settled fountain's rebuild: 1.1 to 2.2 within 10 %)
 MAX_LEVELS = 3
 LEVEL_MARGIN = 1e-8  # a sphere's diameter stays this much under its level's cell width
 IMAGE_BITS, IMAGE_MASK = 5, 31  # a list entry's low bits name the partner's image (27 codes); rows < 2**26
@@ -134,18 +137,19 @@ def plan_lists(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, radius: np.n
                duration: float, swept: bool = False) -> tuple[Grid, ListState]:
     """The engine's grid and fresh state with lists of ``capacity``: shells of ``shell_fraction`` in cells
     1 + 2 shell contact distances wide, or, ``swept`` outside periodic boxes, shells sized by motion over
-    ``duration`` in up to MAX_LEVELS levels of cells (the lowest 1 + 2 SWEPT_FLOOR contact distances wide, as many
-    as the fastest particle needs)."""
+    ``duration`` in up to MAX_LEVELS levels of cells (the lowest SWEPT_CELL contact distances wide, as many as the
+    fastest particle needs)."""
     n = pos.shape[0]
     _, _, _, largest = alive_extent(pos, alive, radius)
     swept = swept and box.mode != BOUNDS_WRAP
     fraction = SWEPT_FLOOR if swept else shell_fraction(largest, box)
-    grid, buckets, mask = plan_buckets(plan_grid(pos, alive, radius, box, cell_width=1.0 + 2.0 * fraction), n)
+    width = SWEPT_CELL if swept else 1.0 + 2.0 * fraction
+    grid, buckets, mask = plan_buckets(plan_grid(pos, alive, radius, box, cell_width=width), n)
     floor = fraction * 2.0 * largest
     levels = 1
     if swept and largest > 0.0:
         fastest = float(np.sqrt(np.max(np.sum(vel[alive] ** 2, axis=1), initial=0.0)))
-        needed = 2.0 * (largest + fastest * duration + floor) * (1.0 + LEVEL_MARGIN)
+        needed = 2.0 * (largest + 0.5 * fastest * duration + floor) * (1.0 + LEVEL_MARGIN)
         levels = min(MAX_LEVELS, 1 + max(math.ceil(math.log2(needed / float(np.min(grid.width)))), 0))
     scale = (1 << np.arange(levels))[:, None]
     level_width = grid.width[None, :] * scale
@@ -246,6 +250,13 @@ def scan_steps(x: float, reach: float, low: float, width: float, cells: int, hom
     return first - home, last - home
 
 
+@helper
+def sphere_lead(speed: float, shell: float, floor: float) -> float:
+    """[s] how far ahead along its flight a swept sphere's centre lies: the particle starts ``shell - floor`` from
+    it (the middle of its flight to the end, or, for a shell held to the cap, as far ahead as stays inside)."""
+    return (shell - floor) / speed if speed > 0.0 else 0.0
+
+
 @kernel
 def sphere_order(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, duration: float, grid: Grid,
                  state: ListState) -> np.ndarray:
@@ -257,11 +268,12 @@ def sphere_order(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, duration:
     key = np.empty(n, np.int64)
     for i in range(n):
         speed = math.sqrt(vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2)
-        own = shell_and_level(speed, duration, radius[i], state.swept, state.shell_floor, state.shell_cap,
-                              base_width, levels)[1]
+        shell, own = shell_and_level(speed, duration, radius[i], state.swept, state.shell_floor, state.shell_cap,
+                                     base_width, levels)
+        lead = sphere_lead(speed, shell, state.shell_floor)
         flat = 0
         for axis in range(3):
-            c = int(math.floor((pos[i, axis] - grid.low[axis]) / state.level_width[own, axis]))
+            c = int(math.floor((pos[i, axis] + vel[i, axis] * lead - grid.low[axis]) / state.level_width[own, axis]))
             flat = flat * state.level_dims[own, axis] + min(max(c, 0), state.level_dims[own, axis] - 1)
         key[i] = (levels - 1 - own) * buckets + bucket_of(state.level_offset[own] + flat, state.bucket_mask)
     return order_by_key(key, levels * buckets)
@@ -270,12 +282,12 @@ def sphere_order(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, duration:
 @helper
 def shell_and_level(speed: float, remaining: float, radius: float, swept: bool, floor: float, cap: float,
                     base_width: float, levels: int) -> tuple[float, int]:
-    """(shell, level) of a particle registering with ``remaining`` seconds of the call left: swept, a sphere that
-    holds its straight flight to the end (at most ``cap``) in the lowest level whose cells it fits; else the
-    fixed ``floor`` on level 0."""
+    """(shell, level) of a particle registering with ``remaining`` seconds of the call left: swept, a sphere around
+    the middle of its straight flight to the end that holds it all (at most ``cap``: see ``sphere_lead``), in the
+    lowest level whose cells it fits; else the fixed ``floor`` on level 0."""
     if not swept:
         return floor, 0
-    shell = min(speed * remaining * (1.0 + LEVEL_MARGIN) + floor, cap)
+    shell = min(0.5 * speed * remaining * (1.0 + LEVEL_MARGIN) + floor, cap)
     level = 0
     while level < levels - 1 and 2.0 * (radius + shell) * (1.0 + LEVEL_MARGIN) > base_width * (1 << level):
         level += 1
@@ -359,6 +371,7 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
                                             levels)
             sphere[i, 3] = radius[i] + shell[i]
             level_reach[own] = max(level_reach[own], sphere[i, 3])
+            lead = sphere_lead(speed, shell[i], shell_floor) if swept else 0.0
             flat = 0
             for axis in range(3):
                 x = motion[i, axis]
@@ -368,6 +381,7 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
                     if x >= high[axis]:
                         x -= length[axis]
                     motion[i, axis] = x
+                x += motion[i, 4 + axis] * lead
                 sphere[i, axis] = x
                 c = int(math.floor((x - grid_low[axis]) / level_width[own, axis]))
                 flat = flat * level_dims[own, axis] + min(max(c, 0), level_dims[own, axis] - 1)
