@@ -20,7 +20,7 @@ import yaml
 
 from ..core import Scene, World
 from ..core.collisions.contact import EVENTS
-from ..core.collisions.fast_cells import plan_cells
+from ..core.collisions.flight import BY_NAME
 from ..core.jit import PARALLEL_FROM, use_threads
 from ..sweep import nested
 from .common import on_one_thread_and_all
@@ -66,6 +66,21 @@ def measure(world: World, publishers, frames: int = 45) -> dict:
     row.update(alive=world.count_alive, events=float(np.mean(event_counts)), messages=1e3 * np.mean(message_times),
                frame=1e3 * np.median(frame_times))
     return row
+
+
+def neighbours_side_by_side(world: World, publishers, rounds: int = 3) -> dict:
+    """Frame ms, flight ms and events per frame of ``world``'s settled state flown with cells and with swept spheres,
+    alternating ``rounds`` times (this machine's speed drifts by tens of per cent: only a same-run ratio holds)."""
+    saved = list(world.snapshot())
+    saved[1] = world.particles.snapshot(complete=True)
+    rows: dict = {'cells': [], 'swept': []}
+    for _ in range(rounds):
+        for neighbours in rows:
+            flown = World(world.scene.with_values({'effects.collisions.neighbours': neighbours}))
+            flown.restore(tuple(saved))
+            flown.step(1)
+            rows[neighbours].append(measure(flown, publishers, frames=10))
+    return rows
 
 
 def scene_with(name: str, **changes) -> Scene:
@@ -120,8 +135,9 @@ def main(argv=None):
     print('| scene | alive N | field ms | gravity ms | generator ms | flight ms | events/frame | messages ms | '
           'frame ms | 30 Hz |')
     print('|---|---|---|---|---|---|---|---|---|---|')
+    settled = {}
     for name in args.scenes:
-        world = World(scene_with(name, threads=args.threads))
+        world = settled[name] = World(scene_with(name, threads=args.threads))
         settle(world)
         one, every = on_one_thread_and_all(lambda world=world: measure(world, publishers), args.threads)
         cells = [f'{one.get(key, 0):.2f} / {every.get(key, 0):.2f}' for key in ('field', 'gravity', 'generator')]
@@ -131,11 +147,22 @@ def main(argv=None):
               f'{one["frame"]:.1f} / {every["frame"]:.1f} | {"yes" if every["frame"] <= PERIOD_MS else "no"} |',
               flush=True)
     if 'fountain_large' in args.scenes:
+        rows = neighbours_side_by_side(settled['fountain_large'], publishers)
+        print(f'\nfountain_large, one settled state ({settled["fountain_large"].count_alive} alive), flown with cells '
+              f'and with swept spheres (what auto takes), alternating {len(rows["cells"])} times, {cores} threads:')
+        print('| neighbours | frame ms | flight ms | events/frame |')
+        print('|---|---|---|---|')
+        for neighbours, runs in rows.items():
+            frames, flights = sorted(r['frame'] for r in runs), sorted(r['collisions'] for r in runs)
+            print(f'| {neighbours} | {frames[0]:.0f}-{frames[-1]:.0f} | {flights[0]:.0f}-{flights[-1]:.0f} | '
+                  f'{np.mean([r["events"] for r in runs]):.0f} |')
+        ratio = np.median([r['frame'] for r in rows['cells']]) / np.median([r['frame'] for r in rows['swept']])
+        print(f'swept spheres: frames {ratio:.2f}x faster than cells (medians)')
         print(f'\nfountain_large at steady state against its generator rate (lifetime 10 s), {cores} threads:')
         print('| rate /s | alive N | frame ms | 30 Hz |')
         print('|---|---|---|---|')
         largest = 0
-        for rate in (1000, 2000, 4000, 7000, 10000):
+        for rate in (1000, 2000, 3000, 4000, 7000, 10000):
             world = World(scene_with('fountain_large', threads=args.threads, **{'effects.generator.rate': rate}))
             settle(world)
             r = measure(world, publishers, frames=30)
@@ -144,12 +171,15 @@ def main(argv=None):
                   flush=True)
         print(f'\nlargest fountain holding 30 Hz end to end: {largest} alive particles')
         n = world.count_alive
-        _, events = plan_cells(world.particles.pos[:n], np.ones(n, np.bool_), world.particles.radius[:n],
-                                world.flight.box)
+        pos, vel, radius, alive = (world.particles.pos[:n], world.particles.vel[:n], world.particles.radius[:n],
+                                   np.ones(n, np.bool_))
+        neighbours = BY_NAME[world.flight.neighbours_for(radius, alive)]
+        part = world.scene.dt / world.scene.get('substeps')
+        _, engine = neighbours.plan(pos, vel, alive, radius, world.flight.box, world.flight.list_capacity, part)
         state = sum(a.nbytes for a in world.particles._arrays()) / world.particles.capacity
-        held = sum(v.nbytes for v in events if isinstance(v, np.ndarray)) / n
+        held = sum(v.nbytes for v in engine if isinstance(v, np.ndarray)) / n
         print(f'memory: {state + held:.0f} bytes per particle at {n} alive (state {state:.0f} per slot of the '
-              f'capacity, fast engine {held:.0f} with its cell buckets)')
+              f'capacity, fast engine {held:.0f} with its {neighbours.name} neighbours)')
     node.destroy_node()
     rclpy.shutdown()
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
