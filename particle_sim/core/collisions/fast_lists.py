@@ -92,8 +92,8 @@ class ListState(NamedTuple):
     motion: np.ndarray  # (n, 8) each particle's x, y, z [m] at time t [s] (within the call), vx, vy, vz [m/s],
     # and the time of its last collision [s] (the TC model's memory, on the call's clock)
     collisions: np.ndarray  # (n,) int64 per-particle collision counter: events naming an old value are stale
-    sphere: np.ndarray  # (n, 4) [m] each bounding sphere: its centre (the position at registration) and radius
-    # (particle radius + shell), a cache line for what a registration reads of a partner
+    sphere: np.ndarray  # (n, 4) [m] each bounding sphere: its centre (the position at registration; swept: ahead
+    # along the flight) and radius (particle radius + shell), a cache line for what a registration reads of a partner
     cell_key: np.ndarray  # (n,) int64 the flat index of the cell each centre registered in, on its level
     next_in_cell: np.ndarray  # (n,) int32 doubly linked list of each bucket (-1: none)
     prev_in_cell: np.ndarray  # (n,) int32
