@@ -158,7 +158,9 @@ class Flight:
         lists at N = 4 000: lists 0.8x at packing 0.25, 0.9-1.0x at 0.30, 1.4x at 0.35, 1.9x at 0.45; kicks do not
         change that: 1.8x at 0.4 under gravity); else swept spheres where kicks change the velocities every part
         outside a periodic box (the settled 96 000-particle fountain: 25 000 events a frame instead of 153 000,
-        flights 1.6-1.7x faster; the 1 000-particle fountain 1.2x); else cells."""
+        flights 1.6-1.7x faster; the 1 000-particle fountain 1.2x; 2 000 spheres under gravity in a reflecting box,
+        same state: 1.2x faster than cells at packing 0.05, 0.2 and 0.25, as fast at 0.15, 0.8x at 0.10); else
+        cells."""
         if self.lists_outgrown:
             return 'cells'
         if self.neighbours == 'swept' and self.mode == BOUNDS_WRAP:
