@@ -343,3 +343,27 @@ def test_swept_spheres_let_kicked_particles_fly_freely_without_events():
     assert worlds['cells'].stats['events'] > 1000
     assert worlds['swept'].stats['events'] == 0
     np.testing.assert_allclose(worlds['swept'].positions, worlds['cells'].positions, atol=1e-9)
+
+
+def test_swept_spheres_too_fast_for_the_top_level_register_again_on_the_way_and_stay_exact():
+    """Three particles at 60 m/s (a box length a frame) among slow ones: their shells are held to what the top
+    level's cells allow, so they leave their spheres and register again many times a frame; the collisions, the
+    pair order and the end state are the reference's."""
+    positions, velocities = random_layout(5, 80)
+    velocities[:3] *= 60.0 / np.linalg.norm(velocities[:3], axis=1, keepdims=True)
+    worlds = []
+    for engine in ('reference', 'swept'):
+        world = world_of(engine, bounds='reflect')
+        world.add_particles(positions, velocities)
+        world.record_pairs(10_000)
+        world.step(3)  # rounding grows about 10x a frame here, with cells as with swept spheres: 1e-10 after 3
+        worlds.append(world)
+    reference, swept = worlds
+    state = swept.flight.planned.state
+    assert swept.flight.neighbours_in_use == 'swept' and len(state.level_offset) == 3
+    assert 60.0 * swept.scene.dt / 2 > 3 * state.shell_cap  # half a frame's flight: thrice the thickest shell
+    assert reference.stats['pp_collisions'] > 10
+    for key in ('pp_collisions', 'wall_collisions'):
+        assert swept.stats[key] == reference.stats[key], key
+    np.testing.assert_array_equal(swept.recorded_pairs, reference.recorded_pairs)
+    np.testing.assert_allclose(swept.positions, reference.positions, atol=1e-9)
