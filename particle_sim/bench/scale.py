@@ -4,8 +4,9 @@ levelled (at least 10 s simulated). Frame = kicks + flight (prediction rebuilds 
     python -m particle_sim.bench.scale [--threads N] [--scenes fountain gas ...]
 
 Prints per scene: alive N, each effect's ms, flight ms, events per frame, MarkerArray + PointCloud2 build
-and publish ms, frame ms; then the largest fountain holding 30 Hz, memory per particle, and the time from
-start to the first `particles` message of the simulator process for each shipped scene.
+and publish ms, frame ms; then fountain_large's settled state flown with cells and with swept spheres, the
+largest fountain holding 30 Hz, memory per particle, and the time from start to the first `particles` message
+of the simulator process for each shipped scene.
 """
 import argparse
 import os
