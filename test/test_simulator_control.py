@@ -244,13 +244,15 @@ def test_sim_time_recording_faster_than_real_time_follows_the_clock(client_node,
     simulator = start_node('simulator', '-p', 'scene:=gas', '-p', 'use_sim_time:=true', '-p', 'real_time_factor:=5.0')
     recorder = start_node('recorder', '-p', f'output:={bag}', '-p', 'use_sim_time:=true',
                           '-p', "topics:=['/clock', 'particles']")
+    seen: list = []  # the 4 s start once the simulator runs: its start-up took up to half of them
+    client_node.create_subscription(Clock, '/clock', seen.append, 10)
+    executor = SingleThreadedExecutor(context=client_node.context)
+    executor.add_node(client_node)
     try:
-        deadline = time.monotonic() + 60
-        while not (bag / 'metadata.yaml').exists() and not list(bag.glob('*.mcap')):
-            assert time.monotonic() < deadline
-            time.sleep(0.2)
+        spin_until(executor, lambda: seen and ((bag / 'metadata.yaml').exists() or list(bag.glob('*.mcap'))), 60.0)
         time.sleep(4.0)
     finally:  # the recorder first, as a user stops a recording of a running simulation
+        executor.shutdown()
         code, output = interrupt(recorder, signal.SIGTERM)
         sim_code, sim_output = interrupt(simulator)
     assert sim_code == 0 and code == 0, sim_output + output
