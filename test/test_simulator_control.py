@@ -252,7 +252,6 @@ def test_sim_time_recording_faster_than_real_time_follows_the_clock(client_node,
         spin_until(executor, lambda: seen and ((bag / 'metadata.yaml').exists() or list(bag.glob('*.mcap'))), 60.0)
         time.sleep(4.0)
     finally:  # the recorder first, as a user stops a recording of a running simulation
-        executor.shutdown()
         code, output = interrupt(recorder, signal.SIGTERM)
         sim_code, sim_output = interrupt(simulator)
     assert sim_code == 0 and code == 0, sim_output + output
