@@ -24,8 +24,9 @@ speeds a particle up can make it leave and register again (a kicked spray: 25 00
 cross 150 000 times). Their sizes differ by far, so the grid has up to MAX_LEVELS levels, each with cells twice
 as wide as the one below: a sphere registers in the lowest level whose cells are as wide as it is, and finds
 partners on each level in the cells within its radius plus the largest radius registered there
-(``level_reach``). A rebuild registers the rows coarsest first, each looking on its own level and those above;
-a finer partner registers later and finds it.
+(``level_reach``), skipping levels where no one registered yet. A rebuild registers the rows in their order,
+coarsest first, so that each looks on its own level and those above only; a finer partner registers later and
+finds it.
 
 A particle's position, its time and its velocity are one row of ``motion``, so a partner costs one cache line
 (measured 1.1x at N = 32 000 against three arrays), and a registration reads a partner's ``sphere`` row and
@@ -343,18 +344,6 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
             motion[i, 3] = 0.0
             neighbour_count[i] = 0
             queue[i] = i
-        if levels > 1:  # coarse levels first (the rows' order already): each pair is listed by its finer member
-            row_level = np.empty(n, np.int32)
-            for i in range(n):
-                speed = math.sqrt(motion[i, 4] ** 2 + motion[i, 5] ** 2 + motion[i, 6] ** 2)
-                row_level[i] = shell_and_level(speed, duration, radius[i], swept, shell_floor, shell_cap, base_width,
-                                               levels)[1]
-            q = 0
-            for top_down in range(levels - 1, -1, -1):
-                for i in range(n):
-                    if row_level[i] == top_down:
-                        queue[q] = i
-                        q += 1
         queued = registering = n
     t = 0.0
     events = 0
@@ -394,10 +383,10 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
             head[b] = i
             # List every registered particle whose sphere overlaps i's, from the cells of each level within the
             # reach of i's sphere and the largest on that level (each cell once where a periodic axis has fewer
-            # than 3), and add i to their lists. On a rebuild the levels below i's are left out: each finer
-            # particle registers later and finds i.
+            # than 3), and add i to their lists. A level where no one registered yet is left out: on a rebuild,
+            # in rows coarsest first (``sphere_order``), those are the levels below i's, the costly wide scans.
             for lv in range(levels):
-                if rebuild and lv < own or level_reach[lv] == 0.0:
+                if level_reach[lv] == 0.0:
                     continue
                 scan_reach = (sphere[i, 3] + level_reach[lv]) * (1.0 + REACH_MARGIN)
                 dims_x, dims_y, dims_z = level_dims[lv, 0], level_dims[lv, 1], level_dims[lv, 2]
