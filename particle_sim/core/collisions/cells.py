@@ -69,12 +69,18 @@ def alive_extent(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray) -> tupl
 
 
 @helper
+def cell_along_axis(x: float, low: float, width: float, cells: int) -> int:
+    """The cell holding coordinate x on an axis of ``cells`` cells of ``width`` from ``low``, clamped to the grid
+    (the outer cells reach to infinity)."""
+    return min(max(int(math.floor((x - low) / width)), 0), cells - 1)
+
+
+@helper
 def flat_cell(pos: np.ndarray, i: int, grid: Grid) -> int:
     """Flat index of the cell holding particle i (outer cells reach to infinity)."""
     c = 0
     for axis in range(3):
-        k = int(math.floor((pos[i, axis] - grid.low[axis]) / grid.width[axis]))
-        c = c * grid.dims[axis] + min(max(k, 0), grid.dims[axis] - 1)
+        c = c * grid.dims[axis] + cell_along_axis(pos[i, axis], grid.low[axis], grid.width[axis], grid.dims[axis])
     return c
 
 

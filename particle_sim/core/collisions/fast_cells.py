@@ -34,13 +34,12 @@ the next call when nothing else changed the velocities.
 """
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
 
 from ..jit import kernel
-from .cells import Grid, bucket_of, bucket_order, neighbour_along, plan_buckets, plan_grid
+from .cells import Grid, bucket_of, bucket_order, cell_along_axis, neighbour_along, plan_buckets, plan_grid
 from .contact import (
     BOUNDS_REFLECT,
     BOUNDS_REMOVE,
@@ -168,8 +167,7 @@ def sort_into_cell_lists(pos: np.ndarray, alive: np.ndarray, grid: Grid, state: 
     for i in range(pos.shape[0]):
         state.position_time[i] = 0.0
         for axis in range(3):
-            c = int(math.floor((pos[i, axis] - grid.low[axis]) / grid.width[axis]))
-            cell[i, axis] = min(max(c, 0), dims[axis] - 1)
+            cell[i, axis] = cell_along_axis(pos[i, axis], grid.low[axis], grid.width[axis], dims[axis])
         if alive[i]:
             b = bucket_of((cell[i, 0] * dims[1] + cell[i, 1]) * dims[2] + cell[i, 2], state.bucket_mask)
             next_in_cell[i] = head[b]

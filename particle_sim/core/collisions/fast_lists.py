@@ -43,7 +43,17 @@ from typing import NamedTuple
 import numpy as np
 
 from ..jit import helper, kernel
-from .cells import Grid, alive_extent, bucket_of, bucket_order, neighbour_along, order_by_key, plan_buckets, plan_grid
+from .cells import (
+    Grid,
+    alive_extent,
+    bucket_of,
+    bucket_order,
+    cell_along_axis,
+    neighbour_along,
+    order_by_key,
+    plan_buckets,
+    plan_grid,
+)
 from .contact import (
     BOUNDS_REFLECT,
     BOUNDS_REMOVE,
@@ -246,9 +256,7 @@ def scan_steps(x: float, reach: float, low: float, width: float, cells: int, hom
     sphere overlapping the one at x (-1, 1 in a periodic box, where reach is under a cell width)."""
     if periodic:
         return -1, 1
-    first = min(max(int(math.floor((x - reach - low) / width)), 0), cells - 1)
-    last = min(max(int(math.floor((x + reach - low) / width)), 0), cells - 1)
-    return first - home, last - home
+    return cell_along_axis(x - reach, low, width, cells) - home, cell_along_axis(x + reach, low, width, cells) - home
 
 
 @helper
@@ -274,8 +282,9 @@ def sphere_order(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, duration:
         lead = sphere_lead(speed, shell, state.shell_floor)
         flat = 0
         for axis in range(3):
-            c = int(math.floor((pos[i, axis] + vel[i, axis] * lead - grid.low[axis]) / state.level_width[own, axis]))
-            flat = flat * state.level_dims[own, axis] + min(max(c, 0), state.level_dims[own, axis] - 1)
+            cells = state.level_dims[own, axis]
+            flat = flat * cells + cell_along_axis(pos[i, axis] + vel[i, axis] * lead, grid.low[axis],
+                                                  state.level_width[own, axis], cells)
         key[i] = (levels - 1 - own) * buckets + bucket_of(state.level_offset[own] + flat, state.bucket_mask)
     return order_by_key(key, levels * buckets)
 
@@ -372,8 +381,8 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
                     motion[i, axis] = x
                 x += motion[i, 4 + axis] * lead
                 sphere[i, axis] = x
-                c = int(math.floor((x - grid_low[axis]) / level_width[own, axis]))
-                flat = flat * level_dims[own, axis] + min(max(c, 0), level_dims[own, axis] - 1)
+                flat = flat * level_dims[own, axis] + cell_along_axis(x, grid_low[axis], level_width[own, axis],
+                                                                      level_dims[own, axis])
             cell_key[i] = level_offset[own] + flat
             b = bucket_of(cell_key[i], mask)
             next_in_cell[i] = head[b]
@@ -390,9 +399,9 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
                     continue
                 scan_reach = (sphere[i, 3] + level_reach[lv]) * (1.0 + REACH_MARGIN)
                 dims_x, dims_y, dims_z = level_dims[lv, 0], level_dims[lv, 1], level_dims[lv, 2]
-                home_x = min(max(int(math.floor((sphere[i, 0] - grid_low[0]) / level_width[lv, 0])), 0), dims_x - 1)
-                home_y = min(max(int(math.floor((sphere[i, 1] - grid_low[1]) / level_width[lv, 1])), 0), dims_y - 1)
-                home_z = min(max(int(math.floor((sphere[i, 2] - grid_low[2]) / level_width[lv, 2])), 0), dims_z - 1)
+                home_x = cell_along_axis(sphere[i, 0], grid_low[0], level_width[lv, 0], dims_x)
+                home_y = cell_along_axis(sphere[i, 1], grid_low[1], level_width[lv, 1], dims_y)
+                home_z = cell_along_axis(sphere[i, 2], grid_low[2], level_width[lv, 2], dims_z)
                 first_x, last_x = scan_steps(sphere[i, 0], scan_reach, grid_low[0], level_width[lv, 0], dims_x, home_x,
                                              periodic)
                 first_y, last_y = scan_steps(sphere[i, 1], scan_reach, grid_low[1], level_width[lv, 1], dims_y, home_y,
