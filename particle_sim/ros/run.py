@@ -68,6 +68,7 @@ def run_node(node_factory: Callable[..., Node], usage: str, args: list[str] | No
 
 
 def handle_signals(handler: Callable) -> None:
+    """Call ``handler`` on SIGTERM and SIGINT alike: a service manager's stop is a user's Ctrl-C."""
     for signum in (signal.SIGTERM, signal.SIGINT):
         signal.signal(signum, handler)
 
