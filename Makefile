@@ -55,8 +55,9 @@ soak: $(STAMP)
 report: $(STAMP)
 	$(PY) -m particle_sim.bench.report
 
-bench: $(STAMP)  # all benchmark scripts; writes docs/benchmarks.md from what they print (~15 min)
-	$(PY) -m particle_sim.bench
+bench: $(STAMP)  # all benchmark scripts; writes docs/benchmarks.md from what they print (~15 min); C_CODE=path of
+	# EDMD's Single/mdSingle.c times the C code in the same run (github.com/FSmallenburg/EDMD; needs gcc)
+	$(PY) -m particle_sim.bench $(if $(C_CODE),--c-code $(C_CODE))
 
 clean:
 	rm -rf $(VENV) build install log out .build

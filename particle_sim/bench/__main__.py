@@ -1,6 +1,6 @@
 """`make bench`: every benchmark script in turn; their output, as printed, becomes docs/benchmarks.md.
 
-    python -m particle_sim.bench [--out docs/benchmarks.md]
+    python -m particle_sim.bench [--out docs/benchmarks.md] [--c-code EDMD/Single/mdSingle.c]
 
 The page is generated, like docs/parameters.md: edit the scripts, not the page.
 """
@@ -29,13 +29,16 @@ Figures vary by some per cent from run to run on this machine; compare rows of o
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog='bench', description=__doc__)
     parser.add_argument('--out', type=Path, default=Path(__file__).resolve().parents[2] / 'docs' / 'benchmarks.md')
+    parser.add_argument('--c-code', type=Path, metavar='MDSINGLE_C',
+                        help="the C EDMD code's Single/mdSingle.c: bench.collisions times it in the same run")
     args = parser.parse_args(argv)
+    arguments = {'collisions': ['--c-code', str(args.c_code)] if args.c_code else [], 'scale': [], 'viewer': []}
     started = time.perf_counter()
     sections = []
     for module, name in SCRIPTS:
         captured = io.StringIO()
         with contextlib.redirect_stdout(captured):
-            module.main([]) if name in ('collisions', 'scale', 'viewer') else module.main()
+            module.main(arguments[name]) if name in arguments else module.main()
         text = captured.getvalue()
         sys.stdout.write(text)
         doc = ' '.join((module.__doc__ or '').strip().split('\n\n')[0].split())  # its first paragraph

@@ -1,15 +1,22 @@
 """Collision engine speed: hard-sphere gas in a wrap box, no kicks, one core; neighbour lists against cells.
 
-    python -m particle_sim.bench.collisions [--quick]
+    python -m particle_sim.bench.collisions [--quick] [--c-code EDMD/Single/mdSingle.c]
+
+With ``--c-code`` the compiled C event-driven MD code (``bench.c_code``) runs each gas of the first table in
+turn with ours, three times, and the ratio is of the medians of one run; without it the C column holds its
+figures of an earlier day (2026-12-13, this machine), fixed, while ours move with the machine's day.
 """
 import argparse
+import statistics
 import time
 import tracemalloc
+from pathlib import Path
 
+from .c_code import c_code_rate
 from .common import gas_world
 
-REFERENCE_C = {(0.10, 4000): 2.4e5, (0.25, 4000): 5.7e5, (0.25, 32000): 3.3e5, (0.45, 4000): 9.4e5,
-               (0.45, 32000): 7.3e5}
+EARLIER_C = {(0.10, 4000): 2.4e5, (0.25, 4000): 5.7e5, (0.25, 32000): 3.3e5, (0.45, 4000): 9.4e5,
+             (0.45, 32000): 7.3e5}  # the C code's collisions/s on 2026-12-13, for runs without --c-code
 
 
 def collisions_per_second(world, seconds: float) -> tuple[float, int]:
@@ -55,31 +62,51 @@ def neighbours_of(world) -> str:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument('--quick', action='store_true', help='shorter runs')
+    parser.add_argument('--c-code', type=Path, metavar='MDSINGLE_C',
+                        help="the C EDMD code's Single/mdSingle.c, to time it in this run (needs gcc)")
     args = parser.parse_args(argv)
+    if args.c_code is not None and not args.c_code.is_file():
+        parser.error(f'--c-code {args.c_code}: no such file')
     seconds = 1.0 if args.quick else 4.0
     collisions_per_second(gas_world(500, 0.10), 0.1)  # compile (or load) first: the rows measure the engine
     print('## fast engine: hard-sphere gas, wrap box, r = 0.05, 30 Hz frames')
-    print('(C EDMD code: a compiled C event-driven MD code with neighbour lists and an event calendar, measured on')
-    print('this machine in the same way; ratio = ours / theirs; neighbours: what `auto` chose; bytes/particle: peak')
-    print('traced memory / N)')
+    if args.c_code is not None:
+        print('(C EDMD code: a compiled C event-driven MD code with neighbour lists and an event calendar, timed in')
+        print('this run on the same gases, each row alternating with ours 3 times: medians; ratio = ours / theirs;')
+    else:
+        print('(C EDMD code: a compiled C event-driven MD code with neighbour lists and an event calendar, as it ran')
+        print('on this machine on 2026-12-13 (`--c-code` times it in the run); ratio = ours / that, which moves')
+        print('with the day: time both in one run to compare;')
+    print('neighbours: what `auto` chose; bytes/particle: peak traced memory / N)')
     print('| packing | N | neighbours | collisions/s | C EDMD code | ratio | bytes/particle |')
     print('|---|---|---|---|---|---|---|')
-    rates = {}
+    rates, c_rates = {}, {}
     for packing in (0.10, 0.25, 0.45):
         for n in (4000, 32000) if packing < 0.2 else (4000, 32000, 256000):
-            tracemalloc.start()
-            world = gas_world(n, packing)
-            rate, _ = collisions_per_second(world, seconds)
-            _, peak = tracemalloc.get_traced_memory()
-            tracemalloc.stop()
-            reference = REFERENCE_C.get((packing, n))
+            ours, theirs = [], []
+            for _ in range(3 if args.c_code is not None else 1):
+                tracemalloc.start()
+                world = gas_world(n, packing)
+                ours.append(collisions_per_second(world, seconds)[0])
+                _, peak = tracemalloc.get_traced_memory()
+                tracemalloc.stop()
+                if args.c_code is not None:
+                    theirs.append(c_code_rate(args.c_code, packing, n, seconds))
+            rate = statistics.median(ours)
+            reference = statistics.median(theirs) if theirs else EARLIER_C.get((packing, n))
             ratio = f'{rate / reference:.2f}' if reference else '-'
-            print(f'| {packing:.2f} | {n} | {neighbours_of(world)} | {rate:.3g} | {reference or "-":} | {ratio} | '
+            shown = f'{reference:.3g}' if reference else '-'
+            print(f'| {packing:.2f} | {n} | {neighbours_of(world)} | {rate:.3g} | {shown} | {ratio} | '
                   f'{peak / n:.0f} |', flush=True)
             rates[packing, n] = rate
+            if theirs:
+                c_rates[packing, n] = reference
     print()
-    print('growing N: the rate at 256 000 as a fraction of the rate at 4 000: ' + ', '.join(
-        f'packing {packing:.2f}: {rates[packing, 256000] / rates[packing, 4000]:.2f}' for packing in (0.25, 0.45)))
+    for name, measured in (('ours', rates), ('the C code', c_rates)):
+        if measured:
+            print(f'growing N, {name}: the rate at 256 000 as a fraction of the rate at 4 000: ' + ', '.join(
+                f'packing {packing:.2f}: {measured[packing, 256000] / measured[packing, 4000]:.2f}'
+                for packing in (0.25, 0.45)))
     print()
     print('## frame by frame: a dilute gas as the simulator steps it (5 000 spheres, packing 0.10, reflecting box,')
     print('no kicks); wall s per simulated s (target 0.05 at 240 frames/s), events and collisions per frame, the')
