@@ -42,7 +42,8 @@ def main(argv=None) -> int:
         text = captured.getvalue()
         sys.stdout.write(text)
         doc = ' '.join((module.__doc__ or '').strip().split('\n\n')[0].split())  # its first paragraph
-        sections.append(f'## {name}\n\n{doc}\n\n`python -m particle_sim.bench.{name}`:\n\n{text.strip()}\n')
+        command = ' '.join([f'python -m particle_sim.bench.{name}', *arguments.get(name, [])])
+        sections.append(f'## {name}\n\n{doc}\n\n`{command}`:\n\n{text.strip()}\n')
     header = HEADER.format(date=time.strftime('%Y-%m-%d'), minutes=(time.perf_counter() - started) / 60,
                            machine=f'{platform.machine()}, {platform.system()}, {versions()}')
     args.out.write_text(header + '\n'.join(sections))
