@@ -55,8 +55,8 @@ soak: $(STAMP)
 report: $(STAMP)
 	$(PY) -m particle_sim.bench.report
 
-bench: $(STAMP)  # all benchmark scripts; writes docs/benchmarks.md from what they print (~15 min); C_CODE=path of
-	# EDMD's Single/mdSingle.c times the C code in the same run (github.com/FSmallenburg/EDMD; needs gcc)
+# C_CODE=path of EDMD's Single/mdSingle.c times the C code in the same run (github.com/FSmallenburg/EDMD; gcc)
+bench: $(STAMP)  # all benchmark scripts; writes docs/benchmarks.md from what they print (~15 min)
 	$(PY) -m particle_sim.bench $(if $(C_CODE),--c-code $(C_CODE))
 
 clean:
