@@ -117,6 +117,15 @@ def helper(function: Callable) -> Any:
     return njit(cache=True, fastmath=False, nogil=True, error_model='numpy', inline='always')(function)
 
 
+@helper
+def hold(a: Any, b: Any, c: Any, d: Any) -> None:
+    """Nothing, on four arrays: called last in a helper that uses an array only in some branches, it makes the
+    arrays' last use unconditional, so numba's pass that prunes reference counts removes the helper's. Without it
+    numba 0.68 keeps an increment and a decrement per array and call (measured: 35-45 ns a call of a helper that
+    does almost nothing, against 2-4 ns)."""
+    return None
+
+
 def compile_counts() -> tuple[int, int]:
     """(kernels compiled in this process, kernels loaded from the cache) so far."""
     misses = sum(sum(k.stats.cache_misses.values()) for k in KERNELS)

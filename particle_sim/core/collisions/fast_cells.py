@@ -2,8 +2,8 @@
 
 A cell grid (cells at least one contact distance wide) limits each particle's partners to the 27
 cells around it. Every particle holds one predicted event (pair, obstacle, wall, face, cell crossing)
-in an indexed min-heap; an event naming a partner records the partner's collision counter, so an event
-made stale by the partner's later collision is recognised when it is popped and re-predicted.
+in the event calendar (``calendar``); an event naming a partner records the partner's collision counter, so
+an event made stale by the partner's later collision is recognised when it is popped and re-predicted.
 Positions are lazy: particle i is at ``pos[i] + vel[i] * (t - position_time[i])``.
 
 Cells are about a contact distance wide wherever the particles are, so a grid spanning a sparse spray
@@ -17,9 +17,10 @@ at most one box length per axis, as the reference engine's images), so scanning 
 inlined helpers. With prediction as a helper that cost about 40 % of the time; a cell-list unlink + link
 written as an ``inline='always'`` helper ran 3.4x slower than written out (281 against 84 ms for 5 million
 moves, numba 0.68: 11 reference-count increments stay in each loop). So prediction and cell-list updates are
-written inline, once each, over a small queue of particles to re-predict (the heap's ``sift``, four arrays,
-measured no slower as a helper). What runs once per call (sorting into cells, the pair scan of a rebuild,
-heapify, bringing everyone to the end) is in kernels of its own. ``fast_lists`` follows the same rule.
+written inline, once each, over a small queue of particles to re-predict (the calendar's helpers keep no
+reference counting, as ``jit.hold`` explains). What runs once per call (sorting into cells, the pair scan of a
+rebuild, filling the calendar, bringing everyone to the end) is in kernels of its own. ``fast_lists`` follows
+the same rule.
 
 A cell crossing leaves the velocity as it was, so outside periodic boxes it re-predicts from the layer of
 cells it brings in and the earliest pair of the particle's last scan (``pair_partner``), unless that partner
@@ -39,6 +40,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..jit import kernel
+from .calendar import Calendar, calendar_counters, earliest, fill_calendar, move, new_calendar, store_counters
 from .cells import Grid, bucket_of, bucket_order, cell_along_axis, neighbour_along, plan_buckets, plan_grid
 from .contact import (
     BOUNDS_REFLECT,
@@ -66,7 +68,6 @@ from .contact import (
     time_of_impact,
     wall_time,
 )
-from .queue import heapify, sift
 
 # The cell itself, then the 13 neighbours that come after it: every neighbouring pair of cells once.
 HALF_SHELL = np.array([(0, 0, 0)] + [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)
@@ -93,8 +94,7 @@ class CellState(NamedTuple):
     event_shift: np.ndarray  # (n, 3) [m] periodic image shift of the partner
     pair_partner: np.ndarray  # (n,) int32 the earliest pair of the last scan, even when later than the event; -1
     pair_collisions: np.ndarray  # (n,) int64 that partner's collision counter then
-    heap: np.ndarray  # (n,) int32 particles in heap order of event_time
-    heap_slot: np.ndarray  # (n,) int32 where each particle sits in the heap
+    calendar: Calendar  # the event queue, by event_time
     order: np.ndarray  # (n,) int64 the caller's row of each engine row: the engine works in bucket order
     pos: np.ndarray  # (n, 3) [m] the particles in engine order: ``gather_cells`` fills these before a call,
     vel: np.ndarray  # (n, 3) [m/s] ``scatter_rows`` puts pos, vel and alive back after it
@@ -115,7 +115,7 @@ def plan_cells(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box)
         event_time=np.full(n, NEVER), event_kind=np.zeros(n, np.int8), event_partner=np.full(n, -1, np.int32),
         event_partner_collisions=np.zeros(n, np.int64), event_shift=np.zeros((n, 3)),
         pair_partner=np.full(n, -1, np.int32), pair_collisions=np.zeros(n, np.int64),
-        heap=np.arange(n, dtype=np.int32), heap_slot=np.arange(n, dtype=np.int32),
+        calendar=new_calendar(n),
         order=bucket_order(pos, grid, mask, buckets), pos=np.empty((n, 3)), vel=np.empty((n, 3)),
         radius=np.empty(n), mass=np.empty(n), alive=np.empty(n, np.bool_), last_hit=np.empty(n))
     return grid, state
@@ -265,7 +265,8 @@ def cell_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
     next_in_cell, prev_in_cell, head, mask = state.next_in_cell, state.prev_in_cell, state.head, state.bucket_mask
     event_time, event_kind, event_partner = state.event_time, state.event_kind, state.event_partner
     event_partner_collisions, event_shift = state.event_partner_collisions, state.event_shift
-    heap, heap_slot = state.heap, state.heap_slot
+    heap, queue_rows, first_in_bin = state.calendar.heap, state.calendar.rows, state.calendar.first
+    current_bin, heap_size, in_bins, offset, bin_width = calendar_counters(state.calendar)
     pair_partner, pair_collisions = state.pair_partner, state.pair_collisions
     last_hit = state.last_hit
     periodic = bounds_mode == BOUNDS_WRAP
@@ -285,7 +286,7 @@ def cell_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
     flown = duration
     crossed = -1  # a crossing face (2 axis + side) when the one queued particle only needs its new cells scanned
     while True:
-        # -- predict the queued particles at time t and put them in their place in the heap --------------------
+        # -- predict the queued particles at time t and put them in their place in the calendar ----------------
         for q in range(queued):
             i = queue[q]
             best = NEVER
@@ -393,7 +394,8 @@ def cell_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
             event_shift[i, 1] = sy
             event_shift[i, 2] = sz
             if not rebuild:
-                sift(heap, heap_slot, event_time, i)
+                heap_size, in_bins = move(heap, queue_rows, first_in_bin, event_time, i, current_bin, heap_size,
+                                          in_bins, offset, bin_width)
         queued = 0
         crossed = -1
         if rebuild:
@@ -401,11 +403,12 @@ def cell_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
             if half_shell:
                 half_shell = False
                 pair_events_by_half_shell(pos, vel, radius, alive, box, grid, state)
-            heapify(heap, heap_slot, event_time)
+            current_bin, heap_size, in_bins, offset, bin_width = fill_calendar(state.calendar, event_time)
         # -- the next event -----------------------------------------------------------------------------------
-        if n == 0:
+        i, current_bin, heap_size, in_bins = earliest(heap, queue_rows, first_in_bin, event_time, current_bin,
+                                                      heap_size, in_bins, offset, bin_width)
+        if i < 0:
             break
-        i = heap[0]
         t = event_time[i]
         if t >= duration:
             break
@@ -484,4 +487,5 @@ def cell_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
                 prev_in_cell[head[b]] = i
             head[b] = i
     counters[EVENTS] += events
+    store_counters(state.calendar, current_bin, heap_size, in_bins, offset + flown)  # event times go down by flown
     return flown

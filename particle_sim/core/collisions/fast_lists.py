@@ -31,7 +31,7 @@ finds it.
 A particle's position, its time and its velocity are one row of ``motion``, so a partner costs one cache line
 (measured 1.1x at N = 32 000 against three arrays), and a registration reads a partner's ``sphere`` row and
 cell key, in rows sorted by level and cell (the rebuild of the settled fountain took 3.2x the cell engine's
-with separate centre, radius, shell, level and cell arrays in level-0 order; 1.9x so). Heap and times work as
+with separate centre, radius, shell, level and cell arrays in level-0 order; 1.9x so). Queue and times work as
 in the cell engine (``fast_cells``), and for the reason measured there (reference counting) the per-event path
 is written inline.
 """
@@ -43,6 +43,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..jit import helper, kernel
+from .calendar import Calendar, calendar_counters, earliest, fill_calendar, move, new_calendar, store_counters
 from .cells import (
     Grid,
     alive_extent,
@@ -80,7 +81,6 @@ from .contact import (
     time_of_impact,
     wall_time,
 )
-from .queue import heapify, sift
 
 # Shell delta in contact distances: thicker shells mean fewer registrations but longer lists.
 SHELL = 0.2
@@ -126,8 +126,7 @@ class ListState(NamedTuple):
     event_kind: np.ndarray  # (n,) int8 EVENT_PAIR, EVENT_OBSTACLE, ...
     event_partner: np.ndarray  # (n,) int32 partner particle or wall axis
     event_partner_collisions: np.ndarray  # (n,) int64 the partner's collision counter when predicted
-    heap: np.ndarray  # (n,) int32 particles in heap order of event_time
-    heap_slot: np.ndarray  # (n,) int32 where each particle sits in the heap
+    calendar: Calendar  # the event queue, by event_time
     order: np.ndarray  # (n,) int64 the caller's row of each engine row: the engine works in bucket order
     radius: np.ndarray  # (n,) [m] the particles in engine order (``gather_lists`` / ``scatter_lists``)
     mass: np.ndarray  # (n,) [kg]
@@ -181,7 +180,7 @@ def plan_lists(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, radius: np.n
         neighbours=np.zeros((n, capacity), np.int32), neighbour_count=np.zeros(n, np.int32),
         overflowed=np.zeros(1, np.bool_), event_time=np.full(n, NEVER), event_kind=np.zeros(n, np.int8),
         event_partner=np.full(n, -1, np.int32), event_partner_collisions=np.zeros(n, np.int64),
-        heap=np.arange(n, dtype=np.int32), heap_slot=np.arange(n, dtype=np.int32),
+        calendar=new_calendar(n),
         order=np.empty(0, np.int64), radius=np.empty(n), mass=np.empty(n), alive=np.empty(n, np.bool_))
     order = bucket_order(pos, grid, mask, buckets) if levels == 1 else sphere_order(pos, vel, radius, duration, grid,
                                                                                       state)
@@ -332,7 +331,8 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
     capacity = neighbours.shape[1]
     event_time, event_kind, event_partner = state.event_time, state.event_kind, state.event_partner
     event_partner_collisions = state.event_partner_collisions
-    heap, heap_slot = state.heap, state.heap_slot
+    heap, queue_rows, first_in_bin = state.calendar.heap, state.calendar.rows, state.calendar.first
+    current_bin, heap_size, in_bins, offset, bin_width = calendar_counters(state.calendar)
     periodic = bounds_mode == BOUNDS_WRAP
     walls = bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE
     length = high - low
@@ -446,7 +446,7 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
             flown = t
             break
         registering = 0
-        # -- predict the queued particles at time t and put them in their place in the heap --------------------
+        # -- predict the queued particles at time t and put them in their place in the calendar ----------------
         for q in range(queued):
             i = queue[q]
             best = NEVER
@@ -504,15 +504,17 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
             event_partner[i] = other
             event_partner_collisions[i] = other_collisions
             if not rebuild:
-                sift(heap, heap_slot, event_time, i)
+                heap_size, in_bins = move(heap, queue_rows, first_in_bin, event_time, i, current_bin, heap_size,
+                                          in_bins, offset, bin_width)
         queued = 0
         if rebuild:
             rebuild = False
-            heapify(heap, heap_slot, event_time)
+            current_bin, heap_size, in_bins, offset, bin_width = fill_calendar(state.calendar, event_time)
         # -- the next event -----------------------------------------------------------------------------------
-        if n == 0:
+        i, current_bin, heap_size, in_bins = earliest(heap, queue_rows, first_in_bin, event_time, current_bin,
+                                                      heap_size, in_bins, offset, bin_width)
+        if i < 0:
             break
-        i = heap[0]
         t = event_time[i]
         if t >= duration:
             break
@@ -591,6 +593,7 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
         event_time[i] -= flown
         last_hit[i] -= flown
     counters[EVENTS] += events
+    store_counters(state.calendar, current_bin, heap_size, in_bins, offset + flown)
     return flown
 
 
