@@ -35,8 +35,8 @@ class Queue:
                                             self.offset, self.width)
 
     def earliest(self):
-        i, self.current, self.heap_size, self.in_bins = earliest(*self.arrays(), self.current, self.heap_size,
-                                                                 self.in_bins, self.offset, self.width)
+        i, self.current, self.heap_size, self.in_bins, self.width = earliest(
+            *self.arrays(), self.current, self.heap_size, self.in_bins, self.offset, self.width)
         return i
 
     def next_call(self, flown):
@@ -135,3 +135,24 @@ def test_after_the_last_near_event_the_calendar_jumps_to_events_past_its_horizon
     keys[1] = np.inf
     queue.move(1)
     assert queue.earliest() == -1 and queue.holds()
+
+
+def test_bins_sized_for_a_storm_of_tiny_times_widen_when_only_the_overflow_is_left():
+    """Bins sized for events 1e-12 s apart would leave events a second away in the overflow, scanned at every
+    pop; once the storm is over the calendar widens its bins until a quarter of a lap's events (here: all that
+    are left) fit a lap."""
+    rng = np.random.default_rng(7)
+    n = 4096
+    keys = np.concatenate([rng.uniform(0, 1e-9, 3 * n // 4), 1.0 + rng.uniform(0, 1.0, n // 4)])
+    queue = Queue(keys)
+    narrow = queue.width
+    for _ in range(3 * n // 4):
+        i = queue.earliest()
+        assert keys[i] < 1e-9
+        keys[i] = np.inf
+        queue.move(i)
+    i = queue.earliest()
+    assert keys[i] == keys[np.isfinite(keys)].min()
+    assert queue.width > 1e6 * narrow
+    assert queue.in_bins + queue.heap_size == np.isfinite(keys).sum()  # no more than a quarter lap: all in bins
+    assert queue.holds()

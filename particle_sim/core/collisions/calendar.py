@@ -29,6 +29,8 @@ from ..jit import helper, hold, kernel
 EVENTS_PER_BIN = 2.0  # bins are as wide as this many events take to fall due, near the present
 SAMPLE = 1024  # rows sampled for the typical time to an event
 FAR_BIN = 1 << 62  # the bin of every later time (a lap of bins past it still fits in int64)
+WIDEN = 16.0  # how much wider the bins get at each step when only the overflow holds events
+MOST_WIDENINGS = 8  # steps at one jump (a factor of 4e9): the next jump goes on, each costs a pass over the overflow
 # Columns of ``Calendar.rows``, and the values of its BIN column that are not a bin:
 BIN, SLOT, NEXT, PREV = 0, 1, 2, 3
 IN_HEAP, NOWHERE, OVERFLOW = -1, -2, -3
@@ -61,14 +63,13 @@ def new_calendar(n: int) -> Calendar:
 def fill_calendar(calendar: Calendar, event_time: np.ndarray) -> tuple[int, int, int, float, float]:
     """Empty the calendar and place every row, with local time 0 as its clock's 0 and bins as wide as
     ``bin_width`` says; returns its counters (``calendar_counters``)."""
-    heap, rows, first, counts, clock = calendar
+    heap, rows, first = calendar.heap, calendar.rows, calendar.first
     first[:] = -1
     width = bin_width(event_time)
     heap_size, in_bins = 0, 0
     for i in range(event_time.shape[0]):
         heap_size, in_bins = place(heap, rows, first, event_time, i, 0, heap_size, in_bins, 0.0, width)
-    store_counters(calendar, 0, heap_size, in_bins, 0.0)
-    clock[WIDTH] = width
+    store_counters(calendar, 0, heap_size, in_bins, 0.0, width)
     return calendar_counters(calendar)
 
 
@@ -81,10 +82,11 @@ def calendar_counters(calendar: Calendar) -> tuple[int, int, int, float, float]:
 
 
 @kernel
-def store_counters(calendar: Calendar, current: int, heap_size: int, in_bins: int, offset: float) -> None:
+def store_counters(calendar: Calendar, current: int, heap_size: int, in_bins: int, offset: float,
+                   width: float) -> None:
     """Keep an engine's counters for its next call (``offset``: the absolute time of the next call's 0)."""
     calendar.counts[CURRENT], calendar.counts[HEAP_SIZE], calendar.counts[IN_BINS] = current, heap_size, in_bins
-    calendar.clock[OFFSET] = offset
+    calendar.clock[OFFSET], calendar.clock[WIDTH] = offset, width
 
 
 @kernel
@@ -187,19 +189,36 @@ def move(heap: np.ndarray, rows: np.ndarray, first: np.ndarray, event_time: np.n
 
 @helper
 def earliest(heap: np.ndarray, rows: np.ndarray, first: np.ndarray, event_time: np.ndarray, current: int,
-             heap_size: int, in_bins: int, offset: float, width: float) -> tuple[int, int, int, int]:
-    """(the row with the earliest event or -1 when none is pending, current bin, heap size, rows in bin lists).
-    While the heap is empty the calendar moves to the next bin and heaps its list; at each lap of the bins it
-    places the overflow again, and when the bins are all empty it jumps to the overflow's earliest bin."""
+             heap_size: int, in_bins: int, offset: float, width: float) -> tuple[int, int, int, int, float]:
+    """(the row with the earliest event or -1 when none is pending, current bin, heap size, rows in bin lists,
+    bin width). While the heap is empty the calendar moves to the next bin and heaps its list; at each lap of
+    the bins it places the overflow again. When the bins are all empty it jumps to the overflow's earliest
+    bin, first widening the bins (by WIDEN, at most MOST_WIDENINGS times, while only the overflow holds events)
+    until a quarter of a lap's events, or all the overflow, fall within a lap: bins sized at a rebuild for a
+    storm of tiny collisions would otherwise leave the rest in the overflow, scanned again at every event."""
     bins = first.shape[0] - 1
     while heap_size == 0 and (in_bins > 0 or first[bins] >= 0):
         if in_bins == 0:
             soonest = math.inf
+            waiting = 0
             i = first[bins]
             while i >= 0:
                 soonest = min(soonest, event_time[i])
+                waiting += 1
                 i = rows[i, NEXT]
-            current = absolute_bin(soonest, offset, width)
+            within = -1
+            widenings = 0
+            while within < min(waiting, bins // 4 + 1) and widenings <= MOST_WIDENINGS:
+                if within >= 0:
+                    width *= WIDEN
+                    widenings += 1
+                current = absolute_bin(soonest, offset, width)
+                within = 0
+                i = first[bins]
+                while i >= 0:
+                    if absolute_bin(event_time[i], offset, width) < current + bins:
+                        within += 1
+                    i = rows[i, NEXT]
         else:
             current += 1
         if in_bins == 0 or current & (bins - 1) == 0:
@@ -223,7 +242,7 @@ def earliest(heap: np.ndarray, rows: np.ndarray, first: np.ndarray, event_time: 
             i = after
     row = heap[0] if heap_size > 0 else -1
     hold(heap, rows, first, event_time)
-    return row, current, heap_size, in_bins
+    return row, current, heap_size, in_bins, width
 
 
 @helper

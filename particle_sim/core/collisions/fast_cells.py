@@ -405,8 +405,8 @@ def cell_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
                 pair_events_by_half_shell(pos, vel, radius, alive, box, grid, state)
             current_bin, heap_size, in_bins, offset, bin_width = fill_calendar(state.calendar, event_time)
         # -- the next event -----------------------------------------------------------------------------------
-        i, current_bin, heap_size, in_bins = earliest(heap, queue_rows, first_in_bin, event_time, current_bin,
-                                                      heap_size, in_bins, offset, bin_width)
+        i, current_bin, heap_size, in_bins, bin_width = earliest(heap, queue_rows, first_in_bin, event_time,
+                                                                 current_bin, heap_size, in_bins, offset, bin_width)
         if i < 0:
             break
         t = event_time[i]
@@ -487,5 +487,6 @@ def cell_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
                 prev_in_cell[head[b]] = i
             head[b] = i
     counters[EVENTS] += events
-    store_counters(state.calendar, current_bin, heap_size, in_bins, offset + flown)  # event times go down by flown
+    # finish_and_scatter lowers every event time by the time flown: the calendar's clock moves on by it
+    store_counters(state.calendar, current_bin, heap_size, in_bins, offset + flown, bin_width)
     return flown

@@ -511,8 +511,8 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
             rebuild = False
             current_bin, heap_size, in_bins, offset, bin_width = fill_calendar(state.calendar, event_time)
         # -- the next event -----------------------------------------------------------------------------------
-        i, current_bin, heap_size, in_bins = earliest(heap, queue_rows, first_in_bin, event_time, current_bin,
-                                                      heap_size, in_bins, offset, bin_width)
+        i, current_bin, heap_size, in_bins, bin_width = earliest(heap, queue_rows, first_in_bin, event_time,
+                                                                 current_bin, heap_size, in_bins, offset, bin_width)
         if i < 0:
             break
         t = event_time[i]
@@ -593,7 +593,7 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
         event_time[i] -= flown
         last_hit[i] -= flown
     counters[EVENTS] += events
-    store_counters(state.calendar, current_bin, heap_size, in_bins, offset + flown)
+    store_counters(state.calendar, current_bin, heap_size, in_bins, offset + flown, bin_width)
     return flown
 
 
