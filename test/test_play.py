@@ -77,7 +77,8 @@ def receive(client_node, command, seconds=20.0, use_sim_time=False):
 
 @pytest.mark.slow
 def test_play_publishes_every_message_in_order_at_the_recorded_pace(client_node, bag):
-    received, others, code, output = receive(client_node, [str(bag), '--topics', '/chatter', '--delay', '1.5'])
+    # --delay: with 1.5 s a clean-clone run on a loaded machine lost the first 18 messages to discovery
+    received, others, code, output = receive(client_node, [str(bag), '--topics', '/chatter', '--delay', '5.0'])
     assert code == 0 and f'played {COUNT} messages' in output, output
     assert [text for _, text, _ in received] == [f'frame {i}' for i in range(COUNT)]
     span = received[-1][0] - received[0][0]
