@@ -70,7 +70,7 @@ def fill_calendar(calendar: Calendar, event_time: np.ndarray) -> tuple[int, int,
     for i in range(event_time.shape[0]):
         heap_size, in_bins = place(heap, rows, first, event_time, i, 0, heap_size, in_bins, 0.0, width)
     store_counters(calendar, 0, heap_size, in_bins, 0.0, width)
-    return calendar_counters(calendar)
+    return 0, heap_size, in_bins, 0.0, width
 
 
 @kernel
@@ -124,10 +124,7 @@ def place(heap: np.ndarray, rows: np.ndarray, first: np.ndarray, event_time: np.
     if t == math.inf:
         rows[i, BIN] = NOWHERE
     elif b <= current:
-        rows[i, BIN] = IN_HEAP
-        heap[heap_size] = i
-        heap_up(heap, rows, event_time, heap_size)
-        heap_size += 1
+        heap_size = push(heap, rows, event_time, i, heap_size)
     else:
         slot = bins
         if b < current + bins:
@@ -235,14 +232,20 @@ def earliest(heap: np.ndarray, rows: np.ndarray, first: np.ndarray, event_time: 
         while i >= 0:
             after = rows[i, NEXT]
             in_bins -= 1
-            rows[i, BIN] = IN_HEAP
-            heap[heap_size] = i
-            heap_up(heap, rows, event_time, heap_size)
-            heap_size += 1
+            heap_size = push(heap, rows, event_time, i, heap_size)
             i = after
     row = heap[0] if heap_size > 0 else -1
     hold(heap, rows, first, event_time)
     return row, current, heap_size, in_bins, width
+
+
+@helper
+def push(heap: np.ndarray, rows: np.ndarray, event_time: np.ndarray, i: int, heap_size: int) -> int:
+    """Put row i, in no list, into the heap of ``heap_size`` rows; returns the heap's new size."""
+    rows[i, BIN] = IN_HEAP
+    heap[heap_size] = i
+    heap_up(heap, rows, event_time, heap_size)
+    return heap_size + 1
 
 
 @helper
