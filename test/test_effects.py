@@ -8,7 +8,7 @@ from particle_sim import Scene, World
 from particle_sim.core.effects import field as field_module
 from particle_sim.core.effects import generator as generator_module
 from particle_sim.core.effects import gravity as gravity_module
-from particle_sim.core.effects.field import curve_vertices, influence_weight
+from particle_sim.core.effects.field import cell_lists, curve_vertices, influence_weight, segment_cells
 from particle_sim.core.effects.generator import sample_directions
 from particle_sim.core.effects.gravity import acceleration
 
@@ -88,6 +88,21 @@ def test_a_long_curve_prunes_segments_by_the_grid():
     per_cell = np.diff(grid.offsets)
     assert per_cell.max() < 20  # a particle checks a handful of the 199 segments
 
+
+
+def test_the_segment_walk_asks_for_the_rows_it_needs_when_given_too_few():
+    """The grid walks its curve once into rows of (cell, segment); rows too few give minus the count needed."""
+    rng = np.random.default_rng(4)
+    world = field_world(curve=np.cumsum(rng.normal(0, 1.0, (30, 3)), axis=0), influence=0.7)
+    grid = world.effect('field').grid
+    walk = (grid.start, grid.direction, 0.7, grid.low, grid.width, grid.dims)
+    assert segment_cells(*walk, np.empty((1, 2), np.int32)) == -len(grid.items)
+    pairs = np.empty((len(grid.items), 2), np.int32)
+    assert segment_cells(*walk, pairs) == len(grid.items)
+    offsets, items = cell_lists(pairs, int(np.prod(grid.dims)))
+    assert np.array_equal(offsets, grid.offsets) and np.array_equal(items, grid.items)
+    for c in rng.integers(len(offsets) - 1, size=50):  # each cell's segments ascend
+        assert np.all(np.diff(items[offsets[c]:offsets[c + 1]]) > 0)
 
 
 def naive_field_kick(pos, vel, vertices, speed, influence, blend):

@@ -50,28 +50,35 @@ def curve_vertices(control: ArrayLike, closed: bool, smooth: int) -> np.ndarray:
 
 
 @kernel
-def register_segments(start: np.ndarray, direction: np.ndarray, influence: float, low: np.ndarray, width: np.ndarray,
-                      dims: np.ndarray, offsets: np.ndarray, items: np.ndarray, last_seen: np.ndarray,
-                      fill: bool) -> None:
-    """Count (``fill`` False) or write (``fill`` True) the cells each segment's capsule of radius L touches.
+def segment_cells(start: np.ndarray, direction: np.ndarray, influence: float, low: np.ndarray, width: np.ndarray,
+                  dims: np.ndarray, pairs: np.ndarray) -> int:
+    """Write (cell, segment) for every cell each segment's capsule of radius L touches into ``pairs``, once per
+    segment and in segment order; returns how many, or minus the rows needed where ``pairs`` is too short.
 
-    Walks each segment in steps of half the smallest cell width and registers the cells of the box of
-    half-width L + step/2 around each sample, once per segment (``last_seen``): a long segment costs its
-    length, not the volume of its bounding box.
+    Walks each segment in steps of half the smallest cell width and takes the cells of the box of half-width
+    L + step/2 around each sample (a sample whose box spans the cells of the one before adds nothing): a long
+    segment costs its length, not the volume of its bounding box.
     """
     step = 0.5 * min(width[0], min(width[1], width[2]))
     reach = influence + 0.5 * step  # the closest point of the segment is within step/2 of a sample
+    last_seen = np.full(dims[0] * dims[1] * dims[2], -1, np.int32)
     lo = np.empty(3, np.int64)
     hi = np.empty(3, np.int64)
+    count = 0
     for s in range(start.shape[0]):
         length = math.sqrt(direction[s, 0] ** 2 + direction[s, 1] ** 2 + direction[s, 2] ** 2)
         samples = int(math.ceil(length / step)) + 1
+        previous = (-1, -1, -1, -1, -1, -1)
         for k in range(samples):
             u = min(k * step / length, 1.0)
             for axis in range(3):
                 p = start[s, axis] + u * direction[s, axis]
                 lo[axis] = max(int(math.floor((p - reach - low[axis]) / width[axis])), 0)
                 hi[axis] = min(int(math.floor((p + reach - low[axis]) / width[axis])), dims[axis] - 1)
+            box = (lo[0], lo[1], lo[2], hi[0], hi[1], hi[2])
+            if box == previous:
+                continue
+            previous = box
             for x in range(lo[0], hi[0] + 1):
                 for y in range(lo[1], hi[1] + 1):
                     for z in range(lo[2], hi[2] + 1):
@@ -79,11 +86,29 @@ def register_segments(start: np.ndarray, direction: np.ndarray, influence: float
                         if last_seen[c] == s:
                             continue
                         last_seen[c] = s
-                        if fill:
-                            items[offsets[c]] = s
-                            offsets[c] += 1
-                        else:
-                            offsets[c + 1] += 1
+                        if count < pairs.shape[0]:
+                            pairs[count, 0] = c
+                            pairs[count, 1] = s
+                        count += 1
+    return count if count <= pairs.shape[0] else -count
+
+
+@kernel
+def cell_lists(pairs: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """(offsets, items): the segments of each cell c in items[offsets[c]:offsets[c + 1]], ascending (a counting
+    sort of the (cell, segment) rows, which come in segment order)."""
+    offsets = np.zeros(cells + 1, np.int64)
+    for r in range(pairs.shape[0]):
+        offsets[pairs[r, 0] + 1] += 1
+    for c in range(cells):
+        offsets[c + 1] += offsets[c]
+    cursor = offsets[:-1].copy()
+    items = np.empty(pairs.shape[0], np.int64)
+    for r in range(pairs.shape[0]):
+        c = pairs[r, 0]
+        items[cursor[c]] = pairs[r, 1]
+        cursor[c] += 1
+    return offsets, items
 
 
 class SegmentGrid:
@@ -109,15 +134,15 @@ class SegmentGrid:
         width = np.full(3, max(influence / 2 if fine else influence, (high - low).max() / self.MAX_CELLS_PER_AXIS))
         self.dims = np.maximum(np.ceil((high - low) / width), 1).astype(np.int64)
         self.low, self.width = low, width
-        cells = int(np.prod(self.dims))
-        self.offsets = np.zeros(cells + 1, np.int64)
-        register_segments(self.start, self.direction, influence, low, width, self.dims, self.offsets,
-                          np.zeros(0, np.int64), np.full(cells, -1, np.int64), False)
-        np.cumsum(self.offsets, out=self.offsets)
-        self.items = np.empty(self.offsets[-1], np.int64)
-        cursor = self.offsets[:-1].copy()  # each cell's next free slot; items per cell ascend by segment
-        register_segments(self.start, self.direction, influence, low, width, self.dims, cursor, self.items,
-                          np.full(cells, -1, np.int64), True)
+        # One walk into rows of (cell, segment), two rows a sample (the largest random curve takes 1.3), walked
+        # again only where that was short (cells of L/2 around short segments); then a counting sort by cell.
+        pairs = np.empty((2 * len(self.start) + 2 * int(np.ceil(np.linalg.norm(self.direction, axis=1).sum()
+                                                                 / (0.5 * width[0]))), 2), np.int32)
+        count = segment_cells(self.start, self.direction, influence, low, width, self.dims, pairs)
+        if count < 0:
+            pairs = np.empty((-count, 2), np.int32)
+            count = segment_cells(self.start, self.direction, influence, low, width, self.dims, pairs)
+        self.offsets, self.items = cell_lists(pairs[:count], int(np.prod(self.dims)))
 
 
 @parallel_kernel
