@@ -9,8 +9,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from support import BOX, engine_keys, random_layout, world_of
 
-from particle_sim import Scene, World
+from particle_sim import Scene, UnstableStep, World
 from particle_sim.bench.common import gas_world, kinetic_energy
+from particle_sim.core.collisions import flight as flight_module
 
 # -- textbook collisions -----------------------------------------------------------------------------------
 
@@ -322,6 +323,63 @@ def test_fast_matches_reference_in_a_kicked_dense_pile(neighbours):
     np.testing.assert_allclose(fast.positions, reference.positions, atol=1e-9)
     np.testing.assert_allclose(fast.velocities, reference.velocities, atol=1e-9)
 
+
+
+def kicked_pile(neighbours: str, generator: bool = True) -> World:
+    """A pile kicked by gravity every part onto the obstacle, fed by a generator whose particles retire after
+    0.45 s (the first 70 with them): rows come, go and change order."""
+    positions, velocities = random_layout(7, 70, 0.3)
+    effects = {'gravity': {'k': 3.0}, 'bounds': {'min': [0.0] * 3, 'max': [BOX] * 3, 'mode': 'reflect'},
+               'collisions': {**engine_keys(neighbours), 'restitution': 0.9}}
+    if generator:
+        effects['generator'] = {'center': [BOX / 2, BOX / 2, BOX - 0.3], 'radius': 0.15, 'rate': 150.0,
+                                'speed': 0.5, 'lifetime': 0.45}
+    world = World(Scene.from_dict({'rate': 30.0, 'substeps': 2, 'particles': {'radius': 0.05, 'max_count': 200},
+                                   'obstacle': {'center': [BOX / 2] * 3, 'radius': 0.3}, 'effects': effects}))
+    world.add_particles(positions, 0.3 * velocities)
+    return world
+
+
+@pytest.mark.parametrize('neighbours', ['cells', 'lists', 'swept'])
+def test_rows_sorted_into_the_engines_order_fly_as_rows_left_alone(neighbours, monkeypatch):
+    """From SORT_FROM particles a plan leaves the rows in the engine's order: every particle, found by its id,
+    ends bit for bit where it does with the rows left in their order, through kicks, spawns and retirements."""
+    worlds = []
+    for sort_from in (0, 10**9):
+        monkeypatch.setattr(flight_module, 'SORT_FROM', sort_from)
+        world = kicked_pile(neighbours)
+        world.step(20)
+        worlds.append(world)
+    moved, kept = worlds
+    assert kept.stats['pp_collisions'] > 50 and kept.stats['spawned'] > 10 and kept.stats['expired'] > 10
+    for key in ('pp_collisions', 'po_collisions', 'wall_collisions', 'spawned', 'expired'):
+        assert moved.stats[key] == kept.stats[key], key
+    np.testing.assert_array_equal(kept.ids, np.sort(kept.ids))
+    assert not np.array_equal(moved.ids, np.sort(moved.ids))  # the rows did move
+    by_id = np.argsort(moved.ids)
+    np.testing.assert_array_equal(moved.ids[by_id], kept.ids)
+    for name in ('positions', 'velocities', 'radii', 'masses'):
+        np.testing.assert_array_equal(getattr(moved, name)[by_id], getattr(kept, name), err_msg=name)
+
+
+def test_a_refused_frame_puts_rows_sorted_during_it_back(monkeypatch):
+    """A frame refused after its flight sorted the rows leaves every row as it was at the frame's start (no
+    generator: nothing but the sort moves the rows in the frame)."""
+    monkeypatch.setattr(flight_module, 'SORT_FROM', 0)
+    world = kicked_pile('swept', generator=False)
+    world.step(5)
+    before = {name: getattr(world, name).copy() for name in ('ids', 'positions', 'velocities', 'radii', 'masses')}
+    checked = world._check
+
+    def refuse_after_the_flight(section, what):
+        checked(section, what)
+        if section == 'effects.collisions':
+            raise UnstableStep(section, 0, 'made a state (refused by the test)')
+    monkeypatch.setattr(world, '_check', refuse_after_the_flight)
+    with pytest.raises(UnstableStep):
+        world.step(1)
+    for name, value in before.items():
+        np.testing.assert_array_equal(getattr(world, name), value, err_msg=name)
 
 def test_swept_spheres_let_kicked_particles_fly_freely_without_events():
     """A sparse spray kicked by gravity every part, at speeds from 0 to 2.7 diameters a frame (spheres on all

@@ -49,6 +49,16 @@ class Particles:
         removed, self.n = self.n - kept, kept
         return removed
 
+    def sort_for_flight(self, order: np.ndarray) -> None:
+        """Before a flight that writes rows 0..n-1 back in ``order`` (the old row of each new one: the fast
+        engine's, sorted by cell), put the columns it does not carry, birth times and ids, in that order too."""
+        for snapshot in self._open:  # as in ``keep``: the columns that only move, as they were, before they move
+            if snapshot.fixed is None:
+                snapshot.fixed = [array[:snapshot.n].copy() for array in self._fixed()]
+        n = self.n
+        self.birth[:n] = self.birth[:n][order]
+        self.ids[:n] = self.ids[:n][order]
+
     def snapshot(self, complete: bool = False) -> Snapshot:
         """The alive rows as they are, to put back with ``restore`` (a refused frame keeps the old state).
         Positions, velocities and collision times, which a frame changes in place, are copied now; the other

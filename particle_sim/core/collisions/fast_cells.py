@@ -65,6 +65,7 @@ from .contact import (
     logged_pairs_in_caller_rows,
     obstacle_response,
     pair_response,
+    take_engine_order,
     time_of_impact,
     wall_time,
 )
@@ -230,7 +231,8 @@ def pair_events_by_half_shell(pos: np.ndarray, vel: np.ndarray, radius: np.ndarr
 @kernel
 def cell_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
                 last_hit: np.ndarray, duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid,
-                state: CellState, budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
+                state: CellState, budget: int, counters: np.ndarray, pair_log: np.ndarray,
+                sort_rows: bool) -> float:
     """``cell_events`` on the caller's rows; returns the time flown. The rows are gathered into engine order on
     a rebuild only: between calls nothing else changes them without invalidating the flight (a kick, a spawn,
     a removal, a restore), so the engine's rows are the caller's. After the call what it changed goes back,
@@ -240,6 +242,8 @@ def cell_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
         gather_cells(pos, vel, radius, mass, alive, last_hit, state)
     logged = counters[PP]
     flown = cell_events(duration, rebuild, contacts, box, grid, state, budget, counters, pair_log)
+    if sort_rows:  # the engine's order becomes the caller's
+        take_engine_order(state.order, state.radius, state.mass, radius, mass)
     finish_and_scatter(state, flown, pos, vel, alive, last_hit)
     logged_pairs_in_caller_rows(pair_log, logged, counters, state.order)
     return flown

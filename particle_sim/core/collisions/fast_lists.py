@@ -78,6 +78,7 @@ from .contact import (
     logged_pairs_in_caller_rows,
     obstacle_response,
     pair_response,
+    take_engine_order,
     time_of_impact,
     wall_time,
 )
@@ -600,13 +601,16 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
 @kernel
 def list_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
                 last_hit: np.ndarray, duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid,
-                state: ListState, budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
+                state: ListState, budget: int, counters: np.ndarray, pair_log: np.ndarray,
+                sort_rows: bool) -> float:
     """``list_events`` on the caller's rows, as ``fast.cell_flight`` runs the cell engine: gathered on a rebuild
     only, what changed scattered back, logged pairs in the caller's rows, one call from Python."""
     if rebuild:
         gather_lists(pos, vel, radius, mass, alive, last_hit, state)
     logged = counters[PP]
     flown = list_events(duration, rebuild, contacts, box, grid, state, budget, counters, pair_log)
+    if sort_rows:  # the engine's order becomes the caller's
+        take_engine_order(state.order, state.radius, state.mass, radius, mass)
     scatter_lists(state, box, pos, vel, alive, last_hit)
     logged_pairs_in_caller_rows(pair_log, logged, counters, state.order)
     return flown

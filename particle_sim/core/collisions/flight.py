@@ -1,6 +1,7 @@
 """Flight for the rest of a part: straight lines, and the collisions and walls the scene names."""
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from functools import partial
@@ -24,8 +25,8 @@ if TYPE_CHECKING:
 class Neighbours(NamedTuple):
     """One way for the fast engine to find partners, as the few functions ``Flight`` calls (the shape of JAX-MD's
     ``NeighborListFns``): ``plan`` a grid and a fresh state for the particles, ``fly`` one call on the caller's
-    rows (gathering them on a rebuild, scattering them after), ``overflowed``: whether a call stopped because a
-    list was full."""
+    rows (gathering them on a rebuild, scattering them after, into the engine's order when asked), ``overflowed``:
+    whether a call stopped because a list was full."""
 
     name: str  # 'cells', 'lists' or 'swept', as the scene's neighbours key names them
     plan: Callable[..., tuple[Grid, Any]]  # (pos, vel, alive, radius, box, list slots, duration)
@@ -54,6 +55,13 @@ class Planned(NamedTuple):
 # a whole last chunk overran it by up to 0.2 s (a fuzzed frame of 0.501 s against the 0.5 s guaranteed).
 DEADLINE_EVENTS = 100_000
 MIN_DEADLINE_EVENTS = 2_000
+# From this many particles a plan of the fast engine leaves the caller's rows in the engine's order, sorted by
+# cell (the engine writes them back there, ``Particles.sort_for_flight`` moves the rest): the next gather and
+# scatter, and the kicks between flights, then read rows in the order of space (the settled 96 000 fountain,
+# alternating with rows in birth order: frames 0.85-0.88x, the field's kicks 0.67-0.78x, flights 0.85-0.90x; the
+# same state bit for bit, particle by particle). Row order is not part of a World's contract (ids are); pairs
+# logged before a sort name the rows of then. PARTICLE_SIM_SORT_FROM changes it (0: always, as tests do).
+SORT_FROM = int(os.environ.get('PARTICLE_SIM_SORT_FROM', 20_000))
 
 
 class Flight:
@@ -135,7 +143,7 @@ class Flight:
             return duration, alive
         radius, mass, last_hit = particles.radius[:n], particles.mass[:n], particles.last_hit[:n]
         if self.engine == 'fast':
-            return self._fly_fast(pos, vel, radius, mass, alive, last_hit, duration, budget, deadline), alive
+            return self._fly_fast(particles, alive, duration, budget, deadline), alive
         if self.engine == 'reference':
             flown = reference_flight(pos, vel, radius, mass, alive, last_hit, duration, self.contacts, self.box,
                                      budget, self.counters, self.pair_log)
@@ -175,25 +183,31 @@ class Flight:
                 return 'lists'
         return 'swept' if self.kicked and self.mode != BOUNDS_WRAP else 'cells'
 
-    def _fly_fast(self, pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
-                  last_hit: np.ndarray, duration: float, budget: int, deadline: float | None) -> float:
+    def _fly_fast(self, particles: Particles, alive: np.ndarray, duration: float, budget: int,
+                  deadline: float | None) -> float:
         """Fly with the fast engine, on rows sorted by cell (fast_cells.py's docstring); a neighbour list that
         outgrows its capacity stops a call, which then goes on with 1.5 times the capacity, or with cells from
         there on where that would pass LONGEST_LISTS (particles of very different sizes). With a ``deadline``
         the engine is called for DEADLINE_EVENTS events at a time, fewer as the deadline nears, and flight stops
-        at the deadline as it does at the end of the budget."""
+        at the deadline as it does at the end of the budget. From SORT_FROM particles a plan sorts the rows."""
+        n = particles.n
+        pos, vel, radius, mass = particles.pos[:n], particles.vel[:n], particles.radius[:n], particles.mass[:n]
+        last_hit = particles.last_hit[:n]
         flown = 0.0
         chunk = DEADLINE_EVENTS
         while True:
             call_budget = min(budget, chunk) if deadline is not None else budget
             called = time.perf_counter()
             rebuild = self.planned is None
+            sort_rows = rebuild and n >= SORT_FROM
             if self.planned is None:
                 self.planned = self._plan(pos, vel, alive, radius, duration - flown)
             neighbours, grid, state = self.planned
+            if sort_rows:
+                particles.sort_for_flight(state.order)
             events = self.counters[EVENTS]
             flown += neighbours.fly(pos, vel, radius, mass, alive, last_hit, duration - flown, rebuild, self.contacts,
-                                    self.box, grid, state, call_budget, self.counters, self.pair_log)
+                                    self.box, grid, state, call_budget, self.counters, self.pair_log, sort_rows)
             used = int(self.counters[EVENTS] - events)
             budget -= used
             chunk_ended = flown < duration and used >= call_budget and budget > 0
