@@ -362,6 +362,20 @@ def test_rows_sorted_into_the_engines_order_fly_as_rows_left_alone(neighbours, m
         np.testing.assert_array_equal(getattr(moved, name)[by_id], getattr(kept, name), err_msg=name)
 
 
+
+@pytest.mark.parametrize('neighbours', ['cells', 'swept'])
+def test_pairs_recorded_across_sorts_name_the_same_particles(neighbours, monkeypatch):
+    """Pairs are noted by row: a sort of the rows renames the ones noted before it."""
+    logs = []
+    for sort_from in (0, 10**9):
+        monkeypatch.setattr(flight_module, 'SORT_FROM', sort_from)
+        world = kicked_pile(neighbours, generator=False)
+        world.record_pairs(100_000)
+        world.step(20)
+        logs.append(world.recorded_pairs)
+    assert len(logs[1]) > 50
+    np.testing.assert_array_equal(logs[0], logs[1])
+
 def test_a_refused_frame_puts_rows_sorted_during_it_back(monkeypatch):
     """A frame refused after its flight sorted the rows leaves every row as it was at the frame's start (no
     generator: nothing but the sort moves the rows in the frame)."""

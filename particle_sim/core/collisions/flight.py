@@ -11,7 +11,7 @@ import numpy as np
 
 from ..params import LISTS_FROM_PACKING, LONGEST_LISTS
 from .cells import Grid, plan_grid
-from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, BUDGET_HITS, COUNTER_NAMES, EVENTS, Box, Contacts
+from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, BUDGET_HITS, COUNTER_NAMES, EVENTS, PP, Box, Contacts
 from .discrete import discrete_flight
 from .fast_cells import cell_flight, plan_cells
 from .fast_lists import FIRST_CAPACITY, list_flight, plan_lists
@@ -204,7 +204,7 @@ class Flight:
                 self.planned = self._plan(pos, vel, alive, radius, duration - flown)
             neighbours, grid, state = self.planned
             if sort_rows:
-                particles.sort_for_flight(state.order)
+                self._sort_rows(particles, state.order)
             events = self.counters[EVENTS]
             flown += neighbours.fly(pos, vel, radius, mass, alive, last_hit, duration - flown, rebuild, self.contacts,
                                     self.box, grid, state, call_budget, self.counters, self.pair_log, sort_rows)
@@ -225,6 +225,16 @@ class Flight:
         if not alive.all():
             self.invalidate()
         return flown
+
+    def _sort_rows(self, particles: Particles, order: np.ndarray) -> None:
+        """Before a call that leaves the rows in ``order`` (the old row of each new one): the columns the engine
+        does not carry go there now, and the pairs logged so far are renamed to the rows they will have."""
+        particles.sort_for_flight(order)
+        logged = self.pair_log[:min(int(self.counters[PP]), len(self.pair_log))]
+        new_row = np.empty(len(order), np.int64)
+        new_row[order] = np.arange(len(order))
+        current = logged < len(order)  # rows that left since they were logged name no one now
+        logged[current] = new_row[logged[current]]
 
     def stats(self) -> dict:
         return {name: int(value) for name, value in zip(COUNTER_NAMES, self.counters)}
