@@ -159,7 +159,7 @@ def plan_lists(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, radius: np.n
     floor = fraction * 2.0 * largest
     levels = 1
     if swept and largest > 0.0:
-        fastest = float(np.sqrt(np.max(np.sum(vel[alive] ** 2, axis=1), initial=0.0)))
+        fastest = fastest_speed(vel, alive)
         needed = 2.0 * (largest + 0.5 * fastest * duration + floor) * (1.0 + LEVEL_MARGIN)
         levels = min(MAX_LEVELS, 1 + max(math.ceil(math.log2(needed / float(np.min(grid.width)))), 0))
     scale = (1 << np.arange(levels))[:, None]
@@ -187,6 +187,16 @@ def plan_lists(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, radius: np.n
                                                                                       state)
     return grid, state._replace(order=order)
 
+
+
+@kernel
+def fastest_speed(vel: np.ndarray, alive: np.ndarray) -> float:
+    """[m/s] the largest speed of the alive particles (0 if none), in one pass without copies."""
+    fastest2 = 0.0
+    for i in range(vel.shape[0]):
+        if alive[i]:
+            fastest2 = max(fastest2, vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1] + vel[i, 2] * vel[i, 2])
+    return math.sqrt(fastest2)
 
 @kernel
 def gather_lists(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
