@@ -11,7 +11,6 @@ from support import BOX, engine_keys, random_layout, world_of
 
 from particle_sim import Scene, UnstableStep, World
 from particle_sim.bench.common import gas_world, kinetic_energy
-from particle_sim.core.collisions import flight as flight_module
 
 # -- textbook collisions -----------------------------------------------------------------------------------
 
@@ -341,13 +340,13 @@ def kicked_pile(neighbours: str, generator: bool = True) -> World:
 
 
 @pytest.mark.parametrize('neighbours', ['cells', 'lists', 'swept'])
-def test_rows_sorted_into_the_engines_order_fly_as_rows_left_alone(neighbours, monkeypatch):
+def test_rows_sorted_into_the_engines_order_fly_as_rows_left_alone(neighbours):
     """From SORT_FROM particles a plan leaves the rows in the engine's order: every particle, found by its id,
     ends bit for bit where it does with the rows left in their order, through kicks, spawns and retirements."""
     worlds = []
     for sort_from in (0, 10**9):
-        monkeypatch.setattr(flight_module, 'SORT_FROM', sort_from)
         world = kicked_pile(neighbours)
+        world.flight.sort_from = sort_from
         world.step(20)
         worlds.append(world)
     moved, kept = worlds
@@ -364,12 +363,12 @@ def test_rows_sorted_into_the_engines_order_fly_as_rows_left_alone(neighbours, m
 
 
 @pytest.mark.parametrize('neighbours', ['cells', 'swept'])
-def test_pairs_recorded_across_sorts_name_the_same_particles(neighbours, monkeypatch):
+def test_pairs_recorded_across_sorts_name_the_same_particles(neighbours):
     """Pairs are noted by row: a sort of the rows renames the ones noted before it."""
     logs = []
     for sort_from in (0, 10**9):
-        monkeypatch.setattr(flight_module, 'SORT_FROM', sort_from)
         world = kicked_pile(neighbours, generator=False)
+        world.flight.sort_from = sort_from
         world.record_pairs(100_000)
         world.step(20)
         logs.append(world.recorded_pairs)
@@ -379,8 +378,8 @@ def test_pairs_recorded_across_sorts_name_the_same_particles(neighbours, monkeyp
 def test_a_refused_frame_puts_rows_sorted_during_it_back(monkeypatch):
     """A frame refused after its flight sorted the rows leaves every row as it was at the frame's start (no
     generator: nothing but the sort moves the rows in the frame)."""
-    monkeypatch.setattr(flight_module, 'SORT_FROM', 0)
     world = kicked_pile('swept', generator=False)
+    world.flight.sort_from = 0
     world.step(5)
     before = {name: getattr(world, name).copy() for name in ('ids', 'positions', 'velocities', 'radii', 'masses')}
     checked = world._check

@@ -4,9 +4,9 @@ levelled (at least 10 s simulated). Frame = kicks + flight (prediction rebuilds 
     python -m particle_sim.bench.scale [--threads N] [--scenes fountain gas ...]
 
 Prints per scene: alive N, each effect's ms, flight ms, events per frame, MarkerArray + PointCloud2 build
-and publish ms, frame ms; then fountain_large's settled state flown with cells and with swept spheres, the
-largest fountain holding 30 Hz, memory per particle, and the time from start to the first `particles` message
-of the simulator process for each shipped scene.
+and publish ms, frame ms; then fountain_large's settled state flown with cells and with swept spheres, and with
+its rows sorted at each plan and left in birth order, the largest fountain holding 30 Hz, memory per particle,
+and the time from start to the first `particles` message of the simulator process for each shipped scene.
 """
 import argparse
 import os
@@ -21,7 +21,7 @@ import yaml
 
 from ..core import Scene, World
 from ..core.collisions.contact import EVENTS
-from ..core.collisions.flight import BY_NAME
+from ..core.collisions.flight import BY_NAME, SORT_FROM
 from ..core.jit import PARALLEL_FROM, use_threads
 from ..sweep import nested
 from .common import on_one_thread_and_all
@@ -67,6 +67,27 @@ def measure(world: World, publishers, frames: int = 45) -> dict:
     row.update(alive=world.count_alive, events=float(np.mean(event_counts)), messages=1e3 * np.mean(message_times),
                frame=1e3 * np.median(frame_times))
     return row
+
+
+def sorting_side_by_side(world: World, publishers, rounds: int = 3) -> dict:
+    """Frame, field and flight ms of ``world``'s settled state put in birth order (by id), then flown with its rows
+    sorted at each plan (as from SORT_FROM particles) and with them left in that order, alternating ``rounds``
+    times, each after a frame to settle in."""
+    saved = list(world.snapshot())
+    saved[1] = world.particles.snapshot(complete=True)
+    by_birth = np.argsort(world.ids, kind='stable')
+    saved[1].moving = [array[by_birth] for array in saved[1].moving]
+    saved[1].fixed = [array[by_birth] for array in saved[1].fixed]
+    rows: dict = {'sorted': [], 'birth order': []}
+    for _ in range(rounds):
+        for order in rows:
+            flown = World(world.scene)
+            flown.restore(tuple(saved))
+            if order == 'birth order':
+                flown.flight.sort_from = flown.particles.capacity + 1
+            flown.step(1)
+            rows[order].append(measure(flown, publishers, frames=10))
+    return rows
 
 
 def neighbours_side_by_side(world: World, publishers, rounds: int = 3) -> dict:
@@ -159,6 +180,17 @@ def main(argv=None):
                   f'{np.mean([r["events"] for r in runs]):.0f} |')
         ratio = np.median([r['frame'] for r in rows['cells']]) / np.median([r['frame'] for r in rows['swept']])
         print(f'swept spheres: frames {ratio:.2f}x faster than cells (medians)')
+        rows = sorting_side_by_side(settled['fountain_large'], publishers)
+        print(f'\nfountain_large, the same state in birth order, flown with its rows sorted into the engine\'s order '
+              f'at each plan (from {SORT_FROM} particles) and left in birth order, alternating {len(rows["sorted"])} '
+              f'times, {cores} threads:')
+        print('| rows | frame ms | field ms | flight ms |')
+        print('|---|---|---|---|')
+        for order, runs in rows.items():
+            ranges = [sorted(r[key] for r in runs) for key in ('frame', 'field', 'collisions')]
+            print(f'| {order} | ' + ' | '.join(f'{values[0]:.0f}-{values[-1]:.0f}' for values in ranges) + ' |')
+        ratio = np.median([r['frame'] for r in rows['sorted']]) / np.median([r['frame'] for r in rows['birth order']])
+        print(f'sorted rows: frames {ratio:.2f}x the time in birth order (medians)')
         print(f'\nfountain_large at steady state against its generator rate (lifetime 10 s), {cores} threads:')
         print('| rate /s | alive N | frame ms | 30 Hz |')
         print('|---|---|---|---|')

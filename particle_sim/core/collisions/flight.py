@@ -60,7 +60,7 @@ MIN_DEADLINE_EVENTS = 2_000
 # scatter, and the kicks between flights, then read rows in the order of space (the settled 96 000 fountain,
 # alternating with rows in birth order: frames 0.85-0.88x, the field's kicks 0.67-0.78x, flights 0.85-0.90x; the
 # same state bit for bit, particle by particle). Row order is not part of a World's contract (ids are); pairs
-# logged before a sort name the rows of then. PARTICLE_SIM_SORT_FROM changes it (0: always, as tests do).
+# logged before a sort name the rows of then. PARTICLE_SIM_SORT_FROM changes it, a Flight's sort_from its own.
 SORT_FROM = int(os.environ.get('PARTICLE_SIM_SORT_FROM', 20_000))
 
 
@@ -99,6 +99,7 @@ class Flight:
         self.counters = np.zeros(len(COUNTER_NAMES), np.int64)
         self.pair_log = np.zeros((0, 2), np.int64)  # rows of particle indices, filled while there is room
         self.planned: Planned | None = None  # the fast engine's, carried between calls; None: plan again
+        self.sort_from = SORT_FROM  # rows sorted at a plan from this many particles on
         self.configure(scene)
 
     def configure(self, scene: Scene) -> None:
@@ -189,7 +190,7 @@ class Flight:
         outgrows its capacity stops a call, which then goes on with 1.5 times the capacity, or with cells from
         there on where that would pass LONGEST_LISTS (particles of very different sizes). With a ``deadline``
         the engine is called for DEADLINE_EVENTS events at a time, fewer as the deadline nears, and flight stops
-        at the deadline as it does at the end of the budget. From SORT_FROM particles a plan sorts the rows."""
+        at the deadline as it does at the end of the budget. From ``sort_from`` particles a plan sorts the rows."""
         n = particles.n
         pos, vel, radius, mass = particles.pos[:n], particles.vel[:n], particles.radius[:n], particles.mass[:n]
         last_hit = particles.last_hit[:n]
@@ -199,7 +200,7 @@ class Flight:
             call_budget = min(budget, chunk) if deadline is not None else budget
             called = time.perf_counter()
             rebuild = self.planned is None
-            sort_rows = rebuild and n >= SORT_FROM
+            sort_rows = rebuild and n >= self.sort_from
             if self.planned is None:
                 self.planned = self._plan(pos, vel, alive, radius, duration - flown)
             neighbours, grid, state = self.planned
