@@ -24,7 +24,7 @@ class Particles:
         self.ids = np.zeros(capacity, np.int64)
         # [s] each particle's last collision, on the clock of the flight that comes next (Flight keeps it so)
         self.last_hit = np.full(capacity, -np.inf)
-        self._open: weakref.WeakSet[Snapshot] = weakref.WeakSet()  # snapshots alive, for ``keep``
+        self._open: weakref.WeakSet[Snapshot] = weakref.WeakSet()  # snapshots alive, for ``keep`` and sorts
 
     def append(self, pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray,
                birth: float) -> np.ndarray:
@@ -42,9 +42,7 @@ class Particles:
 
     def keep(self, mask: np.ndarray) -> int:
         """Keep the rows of ``mask`` (length n), in order; returns how many were removed."""
-        for snapshot in self._open:  # the columns rows only move in, as they were, before they move
-            if snapshot.fixed is None:
-                snapshot.fixed = [array[:snapshot.n].copy() for array in self._fixed()]
+        self._before_rows_move()
         kept = compact(mask, self.pos, self.vel, self.radius, self.mass, self.birth, self.ids, self.last_hit)
         removed, self.n = self.n - kept, kept
         return removed
@@ -52,12 +50,17 @@ class Particles:
     def sort_for_flight(self, order: np.ndarray) -> None:
         """Before a flight that writes rows 0..n-1 back in ``order`` (the old row of each new one: the fast
         engine's, sorted by cell), put the columns it does not carry, birth times and ids, in that order too."""
-        for snapshot in self._open:  # as in ``keep``: the columns that only move, as they were, before they move
-            if snapshot.fixed is None:
-                snapshot.fixed = [array[:snapshot.n].copy() for array in self._fixed()]
+        self._before_rows_move()
         n = self.n
         self.birth[:n] = self.birth[:n][order]
         self.ids[:n] = self.ids[:n][order]
+
+    def _before_rows_move(self) -> None:
+        """Give each open snapshot the columns rows only move in, as they are, before ``keep`` or a sort moves
+        them."""
+        for snapshot in self._open:
+            if snapshot.fixed is None:
+                snapshot.fixed = [array[:snapshot.n].copy() for array in self._fixed()]
 
     def snapshot(self, complete: bool = False) -> Snapshot:
         """The alive rows as they are, to put back with ``restore`` (a refused frame keeps the old state).
