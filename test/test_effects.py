@@ -89,7 +89,6 @@ def test_a_long_curve_prunes_segments_by_the_grid():
     assert per_cell.max() < 20  # a particle checks a handful of the 199 segments
 
 
-
 def test_the_segment_walk_asks_for_the_rows_it_needs_when_given_too_few():
     """The grid walks its curve once into rows of (cell, segment); rows too few give minus the count needed."""
     rng = np.random.default_rng(4)

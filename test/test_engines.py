@@ -323,7 +323,6 @@ def test_fast_matches_reference_in_a_kicked_dense_pile(neighbours):
     np.testing.assert_allclose(fast.velocities, reference.velocities, atol=1e-9)
 
 
-
 def kicked_pile(neighbours: str, generator: bool = True) -> World:
     """A pile kicked by gravity every part onto the obstacle, fed by a generator whose particles retire after
     0.45 s (the first 70 with them): rows come, go and change order."""
@@ -361,7 +360,6 @@ def test_rows_sorted_into_the_engines_order_fly_as_rows_left_alone(neighbours):
         np.testing.assert_array_equal(getattr(moved, name)[by_id], getattr(kept, name), err_msg=name)
 
 
-
 @pytest.mark.parametrize('neighbours', ['cells', 'swept'])
 def test_pairs_recorded_across_sorts_name_the_same_particles(neighbours):
     """Pairs are noted by row: a sort of the rows renames the ones noted before it."""
@@ -374,6 +372,7 @@ def test_pairs_recorded_across_sorts_name_the_same_particles(neighbours):
         logs.append(world.recorded_pairs)
     assert len(logs[1]) > 50
     np.testing.assert_array_equal(logs[0], logs[1])
+
 
 def test_a_refused_frame_puts_rows_sorted_during_it_back(monkeypatch):
     """A frame refused after its flight sorted the rows leaves every row as it was at the frame's start (no
@@ -393,6 +392,7 @@ def test_a_refused_frame_puts_rows_sorted_during_it_back(monkeypatch):
         world.step(1)
     for name, value in before.items():
         np.testing.assert_array_equal(getattr(world, name), value, err_msg=name)
+
 
 def test_swept_spheres_let_kicked_particles_fly_freely_without_events():
     """A sparse spray kicked by gravity every part, at speeds from 0 to 2.7 diameters a frame (spheres on all

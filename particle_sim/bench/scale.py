@@ -69,20 +69,27 @@ def measure(world: World, publishers, frames: int = 45) -> dict:
     return row
 
 
+def portable_snapshot(world: World) -> tuple:
+    """``world.snapshot()`` with its particles complete, for ``restore`` into another World of the scene."""
+    saved = list(world.snapshot())
+    saved[1] = world.particles.snapshot(complete=True)
+    return tuple(saved)
+
+
 def sorting_side_by_side(world: World, publishers, rounds: int = 3) -> dict:
     """Frame, field and flight ms of ``world``'s settled state put in birth order (by id), then flown with its rows
     sorted at each plan (as from SORT_FROM particles) and with them left in that order, alternating ``rounds``
     times, each after a frame to settle in."""
-    saved = list(world.snapshot())
-    saved[1] = world.particles.snapshot(complete=True)
+    saved = portable_snapshot(world)
     by_birth = np.argsort(world.ids, kind='stable')
-    saved[1].moving = [array[by_birth] for array in saved[1].moving]
-    saved[1].fixed = [array[by_birth] for array in saved[1].fixed]
+    particles = saved[1]
+    particles.moving = [array[by_birth] for array in particles.moving]
+    particles.fixed = [array[by_birth] for array in particles.fixed]
     rows: dict = {'sorted': [], 'birth order': []}
     for _ in range(rounds):
         for order in rows:
             flown = World(world.scene)
-            flown.restore(tuple(saved))
+            flown.restore(saved)
             if order == 'birth order':
                 flown.flight.sort_from = flown.particles.capacity + 1
             flown.step(1)
@@ -93,13 +100,12 @@ def sorting_side_by_side(world: World, publishers, rounds: int = 3) -> dict:
 def neighbours_side_by_side(world: World, publishers, rounds: int = 3) -> dict:
     """Frame ms, flight ms and events per frame of ``world``'s settled state flown with cells and with swept spheres,
     alternating ``rounds`` times (this machine's speed drifts by tens of per cent: only a same-run ratio holds)."""
-    saved = list(world.snapshot())
-    saved[1] = world.particles.snapshot(complete=True)
+    saved = portable_snapshot(world)
     rows: dict = {'cells': [], 'swept': []}
     for _ in range(rounds):
         for neighbours in rows:
             flown = World(world.scene.with_values({'effects.collisions.neighbours': neighbours}))
-            flown.restore(tuple(saved))
+            flown.restore(saved)
             flown.step(1)
             rows[neighbours].append(measure(flown, publishers, frames=10))
     return rows

@@ -188,7 +188,6 @@ def plan_lists(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, radius: np.n
     return grid, state._replace(order=order)
 
 
-
 @kernel
 def fastest_speed(vel: np.ndarray, alive: np.ndarray) -> float:
     """[m/s] the largest speed of the alive particles (0 if none), in one pass without copies."""
@@ -197,6 +196,7 @@ def fastest_speed(vel: np.ndarray, alive: np.ndarray) -> float:
         if alive[i]:
             fastest2 = max(fastest2, vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1] + vel[i, 2] * vel[i, 2])
     return math.sqrt(fastest2)
+
 
 @kernel
 def gather_lists(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
