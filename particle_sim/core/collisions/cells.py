@@ -68,6 +68,16 @@ def alive_extent(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray) -> tupl
     return count, low, high, largest
 
 
+@kernel
+def alive_volume(radius: np.ndarray, alive: np.ndarray) -> float:
+    """[m^3] the volume of the alive spheres, in one pass without copies."""
+    cubes = 0.0
+    for i in range(radius.shape[0]):
+        if alive[i]:
+            cubes += radius[i] ** 3
+    return 4.0 / 3.0 * math.pi * cubes
+
+
 @helper
 def cell_along_axis(x: float, low: float, width: float, cells: int) -> int:
     """The cell holding coordinate x on an axis of ``cells`` cells of ``width`` from ``low``, clamped to the grid

@@ -175,16 +175,18 @@ def plan_lists(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, radius: np.n
     if mask < 0:
         buckets = int(cells.sum())
     cap = float(np.min(level_width[-1])) / (2.0 * (1.0 + LEVEL_MARGIN)) - largest if swept else floor
+    # Rows the rebuild fills (every row: a flight starts with all alive) are left unset here: zeroing them took
+    # about 2 ms a plan at 96 000 rows.
     state = ListState(
-        motion=np.zeros((n, 8)), collisions=np.zeros(n, np.int64), sphere=np.zeros((n, 4)),
-        cell_key=np.zeros(n, np.int64), next_in_cell=np.full(n, -1, np.int32), prev_in_cell=np.full(n, -1, np.int32),
-        head=np.full(buckets, -1, np.int32), bucket_mask=mask, shell=np.full(n, floor), level_width=level_width,
+        motion=np.empty((n, 8)), collisions=np.zeros(n, np.int64), sphere=np.empty((n, 4)),
+        cell_key=np.empty(n, np.int64), next_in_cell=np.empty(n, np.int32), prev_in_cell=np.empty(n, np.int32),
+        head=np.empty(buckets, np.int32), bucket_mask=mask, shell=np.empty(n), level_width=level_width,
         level_dims=level_dims.astype(np.int64), level_offset=level_offset.astype(np.int64),
         level_reach=np.zeros(levels), level_first=np.full(levels, n, np.int64), swept=swept,
         parallel=n >= PARALLEL_FROM, shell_floor=floor, shell_cap=max(cap, floor),
-        neighbours=np.zeros((n, capacity), np.int32), neighbour_count=np.zeros(n, np.int32),
-        overflowed=np.zeros(1, np.bool_), event_time=np.full(n, NEVER), event_kind=np.zeros(n, np.int8),
-        event_partner=np.full(n, -1, np.int32), event_partner_collisions=np.zeros(n, np.int64),
+        neighbours=np.empty((n, capacity), np.int32), neighbour_count=np.zeros(n, np.int32),
+        overflowed=np.zeros(1, np.bool_), event_time=np.empty(n), event_kind=np.empty(n, np.int8),
+        event_partner=np.empty(n, np.int32), event_partner_collisions=np.empty(n, np.int64),
         calendar=new_calendar(n),
         order=np.empty(0, np.int64), radius=np.empty(n), mass=np.empty(n), alive=np.empty(n, np.bool_))
     order = bucket_order(pos, grid, mask, buckets) if levels == 1 else sphere_order(pos, vel, radius, duration, grid,
@@ -202,43 +204,55 @@ def fastest_speed(vel: np.ndarray, alive: np.ndarray) -> float:
     return math.sqrt(fastest2)
 
 
-@kernel
-def gather_lists(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
-                  last_hit: np.ndarray, state: ListState) -> None:
-    """Copy the caller's rows into the engine's, in engine order (on a rebuild: between calls the engine's
-    positions may lie up to a shell outside a periodic box, where the caller's are wrapped)."""
+@parallel_kernel
+def gather_lists(order: np.ndarray, pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray,
+                 alive: np.ndarray, last_hit: np.ndarray, state: ListState) -> None:
+    """Copy the caller's rows into the engine's, in engine order (``order``: the state's; on a rebuild: between
+    calls the engine's positions may lie up to a shell outside a periodic box, where the caller's are wrapped)."""
     motion = state.motion
-    for r in range(state.order.shape[0]):
-        i = state.order[r]
+    engine_radius = state.radius
+    engine_mass = state.mass
+    engine_alive = state.alive
+    for r in prange(order.shape[0]):
+        i = order[r]
         for axis in range(3):
             motion[r, axis] = pos[i, axis]
             motion[r, 4 + axis] = vel[i, axis]
         motion[r, 7] = last_hit[i]
-        state.radius[r] = radius[i]
-        state.mass[r] = mass[i]
-        state.alive[r] = alive[i]
+        engine_radius[r] = radius[i]
+        engine_mass[r] = mass[i]
+        engine_alive[r] = alive[i]
 
 
-@kernel
-def scatter_lists(state: ListState, box: Box, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray,
-                   last_hit: np.ndarray) -> None:
+@parallel_kernel
+def scatter_lists(order: np.ndarray, state: ListState, box: Box, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray,
+                  last_hit: np.ndarray) -> None:
     """Copy what a call changed (positions, wrapped into a periodic box; velocities; removals; collision times)
-    back into the caller's rows."""
+    back into the caller's rows (``order``: the state's)."""
     motion = state.motion
-    for r in range(state.order.shape[0]):
-        i = state.order[r]
+    engine_alive = state.alive
+    low = box.low
+    high = box.high
+    periodic = box.mode == BOUNDS_WRAP
+    for r in prange(order.shape[0]):
+        i = order[r]
         for axis in range(3):
             x = motion[r, axis]
-            if box.mode == BOUNDS_WRAP:  # at most a shell outside: one box length brings it back
-                length = box.high[axis] - box.low[axis]
-                if x < box.low[axis]:
+            if periodic:  # at most a shell outside: one box length brings it back
+                length = high[axis] - low[axis]
+                if x < low[axis]:
                     x += length
-                if x >= box.high[axis]:
-                    x = max(x - length, box.low[axis])
+                if x >= high[axis]:
+                    x = max(x - length, low[axis])
             pos[i, axis] = x
             vel[i, axis] = motion[r, 4 + axis]
-        alive[i] = state.alive[r]
+        alive[i] = engine_alive[r]
         last_hit[i] = motion[r, 7]
+
+
+# The two builds of the copies, as names a kernel can call.
+gather_on_all_cores, gather_on_one_core = gather_lists.parallel, gather_lists.serial
+scatter_on_all_cores, scatter_on_one_core = scatter_lists.parallel, scatter_lists.serial
 
 
 @helper
@@ -280,27 +294,43 @@ def sphere_lead(speed: float, shell: float, floor: float) -> float:
     return (shell - floor) / speed if speed > 0.0 else 0.0
 
 
-@kernel
 def sphere_order(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, duration: float, grid: Grid,
                  state: ListState) -> np.ndarray:
     """Rows sorted by the level of their swept sphere, coarsest first (the order a rebuild registers them in), then
     by the bucket of their cell on it (a counting sort): the partners a registration reads sit close in memory."""
-    n = pos.shape[0]
     levels, buckets = state.level_dims.shape[0], state.head.shape[0]
-    base_width = min(state.level_width[0, 0], state.level_width[0, 1], state.level_width[0, 2])
-    key = np.empty(n, np.int64)
-    for i in range(n):
-        speed = math.sqrt(vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2)
-        shell, own = shell_and_level(speed, duration, radius[i], state.swept, state.shell_floor, state.shell_cap,
-                                     base_width, levels)
-        lead = sphere_lead(speed, shell, state.shell_floor)
-        flat = 0
-        for axis in range(3):
-            cells = state.level_dims[own, axis]
-            flat = flat * cells + cell_along_axis(pos[i, axis] + vel[i, axis] * lead, grid.low[axis],
-                                                  state.level_width[own, axis], cells)
-        key[i] = (levels - 1 - own) * buckets + bucket_of(state.level_offset[own] + flat, state.bucket_mask)
+    key = np.empty(pos.shape[0], np.int64)
+    sphere_keys(key, pos, vel, radius, duration, grid.low, state.level_width, state.level_dims, state.level_offset,
+                state.swept, state.shell_floor, state.shell_cap, buckets, state.bucket_mask)
     return order_by_key(key, levels * buckets)
+
+
+@parallel_kernel
+def sphere_keys(key: np.ndarray, pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, duration: float,
+                grid_low: np.ndarray, level_width: np.ndarray, level_dims: np.ndarray, level_offset: np.ndarray,
+                swept: bool, shell_floor: float, shell_cap: float, buckets: int, mask: int) -> None:
+    """Each row's key for ``sphere_order``: (levels - 1 - its level) * buckets + the bucket of the cell its sphere
+    registers in (as ``place_sphere`` places it at a rebuild)."""
+    levels = level_dims.shape[0]
+    base_width = min(level_width[0, 0], level_width[0, 1], level_width[0, 2])
+    for i in prange(key.shape[0]):
+        speed = math.sqrt(vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2)
+        shell, own = shell_and_level(speed, duration, radius[i], swept, shell_floor, shell_cap, base_width, levels)
+        lead = sphere_lead(speed, shell, shell_floor)
+        flat = level_cell(pos[i, 0] + vel[i, 0] * lead, pos[i, 1] + vel[i, 1] * lead, pos[i, 2] + vel[i, 2] * lead,
+                          own, grid_low, level_width, level_dims)
+        key[i] = (levels - 1 - own) * buckets + bucket_of(level_offset[own] + flat, mask)
+
+
+@helper
+def level_cell(x: float, y: float, z: float, level: int, grid_low: np.ndarray, level_width: np.ndarray,
+               level_dims: np.ndarray) -> int:
+    """The flat index, within its level, of the cell holding (x, y, z) on ``level`` (no sum carried over the axes:
+    numba's parallel loops would take it for a reduction across rows)."""
+    cx = cell_along_axis(x, grid_low[0], level_width[level, 0], level_dims[level, 0])
+    cy = cell_along_axis(y, grid_low[1], level_width[level, 1], level_dims[level, 1])
+    cz = cell_along_axis(z, grid_low[2], level_width[level, 2], level_dims[level, 2])
+    return (cx * level_dims[level, 1] + cy) * level_dims[level, 2] + cz
 
 
 @helper
@@ -351,11 +381,8 @@ def place_sphere(i: int, remaining: float, motion: np.ndarray, radius: np.ndarra
                 x -= high[axis] - low[axis]
             motion[i, axis] = x
         sphere[i, axis] = x + motion[i, 4 + axis] * lead
-    # No sum carried over the axes: numba's parallel loops would take it for a reduction across particles.
-    cx = cell_along_axis(sphere[i, 0], grid_low[0], level_width[own, 0], level_dims[own, 0])
-    cy = cell_along_axis(sphere[i, 1], grid_low[1], level_width[own, 1], level_dims[own, 1])
-    cz = cell_along_axis(sphere[i, 2], grid_low[2], level_width[own, 2], level_dims[own, 2])
-    cell_key[i] = level_offset[own] + (cx * level_dims[own, 1] + cy) * level_dims[own, 2] + cz
+    cell_key[i] = level_offset[own] + level_cell(sphere[i, 0], sphere[i, 1], sphere[i, 2], own, grid_low, level_width,
+                                                 level_dims)
     hold(motion, sphere, cell_key, low)
     hold(high, radius, shell, grid_low)
     hold(level_width, level_dims, level_offset, level_offset)
@@ -515,14 +542,25 @@ def predict(i: int, t: float, motion: np.ndarray, radius: np.ndarray, alive: np.
 @parallel_kernel
 def place_spheres(level: np.ndarray, duration: float, box: Box, grid: Grid, state: ListState) -> None:
     """A rebuild's first pass: every alive particle's bounding sphere and cell, and its ``level`` (-1: not alive)."""
-    # The loops' bodies name arrays and numbers only: numba's threads take no tuples, and arrays unpacked from a
-    # tuple expression of six were seen to come to them as copies (numba 0.68: the cell keys written were lost).
-    motion, radius, alive, shell = state.motion, state.radius, state.alive, state.shell
-    sphere, cell_key = state.sphere, state.cell_key
-    swept, shell_floor, shell_cap = state.swept, state.shell_floor, state.shell_cap
-    level_width, level_dims, level_offset = state.level_width, state.level_dims, state.level_offset
+    # The loops' bodies name arrays and numbers only, each taken by an assignment of its own: numba's threads take
+    # no tuples, and arrays unpacked from a tuple came to them as copies (numba 0.68: writes were lost).
+    motion = state.motion
+    radius = state.radius
+    alive = state.alive
+    shell = state.shell
+    sphere = state.sphere
+    cell_key = state.cell_key
+    swept = state.swept
+    shell_floor = state.shell_floor
+    shell_cap = state.shell_cap
+    level_width = state.level_width
+    level_dims = state.level_dims
+    level_offset = state.level_offset
     base_width = min(level_width[0, 0], level_width[0, 1], level_width[0, 2])
-    grid_low, low, high, periodic = grid.low, box.low, box.high, box.mode == BOUNDS_WRAP
+    grid_low = grid.low
+    low = box.low
+    high = box.high
+    periodic = box.mode == BOUNDS_WRAP
     for i in prange(level.shape[0]):
         motion[i, 3] = 0.0
         level[i] = -1
@@ -536,12 +574,22 @@ def place_spheres(level: np.ndarray, duration: float, box: Box, grid: Grid, stat
 def scan_rows(full: np.ndarray, box: Box, grid: Grid, state: ListState) -> None:
     """A rebuild's second pass: each alive row's partners among the rows before it, in its own row (``full``: the
     rows whose list would outgrow its capacity)."""
-    alive, sphere, cell_key = state.alive, state.sphere, state.cell_key
-    head, next_in_cell, mask = state.head, state.next_in_cell, state.bucket_mask
-    level_width, level_dims, level_offset = state.level_width, state.level_dims, state.level_offset
-    level_reach, level_first = state.level_reach, state.level_first
-    neighbours, neighbour_count = state.neighbours, state.neighbour_count
-    grid_low, length, periodic = grid.low, box.high - box.low, box.mode == BOUNDS_WRAP
+    alive = state.alive
+    sphere = state.sphere
+    cell_key = state.cell_key
+    head = state.head
+    next_in_cell = state.next_in_cell
+    mask = state.bucket_mask
+    level_width = state.level_width
+    level_dims = state.level_dims
+    level_offset = state.level_offset
+    level_reach = state.level_reach
+    level_first = state.level_first
+    neighbours = state.neighbours
+    neighbour_count = state.neighbour_count
+    grid_low = grid.low
+    length = box.high - box.low
+    periodic = box.mode == BOUNDS_WRAP
     for i in prange(full.shape[0]):
         full[i] = False
         neighbour_count[i] = 0
@@ -554,13 +602,25 @@ def scan_rows(full: np.ndarray, box: Box, grid: Grid, state: ListState) -> None:
 @parallel_kernel
 def predict_rows(event_time: np.ndarray, contacts: Contacts, box: Box, state: ListState) -> None:
     """A rebuild's last pass: every particle's first event, from time 0."""
-    motion, radius, alive, collisions = state.motion, state.radius, state.alive, state.collisions
-    sphere, shell = state.sphere, state.shell
-    neighbours, neighbour_count = state.neighbours, state.neighbour_count
-    event_kind, event_partner = state.event_kind, state.event_partner
+    motion = state.motion
+    radius = state.radius
+    alive = state.alive
+    collisions = state.collisions
+    sphere = state.sphere
+    shell = state.shell
+    neighbours = state.neighbours
+    neighbour_count = state.neighbour_count
+    event_kind = state.event_kind
+    event_partner = state.event_partner
     event_partner_collisions = state.event_partner_collisions
-    bounds_mode, low, high, periodic = box.mode, box.low, box.high, box.mode == BOUNDS_WRAP
-    pairs, obstacle, obstacle_c, obstacle_r = contacts.pairs, contacts.obstacle, contacts.center, contacts.radius
+    bounds_mode = box.mode
+    low = box.low
+    high = box.high
+    periodic = box.mode == BOUNDS_WRAP
+    pairs = contacts.pairs
+    obstacle = contacts.obstacle
+    obstacle_c = contacts.center
+    obstacle_r = contacts.radius
     image_shift = image_shifts(periodic, high - low)
     for i in prange(event_time.shape[0]):
         event_time[i], event_kind[i], event_partner[i], event_partner_collisions[i] = predict(
@@ -793,13 +853,19 @@ def list_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
     logged = counters[PP]
     flown = 0.0
     state.overflowed[0] = False
+    if rebuild and state.parallel:
+        gather_on_all_cores(state.order, pos, vel, radius, mass, alive, last_hit, state)
+    elif rebuild:
+        gather_on_one_core(state.order, pos, vel, radius, mass, alive, last_hit, state)
     if rebuild:
-        gather_lists(pos, vel, radius, mass, alive, last_hit, state)
         state.overflowed[0] = not rebuild_lists(duration, contacts, box, grid, state)
     if not state.overflowed[0]:
         flown = list_events(duration, rebuild, contacts, box, grid, state, budget, counters, pair_log)
     if sort_rows:  # the engine's order becomes the caller's
         take_engine_order(state.order, state.radius, state.mass, radius, mass)
-    scatter_lists(state, box, pos, vel, alive, last_hit)
+    if state.parallel:
+        scatter_on_all_cores(state.order, state, box, pos, vel, alive, last_hit)
+    else:
+        scatter_on_one_core(state.order, state, box, pos, vel, alive, last_hit)
     logged_pairs_in_caller_rows(pair_log, logged, counters, state.order)
     return flown

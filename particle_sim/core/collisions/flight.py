@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 
 from ..params import LISTS_FROM_PACKING, LONGEST_LISTS
-from .cells import Grid, plan_grid
+from .cells import Grid, alive_volume, plan_grid
 from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, BUDGET_HITS, COUNTER_NAMES, EVENTS, PP, Box, Contacts
 from .discrete import discrete_flight
 from .fast_cells import cell_flight, plan_cells
@@ -179,7 +179,7 @@ class Flight:
         if not self.collide_pairs:
             return 'cells'
         if self.mode != BOUNDS_NONE:
-            packing = 4.0 / 3.0 * np.pi * float(np.sum(radius[alive] ** 3)) / float(np.prod(self.high - self.low))
+            packing = alive_volume(radius, alive) / float(np.prod(self.high - self.low))
             if packing >= LISTS_FROM_PACKING:
                 return 'lists'
         return 'swept' if self.kicked and self.mode != BOUNDS_WRAP else 'cells'
