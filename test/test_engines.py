@@ -11,7 +11,6 @@ from support import BOX, engine_keys, random_layout, world_of
 
 from particle_sim import Scene, UnstableStep, World
 from particle_sim.bench.common import gas_world, kinetic_energy
-from particle_sim.core.collisions import fast_lists
 
 # -- textbook collisions -----------------------------------------------------------------------------------
 
@@ -359,33 +358,6 @@ def test_rows_sorted_into_the_engines_order_fly_as_rows_left_alone(neighbours):
     np.testing.assert_array_equal(moved.ids[by_id], kept.ids)
     for name in ('positions', 'velocities', 'radii', 'masses'):
         np.testing.assert_array_equal(getattr(moved, name)[by_id], getattr(kept, name), err_msg=name)
-
-
-@pytest.mark.parametrize('scene', ['kicked pile', 'dense periodic gas'])
-def test_rebuilds_on_all_cores_list_and_fly_as_on_one(monkeypatch, scene):
-    """A rebuild of the neighbour lists runs its passes over rows on all cores from PARALLEL_FROM rows: the same
-    lists, in the same order, and the same flight bit for bit as its one-core build, through rebuilds at every
-    part (the kicked pile's swept spheres) and with periodic images (the gas's fixed shells). Fails where numba's
-    parallel loop loses a write (seen: arrays unpacked from a long tuple came to the threads as copies)."""
-    worlds = []
-    for parallel_from in (0, 10**9):
-        monkeypatch.setattr(fast_lists, 'PARALLEL_FROM', parallel_from)
-        world = kicked_pile('swept', generator=False) if scene == 'kicked pile' else gas_world(500, 0.4,
-                                                                                              neighbours='lists')
-        world.step(30)
-        world.flight.fly(world.particles, 0.01, 10**9)  # a part more, for the lists a kick's rebuild made
-        worlds.append(world)
-    on_all, on_one = worlds
-    assert on_all.flight.planned.state.parallel and not on_one.flight.planned.state.parallel
-    assert on_one.stats['pp_collisions'] > 30
-    for key, value in on_one.stats.items():
-        assert key.startswith('time.') or on_all.stats[key] == value, key
-    for name in ('ids', 'positions', 'velocities'):
-        np.testing.assert_array_equal(getattr(on_all, name), getattr(on_one, name), err_msg=name)
-    lists_all, lists_one = on_all.flight.planned.state, on_one.flight.planned.state
-    np.testing.assert_array_equal(lists_all.neighbour_count, lists_one.neighbour_count)
-    listed = np.arange(lists_one.neighbours.shape[1]) < lists_one.neighbour_count[:, None]
-    np.testing.assert_array_equal(lists_all.neighbours[listed], lists_one.neighbours[listed])
 
 
 @pytest.mark.parametrize('neighbours', ['cells', 'swept'])

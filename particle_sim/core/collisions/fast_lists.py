@@ -24,10 +24,9 @@ speeds a particle up can make it leave and register again (a kicked spray: 25 00
 cross 150 000 times). Their sizes differ by far, so the grid has up to MAX_LEVELS levels, each with cells twice
 as wide as the one below: a sphere registers in the lowest level whose cells are as wide as it is, and finds
 partners on each level in the cells within its radius plus the largest radius registered there
-(``level_reach``), skipping levels where no one registered yet. A rebuild registers the rows as if one after
-another in their order, coarsest first, so that each looks on its own level and those above only (a finer partner
-comes later and finds it), but in passes over all rows that each write a row's own entries (``rebuild_lists``):
-from PARALLEL_FROM rows on all cores, with the lists, their order and so the flight of the one-by-one build.
+(``level_reach``), skipping levels where no one registered yet. A rebuild registers the rows in their order,
+coarsest first, so that each looks on its own level and those above only; a finer partner registers later and
+finds it.
 
 A particle's position, its time and its velocity are one row of ``motion``, so a partner costs one cache line
 (measured 1.1x at N = 32 000 against three arrays), and a registration reads a partner's ``sphere`` row and
@@ -43,7 +42,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..jit import PARALLEL_FROM, helper, hold, kernel, parallel_kernel, prange
+from ..jit import helper, kernel, parallel_kernel, prange
 from .calendar import Calendar, calendar_counters, earliest, fill_calendar, move, new_calendar, store_counters
 from .cells import (
     Grid,
@@ -117,9 +116,7 @@ class ListState(NamedTuple):
     level_dims: np.ndarray  # (levels, 3) int64 the cells of each level per axis
     level_offset: np.ndarray  # (levels,) int64 the flat index of each level's first cell
     level_reach: np.ndarray  # (levels,) [m] the largest radius + shell registered on each level since the rebuild
-    level_first: np.ndarray  # (levels,) int64 the first row on each level at the rebuild (n: none)
     swept: bool  # shells sized by motion (``shell_and_level``); False: every shell is shell_floor
-    parallel: bool  # a rebuild registers and predicts on all cores (``rebuild_lists``)
     shell_floor: float  # [m] the shell of a particle at rest (the fixed shell when not swept)
     shell_cap: float  # [m] the thickest shell: a sphere that fits the top level's cells
     neighbours: np.ndarray  # (n, capacity) int32 the listed partners, neighbour_count of them per row, each as
@@ -175,15 +172,14 @@ def plan_lists(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, radius: np.n
     if mask < 0:
         buckets = int(cells.sum())
     cap = float(np.min(level_width[-1])) / (2.0 * (1.0 + LEVEL_MARGIN)) - largest if swept else floor
-    # Rows the rebuild fills (every row: a flight starts with all alive) are left unset here: zeroing them took
-    # about 2 ms a plan at 96 000 rows.
+    # Rows a rebuild fills (every row: a flight starts with all alive) are left unset here: zeroing and touching
+    # them took 1.8-2.7 ms a plan at 96 000 rows, against 0.1-0.2.
     state = ListState(
         motion=np.empty((n, 8)), collisions=np.zeros(n, np.int64), sphere=np.empty((n, 4)),
         cell_key=np.empty(n, np.int64), next_in_cell=np.empty(n, np.int32), prev_in_cell=np.empty(n, np.int32),
         head=np.empty(buckets, np.int32), bucket_mask=mask, shell=np.empty(n), level_width=level_width,
         level_dims=level_dims.astype(np.int64), level_offset=level_offset.astype(np.int64),
-        level_reach=np.zeros(levels), level_first=np.full(levels, n, np.int64), swept=swept,
-        parallel=n >= PARALLEL_FROM, shell_floor=floor, shell_cap=max(cap, floor),
+        level_reach=np.zeros(levels), swept=swept, shell_floor=floor, shell_cap=max(cap, floor),
         neighbours=np.empty((n, capacity), np.int32), neighbour_count=np.zeros(n, np.int32),
         overflowed=np.zeros(1, np.bool_), event_time=np.empty(n), event_kind=np.empty(n, np.int8),
         event_partner=np.empty(n, np.int32), event_partner_collisions=np.empty(n, np.int64),
@@ -204,55 +200,43 @@ def fastest_speed(vel: np.ndarray, alive: np.ndarray) -> float:
     return math.sqrt(fastest2)
 
 
-@parallel_kernel
-def gather_lists(order: np.ndarray, pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray,
-                 alive: np.ndarray, last_hit: np.ndarray, state: ListState) -> None:
-    """Copy the caller's rows into the engine's, in engine order (``order``: the state's; on a rebuild: between
-    calls the engine's positions may lie up to a shell outside a periodic box, where the caller's are wrapped)."""
+@kernel
+def gather_lists(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
+                  last_hit: np.ndarray, state: ListState) -> None:
+    """Copy the caller's rows into the engine's, in engine order (on a rebuild: between calls the engine's
+    positions may lie up to a shell outside a periodic box, where the caller's are wrapped)."""
     motion = state.motion
-    engine_radius = state.radius
-    engine_mass = state.mass
-    engine_alive = state.alive
-    for r in prange(order.shape[0]):
-        i = order[r]
+    for r in range(state.order.shape[0]):
+        i = state.order[r]
         for axis in range(3):
             motion[r, axis] = pos[i, axis]
             motion[r, 4 + axis] = vel[i, axis]
         motion[r, 7] = last_hit[i]
-        engine_radius[r] = radius[i]
-        engine_mass[r] = mass[i]
-        engine_alive[r] = alive[i]
+        state.radius[r] = radius[i]
+        state.mass[r] = mass[i]
+        state.alive[r] = alive[i]
 
 
-@parallel_kernel
-def scatter_lists(order: np.ndarray, state: ListState, box: Box, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray,
-                  last_hit: np.ndarray) -> None:
+@kernel
+def scatter_lists(state: ListState, box: Box, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray,
+                   last_hit: np.ndarray) -> None:
     """Copy what a call changed (positions, wrapped into a periodic box; velocities; removals; collision times)
-    back into the caller's rows (``order``: the state's)."""
+    back into the caller's rows."""
     motion = state.motion
-    engine_alive = state.alive
-    low = box.low
-    high = box.high
-    periodic = box.mode == BOUNDS_WRAP
-    for r in prange(order.shape[0]):
-        i = order[r]
+    for r in range(state.order.shape[0]):
+        i = state.order[r]
         for axis in range(3):
             x = motion[r, axis]
-            if periodic:  # at most a shell outside: one box length brings it back
-                length = high[axis] - low[axis]
-                if x < low[axis]:
+            if box.mode == BOUNDS_WRAP:  # at most a shell outside: one box length brings it back
+                length = box.high[axis] - box.low[axis]
+                if x < box.low[axis]:
                     x += length
-                if x >= high[axis]:
-                    x = max(x - length, low[axis])
+                if x >= box.high[axis]:
+                    x = max(x - length, box.low[axis])
             pos[i, axis] = x
             vel[i, axis] = motion[r, 4 + axis]
-        alive[i] = engine_alive[r]
+        alive[i] = state.alive[r]
         last_hit[i] = motion[r, 7]
-
-
-# The two builds of the copies, as names a kernel can call.
-gather_on_all_cores, gather_on_one_core = gather_lists.parallel, gather_lists.serial
-scatter_on_all_cores, scatter_on_one_core = scatter_lists.parallel, scatter_lists.serial
 
 
 @helper
@@ -310,27 +294,20 @@ def sphere_keys(key: np.ndarray, pos: np.ndarray, vel: np.ndarray, radius: np.nd
                 grid_low: np.ndarray, level_width: np.ndarray, level_dims: np.ndarray, level_offset: np.ndarray,
                 swept: bool, shell_floor: float, shell_cap: float, buckets: int, mask: int) -> None:
     """Each row's key for ``sphere_order``: (levels - 1 - its level) * buckets + the bucket of the cell its sphere
-    registers in (as ``place_sphere`` places it at a rebuild)."""
+    registers in, as ``list_events`` registers it at a rebuild (the settled fountain, 96 000 rows: 1.4 ms on two
+    cores, 2.1 on one)."""
     levels = level_dims.shape[0]
     base_width = min(level_width[0, 0], level_width[0, 1], level_width[0, 2])
     for i in prange(key.shape[0]):
         speed = math.sqrt(vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2)
         shell, own = shell_and_level(speed, duration, radius[i], swept, shell_floor, shell_cap, base_width, levels)
         lead = sphere_lead(speed, shell, shell_floor)
-        flat = level_cell(pos[i, 0] + vel[i, 0] * lead, pos[i, 1] + vel[i, 1] * lead, pos[i, 2] + vel[i, 2] * lead,
-                          own, grid_low, level_width, level_dims)
+        # No sum carried over the axes: numba's parallel loops would take it for a reduction across rows.
+        cx = cell_along_axis(pos[i, 0] + vel[i, 0] * lead, grid_low[0], level_width[own, 0], level_dims[own, 0])
+        cy = cell_along_axis(pos[i, 1] + vel[i, 1] * lead, grid_low[1], level_width[own, 1], level_dims[own, 1])
+        cz = cell_along_axis(pos[i, 2] + vel[i, 2] * lead, grid_low[2], level_width[own, 2], level_dims[own, 2])
+        flat = (cx * level_dims[own, 1] + cy) * level_dims[own, 2] + cz
         key[i] = (levels - 1 - own) * buckets + bucket_of(level_offset[own] + flat, mask)
-
-
-@helper
-def level_cell(x: float, y: float, z: float, level: int, grid_low: np.ndarray, level_width: np.ndarray,
-               level_dims: np.ndarray) -> int:
-    """The flat index, within its level, of the cell holding (x, y, z) on ``level`` (no sum carried over the axes:
-    numba's parallel loops would take it for a reduction across rows)."""
-    cx = cell_along_axis(x, grid_low[0], level_width[level, 0], level_dims[level, 0])
-    cy = cell_along_axis(y, grid_low[1], level_width[level, 1], level_dims[level, 1])
-    cz = cell_along_axis(z, grid_low[2], level_width[level, 2], level_dims[level, 2])
-    return (cx * level_dims[level, 1] + cy) * level_dims[level, 2] + cz
 
 
 @helper
@@ -348,395 +325,142 @@ def shell_and_level(speed: float, remaining: float, radius: float, swept: bool, 
     return shell, level
 
 
-@helper
-def image_shifts(periodic: bool, length: np.ndarray) -> np.ndarray:
-    """[m] the shift of each image code of a list entry (zeros outside a periodic box)."""
-    shift = np.zeros((27, 3))
-    if periodic:
-        for code in range(27):
-            shift[code, 0] = (code // 9 - 1) * length[0]
-            shift[code, 1] = (code // 3 % 3 - 1) * length[1]
-            shift[code, 2] = (code % 3 - 1) * length[2]
-    return shift
-
-
-@helper
-def place_sphere(i: int, remaining: float, motion: np.ndarray, radius: np.ndarray, shell: np.ndarray,
-                 sphere: np.ndarray, cell_key: np.ndarray, swept: bool, shell_floor: float, shell_cap: float,
-                 base_width: float, grid_low: np.ndarray, level_width: np.ndarray, level_dims: np.ndarray,
-                 level_offset: np.ndarray, low: np.ndarray, high: np.ndarray, periodic: bool) -> int:
-    """Give particle i, registering with ``remaining`` seconds of the call left, its bounding sphere and cell (in a
-    periodic box its position wrapped first); returns the sphere's level."""
-    speed = math.sqrt(motion[i, 4] ** 2 + motion[i, 5] ** 2 + motion[i, 6] ** 2)
-    shell[i], own = shell_and_level(speed, remaining, radius[i], swept, shell_floor, shell_cap, base_width,
-                                    level_dims.shape[0])
-    sphere[i, 3] = radius[i] + shell[i]
-    lead = sphere_lead(speed, shell[i], shell_floor) if swept else 0.0
-    for axis in range(3):
-        x = motion[i, axis]
-        if periodic:  # at most a shell outside: one box length brings it back
-            if x < low[axis]:
-                x += high[axis] - low[axis]
-            if x >= high[axis]:
-                x -= high[axis] - low[axis]
-            motion[i, axis] = x
-        sphere[i, axis] = x + motion[i, 4 + axis] * lead
-    cell_key[i] = level_offset[own] + level_cell(sphere[i, 0], sphere[i, 1], sphere[i, 2], own, grid_low, level_width,
-                                                 level_dims)
-    hold(motion, sphere, cell_key, low)
-    hold(high, radius, shell, grid_low)
-    hold(level_width, level_dims, level_offset, level_offset)
-    return own
-
-
-@helper
-def link_into_bucket(i: int, b: int, head: np.ndarray, next_in_cell: np.ndarray, prev_in_cell: np.ndarray) -> None:
-    """Put particle i first in bucket b's doubly linked list."""
-    next_in_cell[i] = head[b]
-    prev_in_cell[i] = -1
-    if head[b] >= 0:
-        prev_in_cell[head[b]] = i
-    head[b] = i
-
-
-@helper
-def list_partners(i: int, below: int, both: bool, sphere: np.ndarray, cell_key: np.ndarray, head: np.ndarray,
-                  next_in_cell: np.ndarray, mask: int, grid_low: np.ndarray, level_width: np.ndarray,
-                  level_dims: np.ndarray, level_offset: np.ndarray, level_reach: np.ndarray, level_first: np.ndarray,
-                  neighbours: np.ndarray, neighbour_count: np.ndarray, length: np.ndarray, periodic: bool) -> bool:
-    """List every registered particle j < ``below`` whose sphere overlaps i's, from the cells of each level within
-    the reach of i's sphere and the largest on that level (each cell once where a periodic axis has fewer than 3);
-    True where a list was full (the call then stops: its lists are not kept).
-
-    ``both``: a registration during the flight, which adds i to their lists too and skips the levels where no one
-    registered yet. Else a rebuild's scan of row i, which writes i's row only (rows on all cores): bucket lists hold
-    rows in rising order, so a walk stops at the first j >= i, each cell's finds are turned round into the order
-    in which a registration one row after another lists them (falling rows), and a level is skipped when its
-    first row comes after i: in rows coarsest first (``sphere_order``), the levels below i's, the costly wide
-    scans.
-    """
-    full = False
-    capacity = neighbours.shape[1]
-    for lv in range(level_dims.shape[0]):
-        if level_reach[lv] == 0.0 or (not both and level_first[lv] >= below):
-            continue
-        scan_reach = (sphere[i, 3] + level_reach[lv]) * (1.0 + REACH_MARGIN)
-        dims_x, dims_y, dims_z = level_dims[lv, 0], level_dims[lv, 1], level_dims[lv, 2]
-        home_x = cell_along_axis(sphere[i, 0], grid_low[0], level_width[lv, 0], dims_x)
-        home_y = cell_along_axis(sphere[i, 1], grid_low[1], level_width[lv, 1], dims_y)
-        home_z = cell_along_axis(sphere[i, 2], grid_low[2], level_width[lv, 2], dims_z)
-        first_x, last_x = scan_steps(sphere[i, 0], scan_reach, grid_low[0], level_width[lv, 0], dims_x, home_x,
-                                     periodic)
-        first_y, last_y = scan_steps(sphere[i, 1], scan_reach, grid_low[1], level_width[lv, 1], dims_y, home_y,
-                                     periodic)
-        first_z, last_z = scan_steps(sphere[i, 2], scan_reach, grid_low[2], level_width[lv, 2], dims_z, home_z,
-                                     periodic)
-        for dx in range(first_x, last_x + 1):
-            cx, inside = _cell_along(home_x, dx, dims_x, periodic)
-            if not inside:
-                continue
-            for dy in range(first_y, last_y + 1):
-                cy, inside = _cell_along(home_y, dy, dims_y, periodic)
-                if not inside:
-                    continue
-                for dz in range(first_z, last_z + 1):
-                    cz, inside = _cell_along(home_z, dz, dims_z, periodic)
-                    if not inside:
-                        continue
-                    wanted = level_offset[lv] + (cx * dims_y + cy) * dims_z + cz
-                    found = neighbour_count[i]
-                    j = head[bucket_of(wanted, mask)]
-                    while 0 <= j < below:
-                        # A shared bucket holds other cells too: take j in the cell asked for only, once.
-                        if j != i and (mask < 0 or cell_key[j] == wanted):
-                            rx, sx = _nearest(sphere[j, 0] - sphere[i, 0], length[0], periodic)
-                            ry, sy = _nearest(sphere[j, 1] - sphere[i, 1], length[1], periodic)
-                            rz, sz = _nearest(sphere[j, 2] - sphere[i, 2], length[2], periodic)
-                            reach = (sphere[i, 3] + sphere[j, 3]) * (1.0 + REACH_MARGIN)
-                            if rx * rx + ry * ry + rz * rz < reach * reach:
-                                if neighbour_count[i] == capacity or both and neighbour_count[j] == capacity:
-                                    full = True
-                                else:
-                                    code = 9 * (sx + 1) + 3 * (sy + 1) + sz + 1
-                                    neighbours[i, neighbour_count[i]] = j << IMAGE_BITS | code
-                                    neighbour_count[i] += 1
-                                    if both:
-                                        neighbours[j, neighbour_count[j]] = i << IMAGE_BITS | (26 - code)
-                                        neighbour_count[j] += 1
-                        j = next_in_cell[j]
-                    last = neighbour_count[i] - 1
-                    while not both and found < last:
-                        neighbours[i, found], neighbours[i, last] = neighbours[i, last], neighbours[i, found]
-                        found += 1
-                        last -= 1
-    hold(sphere, cell_key, head, next_in_cell)
-    hold(level_first, neighbours, neighbour_count, length)
-    hold(grid_low, level_width, level_dims, level_offset)
-    hold(level_reach, level_reach, level_reach, level_reach)
-    return full
-
-
-@helper
-def predict(i: int, t: float, motion: np.ndarray, radius: np.ndarray, alive: np.ndarray, collisions: np.ndarray,
-            sphere: np.ndarray, shell: np.ndarray, neighbours: np.ndarray, neighbour_count: np.ndarray,
-            image_shift: np.ndarray, bounds_mode: int, low: np.ndarray, high: np.ndarray, pairs: bool, obstacle: bool,
-            obstacle_c: np.ndarray, obstacle_r: float) -> tuple[float, int, int, int]:
-    """(time, kind, partner, partner's collision counter) of particle i's next event as it flies from time t: leaving
-    its sphere, a wall (of a box in ``bounds_mode``), the obstacle, or a listed partner (which contacts count)."""
-    best = NEVER
-    kind = EVENT_NONE
-    other = -1
-    other_collisions = 0
-    if alive[i]:
-        # Leaving the sphere: |d + v s| = shell with |d| <= shell, by the cancellation-free root.
-        rx = motion[i, 0] - sphere[i, 0]  # both move by a box length together, at a registration only
-        ry = motion[i, 1] - sphere[i, 1]
-        rz = motion[i, 2] - sphere[i, 2]
-        vv = motion[i, 4] * motion[i, 4] + motion[i, 5] * motion[i, 5] + motion[i, 6] * motion[i, 6]
-        if vv > 0.0:
-            b = rx * motion[i, 4] + ry * motion[i, 5] + rz * motion[i, 6]
-            c = min(rx * rx + ry * ry + rz * rz - shell[i] * shell[i], 0.0)
-            root = math.sqrt(b * b - vv * c)
-            dt = -c / (b + root) if b > 0.0 else (root - b) / vv
-            best, kind = t + dt, EVENT_EXIT
-        if bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE:
-            for axis in range(3):
-                if bounds_mode == BOUNDS_REFLECT:
-                    dt = wall_time(motion[i, axis], motion[i, 4 + axis], radius[i], low[axis], high[axis])
-                else:
-                    dt = face_time(motion[i, axis], motion[i, 4 + axis], low[axis], high[axis])
-                if t + dt < best:
-                    best, other = t + dt, axis
-                    kind = EVENT_WALL if bounds_mode == BOUNDS_REFLECT else EVENT_REMOVE
-        if obstacle:
-            dt = time_of_impact(motion[i, 0] - obstacle_c[0], motion[i, 1] - obstacle_c[1],
-                                motion[i, 2] - obstacle_c[2], motion[i, 4], motion[i, 5], motion[i, 6],
-                                obstacle_r + radius[i])
-            if t + dt < best:
-                best, kind = t + dt, EVENT_OBSTACLE
-        if pairs:
-            for k in range(neighbour_count[i]):
-                j = neighbours[i, k] >> IMAGE_BITS
-                code = neighbours[i, k] & IMAGE_MASK
-                lag = t - motion[j, 3]
-                rx = motion[j, 0] + motion[j, 4] * lag + image_shift[code, 0] - motion[i, 0]
-                ry = motion[j, 1] + motion[j, 5] * lag + image_shift[code, 1] - motion[i, 1]
-                rz = motion[j, 2] + motion[j, 6] * lag + image_shift[code, 2] - motion[i, 2]
-                vx = motion[j, 4] - motion[i, 4]
-                vy = motion[j, 5] - motion[i, 5]
-                vz = motion[j, 6] - motion[i, 6]
-                b = rx * vx + ry * vy + rz * vz
-                sigma = radius[i] + radius[j]
-                # Receding, or its time c / (-b + sqrt(disc)) >= c / (-2 b) is no earlier: no root needed.
-                if b >= 0.0 or rx * rx + ry * ry + rz * rz - sigma * sigma >= (best - t) * (-2.0 * b):
-                    continue
-                dt = time_of_impact(rx, ry, rz, vx, vy, vz, sigma)
-                if t + dt < best:
-                    best, kind, other, other_collisions = t + dt, EVENT_PAIR, j, collisions[j]
-    hold(motion, radius, collisions, sphere)
-    hold(shell, neighbours, neighbour_count, image_shift)
-    hold(low, high, obstacle_c, alive)
-    return best, kind, other, other_collisions
-
-
-@parallel_kernel
-def place_spheres(level: np.ndarray, duration: float, box: Box, grid: Grid, state: ListState) -> None:
-    """A rebuild's first pass: every alive particle's bounding sphere and cell, and its ``level`` (-1: not alive)."""
-    # The loops' bodies name arrays and numbers only, each taken by an assignment of its own: numba's threads take
-    # no tuples, and arrays unpacked from a tuple came to them as copies (numba 0.68: writes were lost).
-    motion = state.motion
-    radius = state.radius
-    alive = state.alive
-    shell = state.shell
-    sphere = state.sphere
-    cell_key = state.cell_key
-    swept = state.swept
-    shell_floor = state.shell_floor
-    shell_cap = state.shell_cap
-    level_width = state.level_width
-    level_dims = state.level_dims
-    level_offset = state.level_offset
-    base_width = min(level_width[0, 0], level_width[0, 1], level_width[0, 2])
-    grid_low = grid.low
-    low = box.low
-    high = box.high
-    periodic = box.mode == BOUNDS_WRAP
-    for i in prange(level.shape[0]):
-        motion[i, 3] = 0.0
-        level[i] = -1
-        if alive[i]:
-            level[i] = place_sphere(i, duration, motion, radius, shell, sphere, cell_key, swept, shell_floor,
-                                    shell_cap, base_width, grid_low, level_width, level_dims, level_offset, low, high,
-                                    periodic)
-
-
-@parallel_kernel
-def scan_rows(full: np.ndarray, box: Box, grid: Grid, state: ListState) -> None:
-    """A rebuild's second pass: each alive row's partners among the rows before it, in its own row (``full``: the
-    rows whose list would outgrow its capacity)."""
-    alive = state.alive
-    sphere = state.sphere
-    cell_key = state.cell_key
-    head = state.head
-    next_in_cell = state.next_in_cell
-    mask = state.bucket_mask
-    level_width = state.level_width
-    level_dims = state.level_dims
-    level_offset = state.level_offset
-    level_reach = state.level_reach
-    level_first = state.level_first
-    neighbours = state.neighbours
-    neighbour_count = state.neighbour_count
-    grid_low = grid.low
-    length = box.high - box.low
-    periodic = box.mode == BOUNDS_WRAP
-    for i in prange(full.shape[0]):
-        full[i] = False
-        neighbour_count[i] = 0
-        if alive[i]:
-            full[i] = list_partners(i, i, False, sphere, cell_key, head, next_in_cell, mask, grid_low, level_width,
-                                    level_dims, level_offset, level_reach, level_first, neighbours, neighbour_count,
-                                    length, periodic)
-
-
-@parallel_kernel
-def predict_rows(event_time: np.ndarray, contacts: Contacts, box: Box, state: ListState) -> None:
-    """A rebuild's last pass: every particle's first event, from time 0."""
-    motion = state.motion
-    radius = state.radius
-    alive = state.alive
-    collisions = state.collisions
-    sphere = state.sphere
-    shell = state.shell
-    neighbours = state.neighbours
-    neighbour_count = state.neighbour_count
-    event_kind = state.event_kind
-    event_partner = state.event_partner
-    event_partner_collisions = state.event_partner_collisions
-    bounds_mode = box.mode
-    low = box.low
-    high = box.high
-    periodic = box.mode == BOUNDS_WRAP
-    pairs = contacts.pairs
-    obstacle = contacts.obstacle
-    obstacle_c = contacts.center
-    obstacle_r = contacts.radius
-    image_shift = image_shifts(periodic, high - low)
-    for i in prange(event_time.shape[0]):
-        event_time[i], event_kind[i], event_partner[i], event_partner_collisions[i] = predict(
-            i, 0.0, motion, radius, alive, collisions, sphere, shell, neighbours, neighbour_count, image_shift,
-            bounds_mode, low, high, pairs, obstacle, obstacle_c, obstacle_r)
-
-
-# The two builds of each pass, as names a kernel can call.
-place_spheres_on_all_cores, place_spheres_on_one_core = place_spheres.parallel, place_spheres.serial
-scan_rows_on_all_cores, scan_rows_on_one_core = scan_rows.parallel, scan_rows.serial
-predict_rows_on_all_cores, predict_rows_on_one_core = predict_rows.parallel, predict_rows.serial
-
-
-@kernel
-def rebuild_lists(duration: float, contacts: Contacts, box: Box, grid: Grid, state: ListState) -> bool:
-    """Register every particle (sphere, cell, lists) and predict it from time 0, as registering the rows one after
-    another would, in the same lists in the same order, but the passes over rows on all cores (``state.parallel``):
-    place the spheres; link the buckets (rows rising); each row lists its partners among the rows before it;
-    those lists then add each row to its partners' (rows rising, as later registrations add to earlier lists);
-    relink the buckets in the order registration leaves them; predict. False where a list would outgrow its
-    capacity (nothing is predicted: the call stops)."""
-    n = state.motion.shape[0]
-    level = np.empty(n, np.int64)
-    if state.parallel:
-        place_spheres_on_all_cores(level, duration, box, grid, state)
-    else:
-        place_spheres_on_one_core(level, duration, box, grid, state)
-    head, next_in_cell, prev_in_cell, mask = state.head, state.next_in_cell, state.prev_in_cell, state.bucket_mask
-    level_first = state.level_first
-    level_first[:] = n
-    state.level_reach[:] = 0.0
-    head[:] = -1
-    for i in range(n - 1, -1, -1):
-        if level[i] >= 0:
-            state.level_reach[level[i]] = max(state.level_reach[level[i]], state.sphere[i, 3])
-            level_first[level[i]] = i
-            link_into_bucket(i, bucket_of(state.cell_key[i], mask), head, next_in_cell, prev_in_cell)
-    full = np.empty(n, np.bool_)
-    if state.parallel:
-        scan_rows_on_all_cores(full, box, grid, state)
-    else:
-        scan_rows_on_one_core(full, box, grid, state)
-    neighbours, neighbour_count = state.neighbours, state.neighbour_count
-    capacity = neighbours.shape[1]
-    own = neighbour_count.copy()
-    for i in range(n):
-        for k in range(own[i]):
-            j = neighbours[i, k] >> IMAGE_BITS
-            if neighbour_count[j] == capacity:
-                full[i] = True
-            else:
-                neighbours[j, neighbour_count[j]] = i << IMAGE_BITS | (26 - (neighbours[i, k] & IMAGE_MASK))
-                neighbour_count[j] += 1
-    if full.any():
-        return False
-    head[:] = -1
-    for i in range(n):
-        if level[i] >= 0:
-            link_into_bucket(i, bucket_of(state.cell_key[i], mask), head, next_in_cell, prev_in_cell)
-    if state.parallel:
-        predict_rows_on_all_cores(state.event_time, contacts, box, state)
-    else:
-        predict_rows_on_one_core(state.event_time, contacts, box, state)
-    return True
-
-
 @kernel
 def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid, state: ListState,
                   budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
     """Process events in time order until ``duration``, the budget or a full list; returns the time flown.
 
-    With ``rebuild``, the rows were just registered and predicted (``rebuild_lists``): the calendar is filled
-    first. Moves the state's rows (``gather_lists`` fills them); clears ``alive`` on removal.
+    With ``rebuild``, first register every particle (centre, cell, lists) and predict it from scratch. Moves
+    the state's rows (``gather_lists`` fills them); clears ``alive`` on removal.
     """
     motion, radius, mass, alive = state.motion, state.radius, state.mass, state.alive
     last_hit = motion[:, 7]
     n = motion.shape[0]
-    low, high = box.low, box.high
-    obstacle_c = contacts.center
+    bounds_mode, low, high = box.mode, box.low, box.high
+    collide_pairs, collide_obstacle = contacts.pairs, contacts.obstacle
+    obstacle_c, obstacle_r = contacts.center, contacts.radius
     restitution, elastic_below, contact_time = contacts.restitution, contacts.elastic_below, contacts.contact_time
     grid_low = grid.low
     level_width, level_dims, level_offset = state.level_width, state.level_dims, state.level_offset
     level_reach = state.level_reach
+    levels = level_dims.shape[0]
     swept, shell_floor, shell_cap = state.swept, state.shell_floor, state.shell_cap
     base_width = min(level_width[0, 0], level_width[0, 1], level_width[0, 2])
     collisions, sphere, cell_key = state.collisions, state.sphere, state.cell_key
     next_in_cell, prev_in_cell, head, mask = state.next_in_cell, state.prev_in_cell, state.head, state.bucket_mask
     neighbours, neighbour_count = state.neighbours, state.neighbour_count
     shell = state.shell
+    capacity = neighbours.shape[1]
     event_time, event_kind, event_partner = state.event_time, state.event_kind, state.event_partner
     event_partner_collisions = state.event_partner_collisions
     heap, queue_rows, first_in_bin = state.calendar.heap, state.calendar.rows, state.calendar.first
     current_bin, heap_size, in_bins, offset, bin_width = calendar_counters(state.calendar)
-    periodic = box.mode == BOUNDS_WRAP
+    periodic = bounds_mode == BOUNDS_WRAP
+    walls = bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE
     length = high - low
-    image_shift = image_shifts(periodic, length)
+    image_shift = np.zeros((27, 3))  # [m] the shift of each image code
+    if periodic:
+        for code in range(27):
+            image_shift[code, 0] = (code // 9 - 1) * length[0]
+            image_shift[code, 1] = (code // 3 % 3 - 1) * length[1]
+            image_shift[code, 2] = (code % 3 - 1) * length[2]
     queue = np.empty(max(n, 2), np.int64)
     queued = 0
     registering = 0  # queue[:registering] register before they are predicted
+    state.overflowed[0] = False
+    if rebuild:
+        head[:] = -1
+        level_reach[:] = 0.0
+        for i in range(n):
+            motion[i, 3] = 0.0
+            neighbour_count[i] = 0
+            queue[i] = i
+        queued = registering = n
     t = 0.0
     events = 0
     flown = duration
     while True:
-        # -- register the queued particles that left their spheres ------------------------------------------------
+        # -- register the queued particles that left their spheres (on a rebuild: all, one by one) ------------
         full = False
         for q in range(registering):
             i = queue[q]
             if not alive[i]:
                 continue
-            own = place_sphere(i, duration - t, motion, radius, shell, sphere, cell_key, swept, shell_floor, shell_cap,
-                               base_width, grid_low, level_width, level_dims, level_offset, low, high, periodic)
+            speed = math.sqrt(motion[i, 4] ** 2 + motion[i, 5] ** 2 + motion[i, 6] ** 2)
+            shell[i], own = shell_and_level(speed, duration - t, radius[i], swept, shell_floor, shell_cap, base_width,
+                                            levels)
+            sphere[i, 3] = radius[i] + shell[i]
             level_reach[own] = max(level_reach[own], sphere[i, 3])
-            link_into_bucket(i, bucket_of(cell_key[i], mask), head, next_in_cell, prev_in_cell)
-            full = list_partners(i, n, True, sphere, cell_key, head, next_in_cell, mask, grid_low, level_width,
-                                 level_dims, level_offset, level_reach, state.level_first, neighbours, neighbour_count,
-                                 length, periodic)
+            lead = sphere_lead(speed, shell[i], shell_floor) if swept else 0.0
+            flat = 0
+            for axis in range(3):
+                x = motion[i, axis]
+                if periodic:  # at most a shell outside: one box length brings it back
+                    if x < low[axis]:
+                        x += length[axis]
+                    if x >= high[axis]:
+                        x -= length[axis]
+                    motion[i, axis] = x
+                x += motion[i, 4 + axis] * lead
+                sphere[i, axis] = x
+                flat = flat * level_dims[own, axis] + cell_along_axis(x, grid_low[axis], level_width[own, axis],
+                                                                      level_dims[own, axis])
+            cell_key[i] = level_offset[own] + flat
+            b = bucket_of(cell_key[i], mask)
+            next_in_cell[i] = head[b]
+            prev_in_cell[i] = -1
+            if head[b] >= 0:
+                prev_in_cell[head[b]] = i
+            head[b] = i
+            # List every registered particle whose sphere overlaps i's, from the cells of each level within the
+            # reach of i's sphere and the largest on that level (each cell once where a periodic axis has fewer
+            # than 3), and add i to their lists. A level where no one registered yet is left out: on a rebuild,
+            # in rows coarsest first (``sphere_order``), those are the levels below i's, the costly wide scans.
+            for lv in range(levels):
+                if level_reach[lv] == 0.0:
+                    continue
+                scan_reach = (sphere[i, 3] + level_reach[lv]) * (1.0 + REACH_MARGIN)
+                dims_x, dims_y, dims_z = level_dims[lv, 0], level_dims[lv, 1], level_dims[lv, 2]
+                home_x = cell_along_axis(sphere[i, 0], grid_low[0], level_width[lv, 0], dims_x)
+                home_y = cell_along_axis(sphere[i, 1], grid_low[1], level_width[lv, 1], dims_y)
+                home_z = cell_along_axis(sphere[i, 2], grid_low[2], level_width[lv, 2], dims_z)
+                first_x, last_x = scan_steps(sphere[i, 0], scan_reach, grid_low[0], level_width[lv, 0], dims_x, home_x,
+                                             periodic)
+                first_y, last_y = scan_steps(sphere[i, 1], scan_reach, grid_low[1], level_width[lv, 1], dims_y, home_y,
+                                             periodic)
+                first_z, last_z = scan_steps(sphere[i, 2], scan_reach, grid_low[2], level_width[lv, 2], dims_z, home_z,
+                                             periodic)
+                for dx in range(first_x, last_x + 1):
+                    cx, inside = _cell_along(home_x, dx, dims_x, periodic)
+                    if not inside:
+                        continue
+                    for dy in range(first_y, last_y + 1):
+                        cy, inside = _cell_along(home_y, dy, dims_y, periodic)
+                        if not inside:
+                            continue
+                        for dz in range(first_z, last_z + 1):
+                            cz, inside = _cell_along(home_z, dz, dims_z, periodic)
+                            if not inside:
+                                continue
+                            wanted = level_offset[lv] + (cx * dims_y + cy) * dims_z + cz
+                            j = head[bucket_of(wanted, mask)]
+                            while j >= 0:
+                                # A shared bucket holds other cells too: take j in the cell asked for only, once.
+                                if j != i and (mask < 0 or cell_key[j] == wanted):
+                                    rx, sx = _nearest(sphere[j, 0] - sphere[i, 0], length[0], periodic)
+                                    ry, sy = _nearest(sphere[j, 1] - sphere[i, 1], length[1], periodic)
+                                    rz, sz = _nearest(sphere[j, 2] - sphere[i, 2], length[2], periodic)
+                                    reach = (sphere[i, 3] + sphere[j, 3]) * (1.0 + REACH_MARGIN)
+                                    if rx * rx + ry * ry + rz * rz < reach * reach:
+                                        if neighbour_count[i] == capacity or neighbour_count[j] == capacity:
+                                            full = True  # the call stops after this scan; its lists are not kept
+                                        else:
+                                            code = 9 * (sx + 1) + 3 * (sy + 1) + sz + 1
+                                            neighbours[i, neighbour_count[i]] = j << IMAGE_BITS | code
+                                            neighbour_count[i] += 1
+                                            neighbours[j, neighbour_count[j]] = i << IMAGE_BITS | (26 - code)
+                                            neighbour_count[j] += 1
+                                j = next_in_cell[j]
             if full:
                 break
         if full:
@@ -747,11 +471,63 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
         # -- predict the queued particles at time t and put them in their place in the calendar ----------------
         for q in range(queued):
             i = queue[q]
-            event_time[i], event_kind[i], event_partner[i], event_partner_collisions[i] = predict(
-                i, t, motion, radius, alive, collisions, sphere, shell, neighbours, neighbour_count, image_shift,
-                box.mode, low, high, contacts.pairs, contacts.obstacle, obstacle_c, contacts.radius)
-            heap_size, in_bins = move(heap, queue_rows, first_in_bin, event_time, i, current_bin, heap_size, in_bins,
-                                      offset, bin_width)
+            best = NEVER
+            kind = EVENT_NONE
+            other = -1
+            other_collisions = 0
+            if alive[i]:
+                # Leaving the sphere: |d + v s| = shell with |d| <= shell, by the cancellation-free root.
+                rx = motion[i, 0] - sphere[i, 0]  # both move by a box length together, at a registration only
+                ry = motion[i, 1] - sphere[i, 1]
+                rz = motion[i, 2] - sphere[i, 2]
+                vv = motion[i, 4] * motion[i, 4] + motion[i, 5] * motion[i, 5] + motion[i, 6] * motion[i, 6]
+                if vv > 0.0:
+                    b = rx * motion[i, 4] + ry * motion[i, 5] + rz * motion[i, 6]
+                    c = min(rx * rx + ry * ry + rz * rz - shell[i] * shell[i], 0.0)
+                    root = math.sqrt(b * b - vv * c)
+                    dt = -c / (b + root) if b > 0.0 else (root - b) / vv
+                    best, kind = t + dt, EVENT_EXIT
+                if walls:
+                    for axis in range(3):
+                        if bounds_mode == BOUNDS_REFLECT:
+                            dt = wall_time(motion[i, axis], motion[i, 4 + axis], radius[i], low[axis], high[axis])
+                        else:
+                            dt = face_time(motion[i, axis], motion[i, 4 + axis], low[axis], high[axis])
+                        if t + dt < best:
+                            best, other = t + dt, axis
+                            kind = EVENT_WALL if bounds_mode == BOUNDS_REFLECT else EVENT_REMOVE
+                if collide_obstacle:
+                    dt = time_of_impact(motion[i, 0] - obstacle_c[0], motion[i, 1] - obstacle_c[1],
+                                        motion[i, 2] - obstacle_c[2], motion[i, 4], motion[i, 5], motion[i, 6],
+                                        obstacle_r + radius[i])
+                    if t + dt < best:
+                        best, kind = t + dt, EVENT_OBSTACLE
+                if collide_pairs:
+                    for k in range(neighbour_count[i]):
+                        j = neighbours[i, k] >> IMAGE_BITS
+                        code = neighbours[i, k] & IMAGE_MASK
+                        lag = t - motion[j, 3]
+                        rx = motion[j, 0] + motion[j, 4] * lag + image_shift[code, 0] - motion[i, 0]
+                        ry = motion[j, 1] + motion[j, 5] * lag + image_shift[code, 1] - motion[i, 1]
+                        rz = motion[j, 2] + motion[j, 6] * lag + image_shift[code, 2] - motion[i, 2]
+                        vx = motion[j, 4] - motion[i, 4]
+                        vy = motion[j, 5] - motion[i, 5]
+                        vz = motion[j, 6] - motion[i, 6]
+                        b = rx * vx + ry * vy + rz * vz
+                        sigma = radius[i] + radius[j]
+                        # Receding, or its time c / (-b + sqrt(disc)) >= c / (-2 b) is no earlier: no root needed.
+                        if b >= 0.0 or rx * rx + ry * ry + rz * rz - sigma * sigma >= (best - t) * (-2.0 * b):
+                            continue
+                        dt = time_of_impact(rx, ry, rz, vx, vy, vz, sigma)
+                        if t + dt < best:
+                            best, kind, other, other_collisions = t + dt, EVENT_PAIR, j, collisions[j]
+            event_time[i] = best
+            event_kind[i] = kind
+            event_partner[i] = other
+            event_partner_collisions[i] = other_collisions
+            if not rebuild:
+                heap_size, in_bins = move(heap, queue_rows, first_in_bin, event_time, i, current_bin, heap_size,
+                                          in_bins, offset, bin_width)
         queued = 0
         if rebuild:
             rebuild = False
@@ -850,22 +626,12 @@ def list_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                 sort_rows: bool) -> float:
     """``list_events`` on the caller's rows, as ``fast.cell_flight`` runs the cell engine: gathered on a rebuild
     only, what changed scattered back, logged pairs in the caller's rows, one call from Python."""
-    logged = counters[PP]
-    flown = 0.0
-    state.overflowed[0] = False
-    if rebuild and state.parallel:
-        gather_on_all_cores(state.order, pos, vel, radius, mass, alive, last_hit, state)
-    elif rebuild:
-        gather_on_one_core(state.order, pos, vel, radius, mass, alive, last_hit, state)
     if rebuild:
-        state.overflowed[0] = not rebuild_lists(duration, contacts, box, grid, state)
-    if not state.overflowed[0]:
-        flown = list_events(duration, rebuild, contacts, box, grid, state, budget, counters, pair_log)
+        gather_lists(pos, vel, radius, mass, alive, last_hit, state)
+    logged = counters[PP]
+    flown = list_events(duration, rebuild, contacts, box, grid, state, budget, counters, pair_log)
     if sort_rows:  # the engine's order becomes the caller's
         take_engine_order(state.order, state.radius, state.mass, radius, mass)
-    if state.parallel:
-        scatter_on_all_cores(state.order, state, box, pos, vel, alive, last_hit)
-    else:
-        scatter_on_one_core(state.order, state, box, pos, vel, alive, last_hit)
+    scatter_lists(state, box, pos, vel, alive, last_hit)
     logged_pairs_in_caller_rows(pair_log, logged, counters, state.order)
     return flown
