@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..jit import helper
+from ..jit import helper, hold
 
 NEVER = np.inf
 # A response leaves its pair separating at least this many rounding units of their speeds (|vx| + |vy| + |vz|):
@@ -111,26 +111,27 @@ def pair_response(vel: np.ndarray, mass: np.ndarray, i: int, j: int, rx: float, 
     norm = math.sqrt(rx * rx + ry * ry + rz * rz)
     b = (rx * (vel[j, first] - vel[i, first]) + ry * (vel[j, first + 1] - vel[i, first + 1])
          + rz * (vel[j, first + 2] - vel[i, first + 2]))
-    if b >= 0.0 or norm == 0.0:
-        return False
-    approach = -b / norm
-    recent = now - last_hit[i] < contact_time or now - last_hit[j] < contact_time
-    e = restitution if approach > elastic_below and not recent else 1.0
-    last_hit[i] = now
-    last_hit[j] = now
-    mi, mj = mass[i], mass[j]
-    impulse = (1.0 + e) * mi * mj / (mi + mj) * approach / norm
-    floor = SEPARATION_ULPS * EPSILON * (abs(vel[i, first]) + abs(vel[i, first + 1]) + abs(vel[i, first + 2])
-                                         + abs(vel[j, first]) + abs(vel[j, first + 1]) + abs(vel[j, first + 2]))
-    if e * approach < floor:  # a separation lost in the rounding of the velocities would collide again at once
-        impulse = mi * mj / (mi + mj) * (approach + floor) / norm
-    vel[i, first] -= impulse / mi * rx
-    vel[i, first + 1] -= impulse / mi * ry
-    vel[i, first + 2] -= impulse / mi * rz
-    vel[j, first] += impulse / mj * rx
-    vel[j, first + 1] += impulse / mj * ry
-    vel[j, first + 2] += impulse / mj * rz
-    return True
+    approaching = not (b >= 0.0 or norm == 0.0)
+    if approaching:
+        approach = -b / norm
+        recent = now - last_hit[i] < contact_time or now - last_hit[j] < contact_time
+        e = restitution if approach > elastic_below and not recent else 1.0
+        last_hit[i] = now
+        last_hit[j] = now
+        mi, mj = mass[i], mass[j]
+        impulse = (1.0 + e) * mi * mj / (mi + mj) * approach / norm
+        floor = SEPARATION_ULPS * EPSILON * (abs(vel[i, first]) + abs(vel[i, first + 1]) + abs(vel[i, first + 2])
+                                             + abs(vel[j, first]) + abs(vel[j, first + 1]) + abs(vel[j, first + 2]))
+        if e * approach < floor:  # a separation lost in the rounding of the velocities would collide again at once
+            impulse = mi * mj / (mi + mj) * (approach + floor) / norm
+        vel[i, first] -= impulse / mi * rx
+        vel[i, first + 1] -= impulse / mi * ry
+        vel[i, first + 2] -= impulse / mi * rz
+        vel[j, first] += impulse / mj * rx
+        vel[j, first + 1] += impulse / mj * ry
+        vel[j, first + 2] += impulse / mj * rz
+    hold(vel, mass, last_hit, last_hit)  # one exit, every array used on it: no reference counts per call
+    return approaching
 
 
 @helper
@@ -141,19 +142,20 @@ def obstacle_response(vel: np.ndarray, i: int, rx: float, ry: float, rz: float, 
     velocities are columns first..first + 2 of ``vel``'s rows; restitution as in ``pair_response``."""
     norm = math.sqrt(rx * rx + ry * ry + rz * rz)
     b = rx * vel[i, first] + ry * vel[i, first + 1] + rz * vel[i, first + 2]
-    if b >= 0.0 or norm == 0.0:
-        return False
-    vn = b / norm
-    e = restitution if -vn > elastic_below and not now - last_hit[i] < contact_time else 1.0
-    last_hit[i] = now
-    scale = (1.0 + e) * vn / norm
-    floor = SEPARATION_ULPS * EPSILON * (abs(vel[i, first]) + abs(vel[i, first + 1]) + abs(vel[i, first + 2]))
-    if -e * vn < floor:  # as in pair_response
-        scale = (vn - floor) / norm
-    vel[i, first] -= scale * rx
-    vel[i, first + 1] -= scale * ry
-    vel[i, first + 2] -= scale * rz
-    return True
+    approaching = not (b >= 0.0 or norm == 0.0)
+    if approaching:
+        vn = b / norm
+        e = restitution if -vn > elastic_below and not now - last_hit[i] < contact_time else 1.0
+        last_hit[i] = now
+        scale = (1.0 + e) * vn / norm
+        floor = SEPARATION_ULPS * EPSILON * (abs(vel[i, first]) + abs(vel[i, first + 1]) + abs(vel[i, first + 2]))
+        if -e * vn < floor:  # as in pair_response
+            scale = (vn - floor) / norm
+        vel[i, first] -= scale * rx
+        vel[i, first + 1] -= scale * ry
+        vel[i, first + 2] -= scale * rz
+    hold(vel, last_hit, last_hit, last_hit)  # as in pair_response
+    return approaching
 
 
 @helper
