@@ -6,13 +6,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from particle_sim.core.collisions.contact import NEVER, pair_response, time_of_impact
+from particle_sim.core.collisions.contact import AT_REST_SPEED2, NEVER, pair_response, time_of_impact
 
 
 def naive_toi(r, v, sigma):
-    """Smallest root of |r + s v| = sigma by the textbook formula (cancels near contact)."""
+    """Smallest root of |r + s v| = sigma by the textbook formula (cancels near contact); none at speeds whose
+    square underflows (it would come after 1e150 s, from digits lost)."""
     a, b, c = v @ v, 2 * r @ v, r @ r - sigma ** 2
-    if a == 0 or r @ v >= 0:
+    if a < AT_REST_SPEED2 or r @ v >= 0:
         return math.inf
     disc = b * b - 4 * a * c
     if disc <= 0:
@@ -35,6 +36,13 @@ def test_time_of_impact_matches_the_quadratic_and_lands_on_contact(values, sigma
     assert t == pytest.approx(expected, rel=1e-7, abs=1e-12)
     if t > 0:
         assert np.linalg.norm(r + t * v) == pytest.approx(sigma, rel=1e-9)
+
+
+def test_a_speed_whose_square_underflows_never_meets_anything():
+    """v.v of 4.8e-163 m/s underflows to 0: the root's digits are gone (it gave 3.6e162 s, landing 2.25 sigma
+    away, found by the property above); such a particle is at rest for any flight."""
+    assert time_of_impact(-4.0, 0.0, 0.0, 4.847738533510729e-163, 0.0, 0.0, 1.0) == NEVER
+    assert time_of_impact(-4.0, 0.0, 0.0, 1e-150, 0.0, 0.0, 1.0) == pytest.approx(3e150)
 
 
 def test_receding_overlap_separates_and_approaching_overlap_collides_now():

@@ -18,6 +18,8 @@ NEVER = np.inf
 # rounding, the pair still approaches, and collides again at the same instant, forever.
 SEPARATION_ULPS = 64.0
 EPSILON = float(np.finfo(np.float64).eps)
+# Below this squared speed [m^2/s^2] (|v| < 1.5e-154 m/s), v.v lost its digits to underflow: at rest in any flight.
+AT_REST_SPEED2 = float(np.finfo(np.float64).tiny)
 
 # Bounds modes as kernels see them.
 BOUNDS_NONE, BOUNDS_REFLECT, BOUNDS_WRAP, BOUNDS_REMOVE = 0, 1, 2, 3
@@ -56,7 +58,7 @@ COUNTER_NAMES = ('pp_collisions', 'po_collisions', 'wall_collisions', 'events', 
 def time_of_impact(rx: float, ry: float, rz: float, vx: float, vy: float, vz: float, sigma: float) -> float:
     """Earliest s >= 0 with |r + s v| = sigma, by the cancellation-free root c / (-b + sqrt(disc)).
 
-    Approaching and overlapping: 0. Receding, at rest, or grazing (disc <= 0): never.
+    Approaching and overlapping: 0. Receding, at rest (v.v under AT_REST_SPEED2), or grazing (disc <= 0): never.
     """
     b = rx * vx + ry * vy + rz * vz
     if b >= 0.0:
@@ -64,7 +66,7 @@ def time_of_impact(rx: float, ry: float, rz: float, vx: float, vy: float, vz: fl
     c = rx * rx + ry * ry + rz * rz - sigma * sigma
     vv = vx * vx + vy * vy + vz * vz
     disc = b * b - vv * c
-    if disc <= 0.0:
+    if disc <= 0.0 or vv < AT_REST_SPEED2:
         return NEVER
     t = c / (-b + math.sqrt(disc))
     return t if t > 0.0 else 0.0
