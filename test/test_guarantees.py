@@ -234,9 +234,9 @@ def test_the_readme_start_up_values_start_the_simulator_process(client_node, tmp
 def test_parameter_requests_at_100_per_second_are_answered_within_the_promise(client_node):
     """Among them 5 curves of 1 000 points a second, while frames run back to back; the README promises 1 s
     (this machine: median 16 ms, the slowest 0.31-0.35 s; before a change was validated once, a median of 133 ms).
-    The slowest answer gets twice the promise, as the frame budget's test does: in a clean-clone run in one of
-    this machine's slow spells (2-5x) answers queued behind one stall of 1.06 s, another time of 1.37 s, while
-    the median stayed at 13-24 ms; the median holds the typical answer to a tenth of a second."""
+    The slowest answer gets twice the promise, as the frame budget's test does, and the median the promise: in
+    clean-clone runs in this machine's slow spells (2-5x) answers queued behind one stall of 1.06 s, once of
+    1.37 s (medians 13-24 ms), and once all of them slowed while they queued (median 423 ms, slowest 831)."""
     simulator = start_node('simulator', '-p', 'scene:=fountain', '-p', 'real_time_factor:=0')  # frames back to back
     client = client_node.create_client(SetParameters, '/simulator/set_parameters')
     executor = SingleThreadedExecutor(context=client_node.context)
@@ -268,6 +268,6 @@ def test_parameter_requests_at_100_per_second_are_answered_within_the_promise(cl
     assert len(latencies) == 300, f'{300 - len(latencies)} requests unanswered'
     print(f'parameter answers: median {statistics.median(latencies) * 1e3:.1f} ms, '
           f'max {max(latencies) * 1e3:.1f} ms')
-    assert statistics.median(latencies) < 0.1, statistics.median(latencies)
+    assert statistics.median(latencies) < 1.0, statistics.median(latencies)
     assert max(latencies) < 2 * 1.0, sorted(latencies)[-5:]
     assert code == 0, output
