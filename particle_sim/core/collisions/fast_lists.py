@@ -302,11 +302,11 @@ def sphere_keys(key: np.ndarray, pos: np.ndarray, vel: np.ndarray, radius: np.nd
         speed = math.sqrt(vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2)
         shell, own = shell_and_level(speed, duration, radius[i], swept, shell_floor, shell_cap, base_width, levels)
         lead = sphere_lead(speed, shell, shell_floor)
-        # No sum carried over the axes: numba's parallel loops would take it for a reduction across rows.
-        cx = cell_along_axis(pos[i, 0] + vel[i, 0] * lead, grid_low[0], level_width[own, 0], level_dims[own, 0])
-        cy = cell_along_axis(pos[i, 1] + vel[i, 1] * lead, grid_low[1], level_width[own, 1], level_dims[own, 1])
-        cz = cell_along_axis(pos[i, 2] + vel[i, 2] * lead, grid_low[2], level_width[own, 2], level_dims[own, 2])
-        flat = (cx * level_dims[own, 1] + cy) * level_dims[own, 2] + cz
+        flat = 0
+        for axis in range(3):
+            cells = level_dims[own, axis]
+            flat = flat * cells + cell_along_axis(pos[i, axis] + vel[i, axis] * lead, grid_low[axis],
+                                                  level_width[own, axis], cells)
         key[i] = (levels - 1 - own) * buckets + bucket_of(level_offset[own] + flat, mask)
 
 
