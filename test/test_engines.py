@@ -11,6 +11,7 @@ from support import BOX, engine_keys, random_layout, world_of
 
 from particle_sim import Scene, UnstableStep, World
 from particle_sim.bench.common import gas_world, kinetic_energy
+from particle_sim.core.collisions.buffers import Buffers
 
 # -- textbook collisions -----------------------------------------------------------------------------------
 
@@ -358,6 +359,33 @@ def test_rows_sorted_into_the_engines_order_fly_as_rows_left_alone(neighbours):
     np.testing.assert_array_equal(moved.ids[by_id], kept.ids)
     for name in ('positions', 'velocities', 'radii', 'masses'):
         np.testing.assert_array_equal(getattr(moved, name)[by_id], getattr(kept, name), err_msg=name)
+
+
+@pytest.mark.parametrize('neighbours', ['cells', 'lists', 'swept'])
+def test_plans_on_kept_buffers_fly_as_plans_on_fresh_memory(neighbours):
+    """A plan takes its arrays from the last plan's memory (``Buffers``): whatever that memory holds, flights are bit
+    for bit those of plans on fresh memory, through kicks, spawns and retirements. Between frames the kept arrays
+    of a dropped plan are filled with garbage (bytes of 0x7F: large numbers, true), and the next plan does reuse them."""
+    kept, fresh = kicked_pile(neighbours), kicked_pile(neighbours)
+    fresh.flight.buffers = Buffers(keep=False)
+    for world in (kept, fresh):
+        world.flight.sort_from = 0
+    reused = 0
+    for _ in range(20):
+        assert kept.flight.planned is None  # the frame's last kick dropped the plan: its memory is the next plan's
+        held = dict(kept.flight.buffers._held)
+        for array in held.values():
+            array.view(np.uint8).fill(0x7F)
+        kept.step(1)
+        fresh.step(1)
+        reused += held.get('event time') is kept.flight.buffers._held['event time']
+    assert reused >= 15 and fresh.flight.buffers._held == {}  # new arrays only where the rows outgrew the kept ones
+    assert kept.stats['pp_collisions'] > 50 and kept.stats['spawned'] > 10 and kept.stats['expired'] > 10
+    for key in ('pp_collisions', 'po_collisions', 'wall_collisions', 'spawned', 'expired'):
+        assert kept.stats[key] == fresh.stats[key], key
+    np.testing.assert_array_equal(kept.ids, fresh.ids)
+    for name in ('positions', 'velocities', 'radii', 'masses'):
+        np.testing.assert_array_equal(getattr(kept, name), getattr(fresh, name), err_msg=name)
 
 
 @pytest.mark.parametrize('neighbours', ['cells', 'swept'])

@@ -5,7 +5,7 @@ around each particle (``fast_cells.py``) or in neighbour lists of bounding spher
 particle's flight (``fast_lists.py``), behind one small interface (``flight.Neighbours``); ``reference``, all
 pairs at every event, the oracle; ``discrete``, fixed steps, the naive baseline. ``contact`` holds the times of
 impact, the responses and the event kinds they share; ``cells`` the cell grid, its buckets and the neighbour
-search; ``queue`` the event queue.
+search; ``calendar`` the event queue; ``buffers`` the plans' arrays, kept from one plan to the next.
 """
 from .flight import Flight
 

@@ -25,6 +25,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..jit import helper, hold, kernel
+from .buffers import FRESH, Buffers
 
 EVENTS_PER_BIN = 2.0  # bins are as wide as this many events take to fall due, near the present
 SAMPLE = 1024  # rows sampled for the typical time to an event
@@ -50,13 +51,14 @@ class Calendar(NamedTuple):
     clock: np.ndarray  # (2,) float64: the absolute time of local time 0 and the bin width [s]
 
 
-def new_calendar(n: int) -> Calendar:
+def new_calendar(n: int, buffers: Buffers = FRESH) -> Calendar:
     """An empty calendar for n rows, with a power of two bins, at least n."""
     bins = 1 << max(int(n - 1).bit_length(), 1)
-    rows = np.full((n, 4), -1, np.int64)
+    rows = buffers.full('calendar rows', (n, 4), -1, np.int64)
     rows[:, BIN] = NOWHERE
-    return Calendar(heap=np.zeros(n, np.int64), rows=rows, first=np.full(bins + 1, -1, np.int64),
-                    counts=np.zeros(3, np.int64), clock=np.array([0.0, 1.0]))
+    return Calendar(heap=buffers.zeros('calendar heap', n, np.int64), rows=rows,
+                    first=buffers.full('calendar bins', bins + 1, -1, np.int64), counts=np.zeros(3, np.int64),
+                    clock=np.array([0.0, 1.0]))
 
 
 @kernel

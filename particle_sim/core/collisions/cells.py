@@ -7,6 +7,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..jit import helper, kernel
+from .buffers import FRESH, Buffers
 from .contact import BOUNDS_WRAP, Box
 
 CELLS_PER_PARTICLE = 8.0
@@ -195,26 +196,32 @@ def plan_buckets(grid: Grid, n: int) -> tuple[Grid, int, int]:
     return Grid(low=grid.low, width=grid.width * grid.dims / dims, dims=dims), buckets, buckets - 1
 
 
-@kernel
-def bucket_order(pos: np.ndarray, grid: Grid, mask: int, buckets: int) -> np.ndarray:
+def bucket_order(pos: np.ndarray, grid: Grid, mask: int, buckets: int, buffers: Buffers = FRESH) -> np.ndarray:
     """Rows sorted by the bucket of their cell: neighbours then sit close in memory, so a scan of a cell's
     neighbourhood reads a few cache lines instead of one per partner."""
-    key = np.empty(pos.shape[0], np.int64)
-    for i in range(pos.shape[0]):
-        key[i] = flat_cell(pos, i, grid) & mask
-    return order_by_key(key, buckets)
+    key = buffers.empty('sort key', pos.shape[0], np.int64)
+    bucket_keys(key, pos, grid, mask)
+    return order_by_key(key, buffers.empty('sort start', buckets + 1, np.int64),
+                        buffers.empty('order', pos.shape[0], np.int64))
 
 
 @kernel
-def order_by_key(key: np.ndarray, keys: int) -> np.ndarray:
-    """Rows sorted by ``key`` (values 0..keys-1), in their order within a key: a counting sort."""
+def bucket_keys(key: np.ndarray, pos: np.ndarray, grid: Grid, mask: int) -> None:
+    """Each row's key for ``bucket_order``: the bucket of its cell."""
+    for i in range(pos.shape[0]):
+        key[i] = flat_cell(pos, i, grid) & mask
+
+
+@kernel
+def order_by_key(key: np.ndarray, start: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """``order``: the rows sorted by ``key`` (values 0..len(start) - 2), in their order within a key, by a counting
+    sort that counts in ``start``."""
     n = key.shape[0]
-    start = np.zeros(keys + 1, np.int64)
+    start[:] = 0
     for i in range(n):
         start[key[i] + 1] += 1
-    for k in range(keys):
+    for k in range(start.shape[0] - 1):
         start[k + 1] += start[k]
-    order = np.empty(n, np.int64)
     for i in range(n):
         order[start[key[i]]] = i
         start[key[i]] += 1

@@ -40,6 +40,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..jit import kernel
+from .buffers import FRESH, Buffers
 from .calendar import Calendar, calendar_counters, earliest, fill_calendar, move, new_calendar, store_counters
 from .cells import Grid, bucket_of, bucket_order, cell_along_axis, neighbour_along, plan_buckets, plan_grid
 from .contact import (
@@ -105,20 +106,25 @@ class CellState(NamedTuple):
     last_hit: np.ndarray  # (n,) [s] each particle's last collision on the call's clock (the TC model's memory)
 
 
-def plan_cells(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box) -> tuple[Grid, CellState]:
-    """The fast engine's grid (cells CELL_WIDTH contact distances wide) and fresh state for particles ``pos``."""
+def plan_cells(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
+               buffers: Buffers = FRESH) -> tuple[Grid, CellState]:
+    """The fast engine's grid (cells CELL_WIDTH contact distances wide) and fresh state for particles ``pos``, in
+    arrays from ``buffers``."""
     n = pos.shape[0]
     grid, buckets, mask = plan_buckets(plan_grid(pos, alive, radius, box, cell_width=CELL_WIDTH), n)
+    b = buffers
     state = CellState(
-        position_time=np.zeros(n), collisions=np.zeros(n, np.int64), cell=np.zeros((n, 3), np.int32),
-        next_in_cell=np.full(n, -1, np.int32), prev_in_cell=np.full(n, -1, np.int32),
-        head=np.full(buckets, -1, np.int32), bucket_mask=mask,
-        event_time=np.full(n, NEVER), event_kind=np.zeros(n, np.int8), event_partner=np.full(n, -1, np.int32),
-        event_partner_collisions=np.zeros(n, np.int64), event_shift=np.zeros((n, 3)),
-        pair_partner=np.full(n, -1, np.int32), pair_collisions=np.zeros(n, np.int64),
-        calendar=new_calendar(n),
-        order=bucket_order(pos, grid, mask, buckets), pos=np.empty((n, 3)), vel=np.empty((n, 3)),
-        radius=np.empty(n), mass=np.empty(n), alive=np.empty(n, np.bool_), last_hit=np.empty(n))
+        position_time=b.zeros('position time', n), collisions=b.zeros('collisions', n, np.int64),
+        cell=b.zeros('cell', (n, 3), np.int32), next_in_cell=b.full('next in cell', n, -1, np.int32),
+        prev_in_cell=b.full('prev in cell', n, -1, np.int32), head=b.full('head', buckets, -1, np.int32),
+        bucket_mask=mask, event_time=b.full('event time', n, NEVER), event_kind=b.zeros('event kind', n, np.int8),
+        event_partner=b.full('event partner', n, -1, np.int32),
+        event_partner_collisions=b.zeros('event partner collisions', n, np.int64),
+        event_shift=b.zeros('event shift', (n, 3)), pair_partner=b.full('pair partner', n, -1, np.int32),
+        pair_collisions=b.zeros('pair collisions', n, np.int64), calendar=new_calendar(n, b),
+        order=bucket_order(pos, grid, mask, buckets, b), pos=b.empty('pos', (n, 3)), vel=b.empty('vel', (n, 3)),
+        radius=b.empty('radius', n), mass=b.empty('mass', n), alive=b.empty('alive', n, np.bool_),
+        last_hit=b.empty('last hit', n))
     return grid, state
 
 

@@ -43,6 +43,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..jit import helper, kernel, parallel_kernel, prange
+from .buffers import FRESH, Buffers
 from .calendar import Calendar, calendar_counters, earliest, fill_calendar, move, new_calendar, store_counters
 from .cells import (
     Grid,
@@ -145,11 +146,11 @@ def shell_fraction(largest: float, box: Box) -> float:
 
 
 def plan_lists(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box, capacity: int,
-               duration: float, swept: bool = False) -> tuple[Grid, ListState]:
+               duration: float, swept: bool = False, buffers: Buffers = FRESH) -> tuple[Grid, ListState]:
     """The engine's grid and fresh state with lists of ``capacity``: shells of ``shell_fraction`` in cells
     1 + 2 shell contact distances wide, or, ``swept`` outside periodic boxes, shells sized by motion over
     ``duration`` in up to MAX_LEVELS levels of cells (the lowest SWEPT_CELL contact distances wide, as many as the
-    fastest particle needs)."""
+    fastest particle needs); the arrays from ``buffers``."""
     n = pos.shape[0]
     _, _, _, largest = alive_extent(pos, alive, radius)
     swept = swept and box.mode != BOUNDS_WRAP
@@ -172,21 +173,25 @@ def plan_lists(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, radius: np.n
     if mask < 0:
         buckets = int(cells.sum())
     cap = float(np.min(level_width[-1])) / (2.0 * (1.0 + LEVEL_MARGIN)) - largest if swept else floor
-    # Rows a rebuild fills (every row: a flight starts with all alive) are left unset here: zeroing and touching
+    # Rows a rebuild fills (every row: a flight starts with all alive) are left as they were: zeroing and touching
     # them took 1.8-2.7 ms a plan at 96 000 rows, against 0.1-0.2.
+    b = buffers
     state = ListState(
-        motion=np.empty((n, 8)), collisions=np.zeros(n, np.int64), sphere=np.empty((n, 4)),
-        cell_key=np.empty(n, np.int64), next_in_cell=np.empty(n, np.int32), prev_in_cell=np.empty(n, np.int32),
-        head=np.empty(buckets, np.int32), bucket_mask=mask, shell=np.empty(n), level_width=level_width,
-        level_dims=level_dims.astype(np.int64), level_offset=level_offset.astype(np.int64),
+        motion=b.empty('motion', (n, 8)), collisions=b.zeros('collisions', n, np.int64),
+        sphere=b.empty('sphere', (n, 4)), cell_key=b.empty('cell key', n, np.int64),
+        next_in_cell=b.empty('next in cell', n, np.int32), prev_in_cell=b.empty('prev in cell', n, np.int32),
+        head=b.empty('head', buckets, np.int32), bucket_mask=mask, shell=b.empty('shell', n),
+        level_width=level_width, level_dims=level_dims.astype(np.int64), level_offset=level_offset.astype(np.int64),
         level_reach=np.zeros(levels), swept=swept, shell_floor=floor, shell_cap=max(cap, floor),
-        neighbours=np.empty((n, capacity), np.int32), neighbour_count=np.zeros(n, np.int32),
-        overflowed=np.zeros(1, np.bool_), event_time=np.empty(n), event_kind=np.empty(n, np.int8),
-        event_partner=np.empty(n, np.int32), event_partner_collisions=np.empty(n, np.int64),
-        calendar=new_calendar(n),
-        order=np.empty(0, np.int64), radius=np.empty(n), mass=np.empty(n), alive=np.empty(n, np.bool_))
-    order = bucket_order(pos, grid, mask, buckets) if levels == 1 else sphere_order(pos, vel, radius, duration, grid,
-                                                                                      state)
+        neighbours=b.empty('neighbours', (n, capacity), np.int32),
+        neighbour_count=b.zeros('neighbour count', n, np.int32), overflowed=np.zeros(1, np.bool_),
+        event_time=b.empty('event time', n), event_kind=b.empty('event kind', n, np.int8),
+        event_partner=b.empty('event partner', n, np.int32),
+        event_partner_collisions=b.empty('event partner collisions', n, np.int64), calendar=new_calendar(n, b),
+        order=np.empty(0, np.int64), radius=b.empty('radius', n), mass=b.empty('mass', n),
+        alive=b.empty('alive', n, np.bool_))
+    order = (bucket_order(pos, grid, mask, buckets, b) if levels == 1 else
+             sphere_order(pos, vel, radius, duration, grid, state, b))
     return grid, state._replace(order=order)
 
 
@@ -279,14 +284,15 @@ def sphere_lead(speed: float, shell: float, floor: float) -> float:
 
 
 def sphere_order(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, duration: float, grid: Grid,
-                 state: ListState) -> np.ndarray:
+                 state: ListState, buffers: Buffers = FRESH) -> np.ndarray:
     """Rows sorted by the level of their swept sphere, coarsest first (the order a rebuild registers them in), then
     by the bucket of their cell on it (a counting sort): the partners a registration reads sit close in memory."""
     levels, buckets = state.level_dims.shape[0], state.head.shape[0]
-    key = np.empty(pos.shape[0], np.int64)
+    key = buffers.empty('sort key', pos.shape[0], np.int64)
     sphere_keys(key, pos, vel, radius, duration, grid.low, state.level_width, state.level_dims, state.level_offset,
                 state.swept, state.shell_floor, state.shell_cap, buckets, state.bucket_mask)
-    return order_by_key(key, levels * buckets)
+    return order_by_key(key, buffers.empty('sort start', levels * buckets + 1, np.int64),
+                        buffers.empty('order', pos.shape[0], np.int64))
 
 
 @parallel_kernel

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 
 from ..params import LISTS_FROM_PACKING, LONGEST_LISTS
+from .buffers import Buffers
 from .cells import Grid, alive_volume, plan_grid
 from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, BUDGET_HITS, COUNTER_NAMES, EVENTS, PP, Box, Contacts
 from .discrete import discrete_flight
@@ -29,13 +30,13 @@ class Neighbours(NamedTuple):
     whether a call stopped because a list was full."""
 
     name: str  # 'cells', 'lists' or 'swept', as the scene's neighbours key names them
-    plan: Callable[..., tuple[Grid, Any]]  # (pos, vel, alive, radius, box, list slots, duration)
+    plan: Callable[..., tuple[Grid, Any]]  # (pos, vel, alive, radius, box, list slots, duration, buffers)
     fly: Callable[..., float]
     overflowed: Callable[[Any], bool]
 
 
-CELLS = Neighbours('cells', lambda pos, vel, alive, radius, box, slots, duration: plan_cells(pos, alive, radius, box),
-                   cell_flight, lambda state: False)
+CELLS = Neighbours('cells', lambda pos, vel, alive, radius, box, slots, duration, buffers:
+                   plan_cells(pos, alive, radius, box, buffers), cell_flight, lambda state: False)
 LISTS = Neighbours('lists', plan_lists, list_flight, lambda state: bool(state.overflowed[0]))
 SWEPT = Neighbours('swept', partial(plan_lists, swept=True), list_flight, LISTS.overflowed)
 BY_NAME = {neighbours.name: neighbours for neighbours in (CELLS, LISTS, SWEPT)}
@@ -99,6 +100,7 @@ class Flight:
         self.counters = np.zeros(len(COUNTER_NAMES), np.int64)
         self.pair_log = np.zeros((0, 2), np.int64)  # rows of particle indices, filled while there is room
         self.planned: Planned | None = None  # the fast engine's, carried between calls; None: plan again
+        self.buffers = Buffers()  # the plans' arrays, the same memory from one plan to the next
         self.sort_from = SORT_FROM  # rows sorted at a plan from this many particles on
         self.configure(scene)
 
@@ -159,7 +161,8 @@ class Flight:
               duration: float) -> Planned:
         """The fast engine's grid and fresh state, with neighbour lists or cells (``neighbours_for``)."""
         neighbours = BY_NAME[self.neighbours_for(radius, alive)]
-        return Planned(neighbours, *neighbours.plan(pos, vel, alive, radius, self.box, self.list_capacity, duration))
+        return Planned(neighbours, *neighbours.plan(pos, vel, alive, radius, self.box, self.list_capacity, duration,
+                                                    buffers=self.buffers))
 
     def neighbours_for(self, radius: np.ndarray, alive: np.ndarray) -> str:
         """'lists', 'swept' or 'cells': the scene's choice (swept spheres in a periodic box: lists), or for 'auto':
