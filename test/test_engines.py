@@ -365,7 +365,7 @@ def test_rows_sorted_into_the_engines_order_fly_as_rows_left_alone(neighbours):
 def test_plans_on_kept_buffers_fly_as_plans_on_fresh_memory(neighbours):
     """A plan takes its arrays from the last plan's memory (``Buffers``): whatever that memory holds, flights are bit
     for bit those of plans on fresh memory, through kicks, spawns and retirements. Between frames the kept arrays
-    of a dropped plan are filled with garbage (bytes of 0x7F: large numbers, true), and the next plan does reuse them."""
+    of a dropped plan are filled with garbage (bytes of 0x7F: large numbers, true), and the next plan reuses them."""
     kept, fresh = kicked_pile(neighbours), kicked_pile(neighbours)
     fresh.flight.buffers = Buffers(keep=False)
     for world in (kept, fresh):
