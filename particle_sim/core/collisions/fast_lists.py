@@ -26,7 +26,8 @@ as wide as the one below: a sphere registers in the lowest level whose cells are
 partners on each level in the cells within its radius plus the largest radius registered there
 (``level_reach``), skipping levels where no one registered yet. A rebuild registers the rows in their order,
 coarsest first, so that each looks on its own level and those above only; a finer partner registers later and
-finds it.
+finds it. Its pair predictions then time each listed pair once (``pair_events_by_list_halves``: the settled
+fountain's frames 0.94-0.95x, same flight bit for bit).
 
 A particle's position, its time and its velocity are one row of ``motion``, so a partner costs one cache line
 (measured 1.1x at N = 32 000 against three arrays), and a registration reads a partner's ``sphere`` row and
@@ -373,6 +374,7 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
     queue = np.empty(max(n, 2), np.int64)
     queued = 0
     registering = 0  # queue[:registering] register before they are predicted
+    half_lists = rebuild and collide_pairs  # a rebuild times each listed pair once, after every other event
     state.overflowed[0] = False
     if rebuild:
         head[:] = -1
@@ -508,7 +510,7 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
                                         obstacle_r + radius[i])
                     if t + dt < best:
                         best, kind = t + dt, EVENT_OBSTACLE
-                if collide_pairs:
+                if collide_pairs and not half_lists:
                     for k in range(neighbour_count[i]):
                         j = neighbours[i, k] >> IMAGE_BITS
                         code = neighbours[i, k] & IMAGE_MASK
@@ -537,6 +539,9 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
         queued = 0
         if rebuild:
             rebuild = False
+            if half_lists:
+                half_lists = False
+                pair_events_by_list_halves(state, image_shift)
             current_bin, heap_size, in_bins, offset, bin_width = fill_calendar(state.calendar, event_time)
         # -- the next event -----------------------------------------------------------------------------------
         i, current_bin, heap_size, in_bins, bin_width = earliest(heap, queue_rows, first_in_bin, event_time,
@@ -623,6 +628,44 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
     counters[EVENTS] += events
     store_counters(state.calendar, current_bin, heap_size, in_bins, offset + flown, bin_width)
     return flown
+
+
+@kernel
+def pair_events_by_list_halves(state: ListState, image_shift: np.ndarray) -> None:
+    """Lower every particle's event to its earliest listed pair collision, each listed pair timed once, from its
+    lower row: a rebuild's pair predictions (all at time 0) in half the work of each particle reading its whole
+    list (``list_events`` predicts the other events first)."""
+    motion, radius, collisions = state.motion, state.radius, state.collisions
+    neighbours, neighbour_count = state.neighbours, state.neighbour_count
+    event_time, event_kind, event_partner = state.event_time, state.event_kind, state.event_partner
+    event_partner_collisions = state.event_partner_collisions
+    for i in range(motion.shape[0]):  # rows that are not alive have empty lists
+        for k in range(neighbour_count[i]):
+            j = neighbours[i, k] >> IMAGE_BITS
+            if j < i:
+                continue
+            code = neighbours[i, k] & IMAGE_MASK
+            rx = motion[j, 0] + image_shift[code, 0] - motion[i, 0]
+            ry = motion[j, 1] + image_shift[code, 1] - motion[i, 1]
+            rz = motion[j, 2] + image_shift[code, 2] - motion[i, 2]
+            vx = motion[j, 4] - motion[i, 4]
+            vy = motion[j, 5] - motion[i, 5]
+            vz = motion[j, 6] - motion[i, 6]
+            b = rx * vx + ry * vy + rz * vz
+            sigma = radius[i] + radius[j]
+            # Receding, or its time c / (-b + sqrt(disc)) >= c / (-2 b) is no earlier than either event: no root.
+            # (Against the sooner one only, exact too, each pair's event would sit with fewer particles, and events
+            # of one time, as in a resting pile, would fall due in another order than a scan of whole lists gives.)
+            later = max(event_time[i], event_time[j])
+            if b >= 0.0 or rx * rx + ry * ry + rz * rz - sigma * sigma >= later * (-2.0 * b):
+                continue
+            dt = time_of_impact(rx, ry, rz, vx, vy, vz, sigma)
+            if dt < event_time[i]:
+                event_time[i], event_kind[i], event_partner[i] = dt, EVENT_PAIR, j
+                event_partner_collisions[i] = collisions[j]
+            if dt < event_time[j]:
+                event_time[j], event_kind[j], event_partner[j] = dt, EVENT_PAIR, i
+                event_partner_collisions[j] = collisions[i]
 
 
 @kernel
