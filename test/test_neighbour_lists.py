@@ -8,7 +8,9 @@ from support import world_of
 
 from particle_sim.bench.common import gas_box_side, gas_world
 from particle_sim.core import Scene, World
-from particle_sim.core.collisions.fast_lists import IMAGE_BITS
+from particle_sim.core.collisions.buffers import FRESH
+from particle_sim.core.collisions.fast_lists import IMAGE_BITS, gather_lists, list_events
+from particle_sim.core.collisions.flight import BY_NAME
 
 SCENES = Path(__file__).resolve().parents[1] / 'config' / 'scenes'
 
@@ -129,3 +131,38 @@ def test_lists_too_long_for_their_limit_hand_the_flight_to_cells_and_stay_exact(
     assert listed.flight.lists_outgrown and listed.flight.neighbours_in_use == 'cells'
     assert listed.stats['pp_collisions'] == reference.stats['pp_collisions'] > 20
     np.testing.assert_allclose(listed.positions, reference.positions, atol=1e-9)
+
+
+@pytest.mark.parametrize('mode, neighbours, rate', [('wrap', 'lists', 30.0), ('reflect', 'lists', 30.0),
+                                                   ('reflect', 'swept', 60.0)])
+def test_a_rebuild_reading_runs_of_rows_lists_what_one_reading_cell_lists_does(mode, neighbours, rate):
+    """A rebuild reads the registered rows of cells as runs of the sorted rows (``key_end``), outside periodic
+    boxes a row of cells at once; a row found out of its run sends it back to the cell lists from there on. Both
+    list the same partners and predict the same events: here once as planned and once with the runs' ends
+    cleared, which sends row 0 back."""
+    world = gas_world(400, 0.4, mode=mode, neighbours=neighbours, rate=rate)
+    world.step(2)
+    flight, particles, n = world.flight, world.particles, world.particles.n
+    results = []
+    for clear_runs in (False, True):
+        pos, vel = particles.pos[:n].copy(), particles.vel[:n].copy()
+        radius, mass, last_hit = particles.radius[:n], particles.mass[:n], particles.last_hit[:n].copy()
+        alive = np.ones(n, np.bool_)
+        grid, state = BY_NAME[neighbours].plan(pos, vel, alive, radius, flight.box, 64, world.scene.dt,
+                                               buffers=FRESH)
+        gather_lists(pos, vel, radius, mass, alive, last_hit, state)
+        if clear_runs:
+            state.key_end[:] = 0
+        counters = np.zeros_like(flight.counters)
+        list_events(world.scene.dt, True, flight.contacts, flight.box, grid, state, 0, counters, flight.pair_log)
+        assert not state.overflowed[0]
+        results.append(state)
+    runs, lists = results
+    assert runs.level_dims.shape[0] == (2 if neighbours == 'swept' else 1)
+    np.testing.assert_array_equal(runs.neighbour_count, lists.neighbour_count)
+    assert runs.neighbour_count.sum() > 2 * n
+    for i in range(n):
+        np.testing.assert_array_equal(np.sort(runs.neighbours[i, :runs.neighbour_count[i]]),
+                                      np.sort(lists.neighbours[i, :lists.neighbour_count[i]]))
+    for name in ('event_time', 'event_kind', 'event_partner'):
+        np.testing.assert_array_equal(getattr(runs, name), getattr(lists, name), err_msg=name)

@@ -49,8 +49,8 @@ from .calendar import Calendar, calendar_counters, earliest, fill_calendar, move
 from .cells import (
     Grid,
     alive_extent,
+    bucket_keys,
     bucket_of,
-    bucket_order,
     cell_along_axis,
     neighbour_along,
     order_by_key,
@@ -130,7 +130,10 @@ class ListState(NamedTuple):
     event_partner: np.ndarray  # (n,) int32 partner particle or wall axis
     event_partner_collisions: np.ndarray  # (n,) int64 the partner's collision counter when predicted
     calendar: Calendar  # the event queue, by event_time
-    order: np.ndarray  # (n,) int64 the caller's row of each engine row: the engine works in bucket order
+    order: np.ndarray  # (n,) int64 the caller's row of each engine row: the engine works in the rows sorted by
+    # key, the level of each sphere at the plan, coarsest first, and then the bucket of its cell (a counting sort)
+    key_end: np.ndarray  # (levels * buckets + 1,) int64 the end of each key's rows in that order: key k's rows
+    # are key_end[k - 1] (0 for k = 0) to key_end[k], each bucket's on each level, which a rebuild reads in runs
     radius: np.ndarray  # (n,) [m] the particles in engine order (``gather_lists`` / ``scatter_lists``)
     mass: np.ndarray  # (n,) [kg]
     alive: np.ndarray  # (n,) bool
@@ -189,11 +192,16 @@ def plan_lists(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, radius: np.n
         event_time=b.empty('event time', n), event_kind=b.empty('event kind', n, np.int8),
         event_partner=b.empty('event partner', n, np.int32),
         event_partner_collisions=b.empty('event partner collisions', n, np.int64), calendar=new_calendar(n, b),
-        order=np.empty(0, np.int64), radius=b.empty('radius', n), mass=b.empty('mass', n),
-        alive=b.empty('alive', n, np.bool_))
-    order = (bucket_order(pos, grid, mask, buckets, b) if levels == 1 else
-             sphere_order(pos, vel, radius, duration, grid, state, b))
-    return grid, state._replace(order=order)
+        order=b.empty('order', n, np.int64), key_end=b.empty('key end', levels * buckets + 1, np.int64),
+        radius=b.empty('radius', n), mass=b.empty('mass', n), alive=b.empty('alive', n, np.bool_))
+    key = b.empty('sort key', n, np.int64)
+    if levels == 1:
+        bucket_keys(key, pos, grid, mask)
+    else:
+        sphere_keys(key, pos, vel, radius, duration, grid.low, state.level_width, state.level_dims,
+                    state.level_offset, swept, state.shell_floor, state.shell_cap, buckets, mask)
+    order_by_key(key, state.key_end, state.order)
+    return grid, state
 
 
 @kernel
@@ -284,23 +292,11 @@ def sphere_lead(speed: float, shell: float, floor: float) -> float:
     return (shell - floor) / speed if speed > 0.0 else 0.0
 
 
-def sphere_order(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, duration: float, grid: Grid,
-                 state: ListState, buffers: Buffers = FRESH) -> np.ndarray:
-    """Rows sorted by the level of their swept sphere, coarsest first (the order a rebuild registers them in), then
-    by the bucket of their cell on it (a counting sort): the partners a registration reads sit close in memory."""
-    levels, buckets = state.level_dims.shape[0], state.head.shape[0]
-    key = buffers.empty('sort key', pos.shape[0], np.int64)
-    sphere_keys(key, pos, vel, radius, duration, grid.low, state.level_width, state.level_dims, state.level_offset,
-                state.swept, state.shell_floor, state.shell_cap, buckets, state.bucket_mask)
-    return order_by_key(key, buffers.empty('sort start', levels * buckets + 1, np.int64),
-                        buffers.empty('order', pos.shape[0], np.int64))
-
-
 @parallel_kernel
 def sphere_keys(key: np.ndarray, pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, duration: float,
                 grid_low: np.ndarray, level_width: np.ndarray, level_dims: np.ndarray, level_offset: np.ndarray,
                 swept: bool, shell_floor: float, shell_cap: float, buckets: int, mask: int) -> None:
-    """Each row's key for ``sphere_order``: (levels - 1 - its level) * buckets + the bucket of the cell its sphere
+    """Each row's key for the engine's order: (levels - 1 - its level) * buckets + the bucket of the cell its sphere
     registers in, as ``list_events`` registers it at a rebuild (the settled fountain, 96 000 rows: 1.4 ms on two
     cores, 2.1 on one)."""
     levels = level_dims.shape[0]
@@ -375,6 +371,8 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
     queued = 0
     registering = 0  # queue[:registering] register before they are predicted
     half_lists = rebuild and collide_pairs  # a rebuild times each listed pair once, after every other event
+    in_runs = rebuild  # a rebuild reads the registered rows of cells in runs of rows (``key_end``)
+    key_end, buckets = state.key_end, head.shape[0]
     state.overflowed[0] = False
     if rebuild:
         head[:] = -1
@@ -393,6 +391,7 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
         for q in range(registering):
             i = queue[q]
             if not alive[i]:
+                in_runs = False  # the runs from here on would hold a row that is not registered
                 continue
             speed = math.sqrt(motion[i, 4] ** 2 + motion[i, 5] ** 2 + motion[i, 6] ** 2)
             shell[i], own = shell_and_level(speed, duration - t, radius[i], swept, shell_floor, shell_cap, base_width,
@@ -415,6 +414,9 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
                                                                       level_dims[own, axis])
             cell_key[i] = level_offset[own] + flat
             b = bucket_of(cell_key[i], mask)
+            key = (levels - 1 - own) * buckets + b
+            if in_runs and (i < (key_end[key - 1] if key > 0 else 0) or i >= key_end[key]):
+                in_runs = False  # not in its key's run, where sphere_keys puts it: the cell lists from here on
             next_in_cell[i] = head[b]
             prev_in_cell[i] = -1
             if head[b] >= 0:
@@ -423,7 +425,11 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
             # List every registered particle whose sphere overlaps i's, from the cells of each level within the
             # reach of i's sphere and the largest on that level (each cell once where a periodic axis has fewer
             # than 3), and add i to their lists. A level where no one registered yet is left out: on a rebuild,
-            # in rows coarsest first (``sphere_order``), those are the levels below i's, the costly wide scans.
+            # in rows coarsest first (``key_end``), those are the levels below i's, the costly wide scans.
+            # A rebuild, where every row is alive and the rows before i are registered, reads them in runs of the
+            # sorted rows: outside periodic boxes, the cells of a row of cells along z at once (their keys follow
+            # each other unless their buckets wrap around), the settled fountain's rebuild 0.77x the time of
+            # walking the lists of each cell.
             for lv in range(levels):
                 if level_reach[lv] == 0.0:
                     continue
@@ -446,15 +452,28 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
                         cy, inside = _cell_along(home_y, dy, dims_y, periodic)
                         if not inside:
                             continue
-                        for dz in range(first_z, last_z + 1):
+                        row_of_cells = level_offset[lv] + (cx * dims_y + cy) * dims_z
+                        first_cell = row_of_cells + home_z + first_z
+                        last_cell = row_of_cells + home_z + last_z
+                        at_once = (in_runs and not periodic and
+                                   (mask < 0 or bucket_of(first_cell, mask) <= bucket_of(last_cell, mask)))
+                        for dz in range(first_z, first_z + 1 if at_once else last_z + 1):
                             cz, inside = _cell_along(home_z, dz, dims_z, periodic)
                             if not inside:
                                 continue
-                            wanted = level_offset[lv] + (cx * dims_y + cy) * dims_z + cz
-                            j = head[bucket_of(wanted, mask)]
-                            while j >= 0:
-                                # A shared bucket holds other cells too: take j in the cell asked for only, once.
-                                if j != i and (mask < 0 or cell_key[j] == wanted):
+                            if not at_once:
+                                first_cell = last_cell = row_of_cells + cz
+                            if in_runs:  # the rows of the keys from the first cell's to the last's, from i down
+                                key = (levels - 1 - lv) * buckets
+                                j = min(key_end[key + bucket_of(last_cell, mask)], i + 1) - 1
+                                key += bucket_of(first_cell, mask)
+                                stop = key_end[key - 1] if key > 0 else 0
+                            else:
+                                j = head[bucket_of(first_cell, mask)]
+                                stop = 0
+                            while j >= stop:
+                                # A shared bucket holds other cells too: take j in the cells asked for only, once.
+                                if j != i and first_cell <= cell_key[j] <= last_cell:
                                     rx, sx = _nearest(sphere[j, 0] - sphere[i, 0], length[0], periodic)
                                     ry, sy = _nearest(sphere[j, 1] - sphere[i, 1], length[1], periodic)
                                     rz, sz = _nearest(sphere[j, 2] - sphere[i, 2], length[2], periodic)
@@ -468,7 +487,7 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
                                             neighbour_count[i] += 1
                                             neighbours[j, neighbour_count[j]] = i << IMAGE_BITS | (26 - code)
                                             neighbour_count[j] += 1
-                                j = next_in_cell[j]
+                                j = j - 1 if in_runs else next_in_cell[j]
             if full:
                 break
         if full:
@@ -476,6 +495,7 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
             flown = t
             break
         registering = 0
+        in_runs = False
         # -- predict the queued particles at time t and put them in their place in the calendar ----------------
         for q in range(queued):
             i = queue[q]
