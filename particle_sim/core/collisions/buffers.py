@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-GROWTH = 1.25  # rows given to an array that must grow: room for the spawns of the next parts
+GROWTH = 1.1  # rows given to an array that must grow: room for the spawns of the next parts, 10 % more memory
 
 
 class Buffers:

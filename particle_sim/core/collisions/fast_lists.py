@@ -132,7 +132,7 @@ class ListState(NamedTuple):
     calendar: Calendar  # the event queue, by event_time
     order: np.ndarray  # (n,) int64 the caller's row of each engine row: the engine works in the rows sorted by
     # key, the level of each sphere at the plan, coarsest first, and then the bucket of its cell (a counting sort)
-    key_end: np.ndarray  # (levels * buckets + 1,) int64 the end of each key's rows in that order: key k's rows
+    key_end: np.ndarray  # (levels * buckets + 1,) int32 the end of each key's rows in that order: key k's rows
     # are key_end[k - 1] (0 for k = 0) to key_end[k], each bucket's on each level, which a rebuild reads in runs
     radius: np.ndarray  # (n,) [m] the particles in engine order (``gather_lists`` / ``scatter_lists``)
     mass: np.ndarray  # (n,) [kg]
@@ -192,7 +192,7 @@ def plan_lists(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, radius: np.n
         event_time=b.empty('event time', n), event_kind=b.empty('event kind', n, np.int8),
         event_partner=b.empty('event partner', n, np.int32),
         event_partner_collisions=b.empty('event partner collisions', n, np.int64), calendar=new_calendar(n, b),
-        order=b.empty('order', n, np.int64), key_end=b.empty('key end', levels * buckets + 1, np.int64),
+        order=b.empty('order', n, np.int64), key_end=b.empty('key end', levels * buckets + 1, np.int32),
         radius=b.empty('radius', n), mass=b.empty('mass', n), alive=b.empty('alive', n, np.bool_))
     key = b.empty('sort key', n, np.int64)
     if levels == 1:
