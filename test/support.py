@@ -2,7 +2,6 @@
 private context, spinning, processes and parameter calls."""
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -58,13 +57,6 @@ def spin_until(executor, condition, timeout=20.0):
         if time.monotonic() > deadline:
             raise AssertionError('condition not met in time')
         executor.spin_once(timeout_sec=0.05)
-
-
-def free_port() -> int:
-    """A TCP port of this machine that nothing listens on now (for a server a test starts)."""
-    with socket.socket() as probe:
-        probe.bind(('127.0.0.1', 0))
-        return probe.getsockname()[1]
 
 
 def start_node(executable, *ros_args):

@@ -8,9 +8,9 @@ import threading
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
-from support import free_port
 from visualization_msgs.msg import MarkerArray
 
+from particle_sim.bench.common import free_port
 from particle_sim.ros.simulator import SimulatorNode
 
 

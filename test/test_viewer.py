@@ -13,9 +13,10 @@ import pytest
 from PIL import Image
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from std_srvs.srv import Trigger
-from support import call, free_port, interrupt, ros2_param_get, ros2_param_set, start_node
+from support import call, interrupt, ros2_param_get, ros2_param_set, start_node
 
 from particle_sim import Scene, World
+from particle_sim.bench.common import free_port
 from particle_sim.colors import SPEED_COLOR_STOPS
 from particle_sim.ros.descriptors import descriptor, runtime_params, to_ros
 from particle_sim.ros.markers import LINE_STRIP, SPHERE, SPHERE_LIST, MarkerSpec

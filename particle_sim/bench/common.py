@@ -1,4 +1,6 @@
-"""Seeded scenes shared by benchmarks, the report and the tests, and the one-thread / all-threads measurement."""
+"""Seeded scenes shared by benchmarks, the report and the tests, the one-thread / all-threads measurement, and a
+free port for the servers they start."""
+import socket
 from collections.abc import Callable
 from typing import TypeVar
 
@@ -56,3 +58,11 @@ def versions() -> str:
 
 def kinetic_energy(world: World) -> float:
     return float(0.5 * (world.masses * (world.velocities ** 2).sum(axis=1)).sum())
+
+
+def free_port() -> int:
+    """A TCP port of this machine that nothing listens on now, the kernel's choice, for a server a benchmark or
+    a test starts: on a fixed one a server the user runs, or another run's, could answer instead."""
+    with socket.socket() as probe:
+        probe.bind(('127.0.0.1', 0))
+        return probe.getsockname()[1]

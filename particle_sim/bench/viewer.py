@@ -31,6 +31,7 @@ from sensor_msgs.msg import PointCloud2
 from ..ros.cloud import cloud_cdr
 from ..ros.qos import PARTICLES_QOS
 from .browser import Browser, chromium_path
+from .common import free_port
 from .messages import lattice_world
 
 RATE = 30.0
@@ -53,13 +54,13 @@ def count_frames(port: int, seconds: float, result: Any) -> None:
     pushed = []  # what the viewer's status line says it sent, every 2 s: 'page: 29.8 frames/s'
 
     protocol = Subprotocol(f'viser-v{viser.__version__}')  # viser refuses a client of another version
-    with connect(f'ws://127.0.0.1:{port}', subprotocols=[protocol], max_size=None) as socket:
+    with connect(f'ws://127.0.0.1:{port}', subprotocols=[protocol], max_size=None) as websocket:
         warm_until = time.monotonic() + 2.0
         while time.monotonic() < warm_until:
-            socket.recv(timeout=5.0)
+            websocket.recv(timeout=5.0)
         frames, start = 0, time.monotonic()
         while time.monotonic() - start < seconds:
-            message = socket.recv(timeout=5.0)
+            message = websocket.recv(timeout=5.0)
             assert isinstance(message, bytes)  # viser sends binary frames only
             if len(message) > BIG_MESSAGE:
                 frames += 1
@@ -160,8 +161,8 @@ def main(argv: list[str] | None = None) -> int:
           'frames/s | viewer cores |')
     print('|---|---|---|---|---|---|')
     runs = [(n, False) for n in args.sizes] + [(n, True) for n in args.sizes if browser]  # the viewer alone first
-    for index, (n, with_browser) in enumerate(runs):
-        row = measure(n, args.seconds, with_browser, 8600 + index)
+    for n, with_browser in runs:
+        row = measure(n, args.seconds, with_browser, free_port())
         drawn = f'{row["drawn_per_s"]:.1f}' if 'drawn_per_s' in row else 'no browser'
         print(f'| {n:,} | {row["published_per_s"]:.1f} | {row["pushed_per_s"]:.1f} | {row["frames_per_s"]:.1f} | '
               f'{drawn} | '
