@@ -201,7 +201,7 @@ def bucket_order(pos: np.ndarray, grid: Grid, mask: int, buckets: int, buffers: 
     neighbourhood reads a few cache lines instead of one per partner."""
     key = buffers.empty('sort key', pos.shape[0], np.int64)
     bucket_keys(key, pos, grid, mask)
-    return order_by_key(key, buffers.empty('sort start', buckets + 1, np.int64),
+    return order_by_key(key, buffers.empty('sort start', buckets + 1, np.int32),
                         buffers.empty('order', pos.shape[0], np.int64))
 
 

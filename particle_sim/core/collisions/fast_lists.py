@@ -414,9 +414,10 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
                                                                       level_dims[own, axis])
             cell_key[i] = level_offset[own] + flat
             b = bucket_of(cell_key[i], mask)
-            key = (levels - 1 - own) * buckets + b
-            if in_runs and (i < (key_end[key - 1] if key > 0 else 0) or i >= key_end[key]):
-                in_runs = False  # not in its key's run, where sphere_keys puts it: the cell lists from here on
+            if in_runs:
+                key = (levels - 1 - own) * buckets + b
+                if i < (key_end[key - 1] if key > 0 else 0) or i >= key_end[key]:
+                    in_runs = False  # not in its key's run, where sphere_keys puts it: the cell lists from here on
             next_in_cell[i] = head[b]
             prev_in_cell[i] = -1
             if head[b] >= 0:
@@ -473,7 +474,7 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
                                 stop = 0
                             while j >= stop:
                                 # A shared bucket holds other cells too: take j in the cells asked for only, once.
-                                if j != i and first_cell <= cell_key[j] <= last_cell:
+                                if j != i and (mask < 0 or first_cell <= cell_key[j] <= last_cell):
                                     rx, sx = _nearest(sphere[j, 0] - sphere[i, 0], length[0], periodic)
                                     ry, sy = _nearest(sphere[j, 1] - sphere[i, 1], length[1], periodic)
                                     rz, sz = _nearest(sphere[j, 2] - sphere[i, 2], length[2], periodic)
