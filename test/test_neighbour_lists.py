@@ -9,7 +9,7 @@ from support import world_of
 from particle_sim.bench.common import gas_box_side, gas_world
 from particle_sim.core import Scene, World
 from particle_sim.core.collisions.buffers import FRESH
-from particle_sim.core.collisions.fast_lists import IMAGE_BITS, gather_lists, list_events
+from particle_sim.core.collisions.fast_lists import IMAGE_BITS, gather_lists, list_events, register_all
 from particle_sim.core.collisions.flight import BY_NAME
 
 SCENES = Path(__file__).resolve().parents[1] / 'config' / 'scenes'
@@ -154,7 +154,7 @@ def test_a_rebuild_reading_runs_of_rows_lists_what_one_reading_cell_lists_does(m
         if clear_runs:
             state.key_end[:] = 0
         counters = np.zeros_like(flight.counters)
-        list_events(world.scene.dt, True, flight.contacts, flight.box, grid, state, 0, counters, flight.pair_log)
+        list_events(world.scene.dt, True, False, flight.contacts, flight.box, grid, state, 0, counters, flight.pair_log)
         assert not state.overflowed[0]
         results.append(state)
     runs, lists = results
@@ -166,3 +166,51 @@ def test_a_rebuild_reading_runs_of_rows_lists_what_one_reading_cell_lists_does(m
                                       np.sort(lists.neighbours[i, :lists.neighbour_count[i]]))
     for name in ('event_time', 'event_kind', 'event_partner'):
         np.testing.assert_array_equal(getattr(runs, name), getattr(lists, name), err_msg=name)
+
+
+def planned_rebuild(world, neighbours: str, capacity: int = 64):
+    """A fresh plan of ``world``'s particles with ``neighbours``, gathered for a rebuild: (grid, state)."""
+    flight, particles, n = world.flight, world.particles, world.particles.n
+    pos, vel = particles.pos[:n].copy(), particles.vel[:n].copy()
+    radius, mass, last_hit = particles.radius[:n], particles.mass[:n], particles.last_hit[:n].copy()
+    alive = np.ones(n, np.bool_)
+    grid, state = BY_NAME[neighbours].plan(pos, vel, alive, radius, flight.box, capacity, world.scene.dt,
+                                           buffers=FRESH)
+    gather_lists(pos, vel, radius, mass, alive, last_hit, state)
+    return grid, state
+
+
+@pytest.mark.parametrize('mode, neighbours, rate', [('wrap', 'lists', 30.0), ('reflect', 'lists', 30.0),
+                                                   ('reflect', 'swept', 60.0)])
+def test_a_rebuild_registered_on_all_cores_leaves_what_the_sequential_one_leaves(mode, neighbours, rate):
+    """``register_all`` (its parallel build, whatever the row count) registers a rebuild's rows as the
+    sequential registration does: the same spheres, cell lists and neighbour lists entry for entry, so the same
+    events; where a row is out of its run, or a list would outgrow its capacity, it declines and keeps nothing."""
+    world = gas_world(400, 0.4, mode=mode, neighbours=neighbours, rate=rate)
+    world.step(2)
+    flight, dt = world.flight, world.scene.dt
+    results = []
+    for registered in (False, True):
+        grid, state = planned_rebuild(world, neighbours)
+        if registered:
+            assert register_all.parallel(state.motion, state, grid.low, flight.box, dt)
+        counters = np.zeros_like(flight.counters)
+        list_events(dt, True, registered, flight.contacts, flight.box, grid, state, 0, counters, flight.pair_log)
+        assert not state.overflowed[0]
+        results.append(state)
+    sequential, parallel = results
+    assert parallel.level_dims.shape[0] == (2 if neighbours == 'swept' else 1)
+    assert sequential.neighbour_count.sum() > 2 * len(sequential.order)
+    for name in ('sphere', 'cell_key', 'shell', 'level_reach', 'head', 'next_in_cell', 'prev_in_cell',
+                 'neighbour_count', 'neighbours', 'event_time', 'event_kind', 'event_partner', 'motion'):
+        if name == 'neighbours':
+            for i in range(len(sequential.order)):
+                np.testing.assert_array_equal(sequential.neighbours[i, :sequential.neighbour_count[i]],
+                                              parallel.neighbours[i, :parallel.neighbour_count[i]])
+        else:
+            np.testing.assert_array_equal(getattr(sequential, name), getattr(parallel, name), err_msg=name)
+    grid, state = planned_rebuild(world, neighbours)
+    state.key_end[:] = 0  # no row in its run
+    assert not register_all.parallel(state.motion, state, grid.low, flight.box, dt)
+    grid, state = planned_rebuild(world, neighbours, capacity=2)  # lists of 10 and more partners
+    assert not register_all.parallel(state.motion, state, grid.low, flight.box, dt)

@@ -328,13 +328,224 @@ def shell_and_level(speed: float, remaining: float, radius: float, swept: bool, 
     return shell, level
 
 
+@helper
+def place_sphere(i: int, remaining: float, motion: np.ndarray, radius: np.ndarray, shell: np.ndarray,
+                 sphere: np.ndarray, cell_key: np.ndarray, swept: bool, shell_floor: float, shell_cap: float,
+                 level_width: np.ndarray, level_dims: np.ndarray, level_offset: np.ndarray, low: np.ndarray,
+                 high: np.ndarray, grid_low: np.ndarray, base_width: float, periodic: bool) -> int:
+    """Register row i's bounding sphere (``shell_and_level`` with ``remaining`` seconds of the call left): its shell,
+    centre, radius and cell key, the position wrapped into a periodic box first (arrays, not the ListState: numba's
+    parallel loops do not write through a tuple's arrays); returns its level."""
+    speed = math.sqrt(motion[i, 4] ** 2 + motion[i, 5] ** 2 + motion[i, 6] ** 2)
+    shell[i], own = shell_and_level(speed, remaining, radius[i], swept, shell_floor, shell_cap, base_width,
+                                    level_dims.shape[0])
+    sphere[i, 3] = radius[i] + shell[i]
+    lead = sphere_lead(speed, shell[i], shell_floor) if swept else 0.0
+    flat = 0
+    for axis in range(3):
+        x = motion[i, axis]
+        if periodic:  # at most a shell outside: one box length brings it back
+            if x < low[axis]:
+                x += high[axis] - low[axis]
+            if x >= high[axis]:
+                x -= high[axis] - low[axis]
+            motion[i, axis] = x
+        x += motion[i, 4 + axis] * lead
+        sphere[i, axis] = x
+        cells = level_dims[own, axis]
+        flat = flat * cells + cell_along_axis(x, grid_low[axis], level_width[own, axis], cells)
+    cell_key[i] = level_offset[own] + flat
+    return own
+
+
+@helper
+def in_own_run(i: int, own: int, bucket: int, key_end: np.ndarray, levels: int, buckets: int) -> bool:
+    """Whether row i lies in the run of rows of its key (level ``own``, ``bucket``), where ``sphere_keys`` sorts it."""
+    key = (levels - 1 - own) * buckets + bucket
+    return (key_end[key - 1] if key > 0 else 0) <= i < key_end[key]
+
+
+@helper
+def list_overlaps(i: int, first_level: int, first_reach: float, sphere: np.ndarray, cell_key: np.ndarray,
+                  key_end: np.ndarray, head: np.ndarray, next_in_cell: np.ndarray, neighbours: np.ndarray, mask: int,
+                  level_reach: np.ndarray, level_width: np.ndarray, level_dims: np.ndarray, level_offset: np.ndarray,
+                  grid_low: np.ndarray, length: np.ndarray, periodic: bool, in_runs: bool) -> int:
+    """Write into row i's list (from its start) every registered particle whose sphere overlaps i's, from the cells
+    of each level from ``first_level`` on within the reach of i's sphere and the largest on that level
+    (``level_reach``; ``first_reach`` on the first level), each cell once where a periodic axis has fewer than 3;
+    returns how many, which may pass the capacity (the rest is not written). A level where no one registered yet
+    is left out: on a rebuild, in rows coarsest first (``key_end``), those are the levels below i's, the costly wide
+    scans. ``in_runs`` (a rebuild, where every row is alive and the rows before i are registered, in their key's
+    run) reads them in runs of the sorted rows: outside periodic boxes, the cells of a row of cells along z at once
+    (their keys follow each other unless their buckets wrap around), the settled fountain's rebuild 0.77x the time
+    of walking the lists of each cell."""
+    levels, buckets, capacity = level_dims.shape[0], head.shape[0], neighbours.shape[1]
+    found = 0
+    for lv in range(first_level, levels):
+        largest = first_reach if lv == first_level else level_reach[lv]
+        if largest == 0.0:
+            continue
+        scan_reach = (sphere[i, 3] + largest) * (1.0 + REACH_MARGIN)
+        dims_x, dims_y, dims_z = level_dims[lv, 0], level_dims[lv, 1], level_dims[lv, 2]
+        home_x = cell_along_axis(sphere[i, 0], grid_low[0], level_width[lv, 0], dims_x)
+        home_y = cell_along_axis(sphere[i, 1], grid_low[1], level_width[lv, 1], dims_y)
+        home_z = cell_along_axis(sphere[i, 2], grid_low[2], level_width[lv, 2], dims_z)
+        first_x, last_x = scan_steps(sphere[i, 0], scan_reach, grid_low[0], level_width[lv, 0], dims_x, home_x,
+                                     periodic)
+        first_y, last_y = scan_steps(sphere[i, 1], scan_reach, grid_low[1], level_width[lv, 1], dims_y, home_y,
+                                     periodic)
+        first_z, last_z = scan_steps(sphere[i, 2], scan_reach, grid_low[2], level_width[lv, 2], dims_z, home_z,
+                                     periodic)
+        for dx in range(first_x, last_x + 1):
+            cx, inside = _cell_along(home_x, dx, dims_x, periodic)
+            if not inside:
+                continue
+            for dy in range(first_y, last_y + 1):
+                cy, inside = _cell_along(home_y, dy, dims_y, periodic)
+                if not inside:
+                    continue
+                row_of_cells = level_offset[lv] + (cx * dims_y + cy) * dims_z
+                first_cell = row_of_cells + home_z + first_z
+                last_cell = row_of_cells + home_z + last_z
+                at_once = (in_runs and not periodic and
+                           (mask < 0 or bucket_of(first_cell, mask) <= bucket_of(last_cell, mask)))
+                for dz in range(first_z, first_z + 1 if at_once else last_z + 1):
+                    cz, inside = _cell_along(home_z, dz, dims_z, periodic)
+                    if not inside:
+                        continue
+                    if not at_once:
+                        first_cell = last_cell = row_of_cells + cz
+                    if in_runs:  # the rows of the keys from the first cell's to the last's, from i down
+                        key = (levels - 1 - lv) * buckets
+                        j = min(key_end[key + bucket_of(last_cell, mask)], i + 1) - 1
+                        key += bucket_of(first_cell, mask)
+                        stop = key_end[key - 1] if key > 0 else 0
+                    else:
+                        j = head[bucket_of(first_cell, mask)]
+                        stop = 0
+                    while j >= stop:
+                        # A shared bucket holds other cells too: take j in the cells asked for only, once.
+                        if j != i and (mask < 0 or first_cell <= cell_key[j] <= last_cell):
+                            rx, sx = _nearest(sphere[j, 0] - sphere[i, 0], length[0], periodic)
+                            ry, sy = _nearest(sphere[j, 1] - sphere[i, 1], length[1], periodic)
+                            rz, sz = _nearest(sphere[j, 2] - sphere[i, 2], length[2], periodic)
+                            reach = (sphere[i, 3] + sphere[j, 3]) * (1.0 + REACH_MARGIN)
+                            if rx * rx + ry * ry + rz * rz < reach * reach:
+                                if found < capacity:
+                                    neighbours[i, found] = j << IMAGE_BITS | 9 * (sx + 1) + 3 * (sy + 1) + sz + 1
+                                found += 1
+                        j = j - 1 if in_runs else next_in_cell[j]
+    return found
+
+
+@helper
+def add_to_partners(i: int, found: int, neighbours: np.ndarray, neighbour_count: np.ndarray) -> bool:
+    """Add i to the lists of the ``found`` partners its list starts with (the image seen from them, the opposite
+    code); False where one of those lists is full."""
+    capacity = neighbours.shape[1]
+    for k in range(found):
+        j = neighbours[i, k] >> IMAGE_BITS
+        if neighbour_count[j] == capacity:
+            return False
+        neighbours[j, neighbour_count[j]] = i << IMAGE_BITS | (26 - (neighbours[i, k] & IMAGE_MASK))
+        neighbour_count[j] += 1
+    return True
+
+
+@helper
+def link_in_runs(i: int, own: int, bucket: int, key_end: np.ndarray, levels: int, next_in_cell: np.ndarray,
+                 prev_in_cell: np.ndarray, head: np.ndarray) -> None:
+    """Row i's links in its bucket's list as the sequential registration leaves them, from the runs alone (every
+    row in its key's run): it pushes rows in row order, so a bucket's list runs down its rows on every level."""
+    buckets = head.shape[0]
+    prefix = levels - 1 - own
+    key = prefix * buckets + bucket
+    start = key_end[key - 1] if key > 0 else 0
+    below, above = -1, -1
+    if i > start:
+        below = i - 1
+    else:
+        for lower in range(prefix - 1, -1, -1):
+            k = lower * buckets + bucket
+            if key_end[k] > (key_end[k - 1] if k > 0 else 0):
+                below = key_end[k] - 1
+                break
+    if i < key_end[key] - 1:
+        above = i + 1
+    else:
+        for higher in range(prefix + 1, levels):
+            k = higher * buckets + bucket
+            if key_end[k] > key_end[k - 1]:
+                above = key_end[k - 1]
+                break
+    next_in_cell[i] = below
+    prev_in_cell[i] = above
+    if above < 0:
+        head[bucket] = i
+
+
+@parallel_kernel
+def register_all(motion: np.ndarray, state: ListState, grid_low: np.ndarray, box: Box, duration: float) -> bool:
+    """A rebuild's registration on all cores, the lists as the sequential one (``list_events``) leaves them, entry
+    for entry: every row's sphere and links; then each row lists its partners in the rows before it, as it would
+    when registering (on its own level with the largest sphere there so far), writing only its own list; then the
+    rows join their partners' lists in row order. False where a row is not alive or out of its key's run, or a
+    list would outgrow its capacity: nothing is kept, the sequential registration runs."""
+    n = motion.shape[0]
+    radius, alive, shell, sphere, cell_key = state.radius, state.alive, state.shell, state.sphere, state.cell_key
+    key_end, head, next_in_cell, prev_in_cell = state.key_end, state.head, state.next_in_cell, state.prev_in_cell
+    neighbours, neighbour_count, mask = state.neighbours, state.neighbour_count, state.bucket_mask
+    level_width, level_dims, level_offset, level_reach = (state.level_width, state.level_dims, state.level_offset,
+                                                          state.level_reach)
+    swept, shell_floor, shell_cap = state.swept, state.shell_floor, state.shell_cap
+    levels, buckets = level_dims.shape[0], head.shape[0]
+    base_width = min(level_width[0, 0], level_width[0, 1], level_width[0, 2])
+    periodic = box.mode == BOUNDS_WRAP
+    low, high = box.low, box.high
+    level = np.empty(n, np.int64)
+    misplaced = 0
+    for i in prange(n):
+        motion[i, 3] = 0.0
+        if alive[i]:
+            own = place_sphere(i, duration, motion, radius, shell, sphere, cell_key, swept, shell_floor, shell_cap,
+                               level_width, level_dims, level_offset, low, high, grid_low, base_width, periodic)
+            level[i] = own
+            misplaced += 0 if in_own_run(i, own, bucket_of(cell_key[i], mask), key_end, levels, buckets) else 1
+        else:
+            misplaced += 1
+    if misplaced > 0:
+        return False
+    reach_so_far = np.empty(n)  # the largest sphere on each row's level up to it: what its registration sees
+    level_reach[:] = 0.0
+    for i in range(n):
+        level_reach[level[i]] = max(level_reach[level[i]], sphere[i, 3])
+        reach_so_far[i] = level_reach[level[i]]
+    head[:] = -1
+    for i in prange(n):
+        link_in_runs(i, level[i], bucket_of(cell_key[i], mask), key_end, levels, next_in_cell, prev_in_cell, head)
+    found = np.empty(n, np.int64)
+    length = high - low
+    for i in prange(n):
+        found[i] = list_overlaps(i, level[i], reach_so_far[i], sphere, cell_key, key_end, head, next_in_cell,
+                                 neighbours, mask, level_reach, level_width, level_dims, level_offset, grid_low,
+                                 length, periodic, True)
+    capacity = neighbours.shape[1]
+    for i in range(n):
+        if found[i] > capacity:
+            return False
+        neighbour_count[i] = found[i]
+        if not add_to_partners(i, found[i], neighbours, neighbour_count):
+            return False
+    return True
+
+
 @kernel
-def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid, state: ListState,
-                  budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
+def list_events(duration: float, rebuild: bool, registered: bool, contacts: Contacts, box: Box, grid: Grid,
+                state: ListState, budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
     """Process events in time order until ``duration``, the budget or a full list; returns the time flown.
 
-    With ``rebuild``, first register every particle (centre, cell, lists) and predict it from scratch. Moves
-    the state's rows (``gather_lists`` fills them); clears ``alive`` on removal.
+    With ``rebuild``, first register every particle (centre, cell, lists; ``registered``: ``register_all`` did)
+    and predict it from scratch. Moves the state's rows (``gather_lists`` fills them); clears ``alive`` on removal.
     """
     motion, radius, mass, alive = state.motion, state.radius, state.mass, state.alive
     last_hit = motion[:, 7]
@@ -375,13 +586,16 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
     key_end, buckets = state.key_end, head.shape[0]
     state.overflowed[0] = False
     if rebuild:
-        head[:] = -1
-        level_reach[:] = 0.0
+        if not registered:
+            head[:] = -1
+            level_reach[:] = 0.0
         for i in range(n):
-            motion[i, 3] = 0.0
-            neighbour_count[i] = 0
+            if not registered:
+                motion[i, 3] = 0.0
+                neighbour_count[i] = 0
             queue[i] = i
-        queued = registering = n
+        queued = n
+        registering = 0 if registered else n
     t = 0.0
     events = 0
     flown = duration
@@ -393,102 +607,24 @@ def list_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
             if not alive[i]:
                 in_runs = False  # the runs from here on would hold a row that is not registered
                 continue
-            speed = math.sqrt(motion[i, 4] ** 2 + motion[i, 5] ** 2 + motion[i, 6] ** 2)
-            shell[i], own = shell_and_level(speed, duration - t, radius[i], swept, shell_floor, shell_cap, base_width,
-                                            levels)
-            sphere[i, 3] = radius[i] + shell[i]
+            own = place_sphere(i, duration - t, motion, radius, shell, sphere, cell_key, swept, shell_floor, shell_cap,
+                               level_width, level_dims, level_offset, low, high, grid_low, base_width, periodic)
             level_reach[own] = max(level_reach[own], sphere[i, 3])
-            lead = sphere_lead(speed, shell[i], shell_floor) if swept else 0.0
-            flat = 0
-            for axis in range(3):
-                x = motion[i, axis]
-                if periodic:  # at most a shell outside: one box length brings it back
-                    if x < low[axis]:
-                        x += length[axis]
-                    if x >= high[axis]:
-                        x -= length[axis]
-                    motion[i, axis] = x
-                x += motion[i, 4 + axis] * lead
-                sphere[i, axis] = x
-                flat = flat * level_dims[own, axis] + cell_along_axis(x, grid_low[axis], level_width[own, axis],
-                                                                      level_dims[own, axis])
-            cell_key[i] = level_offset[own] + flat
             b = bucket_of(cell_key[i], mask)
-            if in_runs:
-                key = (levels - 1 - own) * buckets + b
-                if i < (key_end[key - 1] if key > 0 else 0) or i >= key_end[key]:
-                    in_runs = False  # not in its key's run, where sphere_keys puts it: the cell lists from here on
+            if in_runs and not in_own_run(i, own, b, key_end, levels, buckets):
+                in_runs = False  # not in its key's run, where sphere_keys puts it: the cell lists from here on
             next_in_cell[i] = head[b]
             prev_in_cell[i] = -1
             if head[b] >= 0:
                 prev_in_cell[head[b]] = i
             head[b] = i
-            # List every registered particle whose sphere overlaps i's, from the cells of each level within the
-            # reach of i's sphere and the largest on that level (each cell once where a periodic axis has fewer
-            # than 3), and add i to their lists. A level where no one registered yet is left out: on a rebuild,
-            # in rows coarsest first (``key_end``), those are the levels below i's, the costly wide scans.
-            # A rebuild, where every row is alive and the rows before i are registered, reads them in runs of the
-            # sorted rows: outside periodic boxes, the cells of a row of cells along z at once (their keys follow
-            # each other unless their buckets wrap around), the settled fountain's rebuild 0.77x the time of
-            # walking the lists of each cell.
-            for lv in range(levels):
-                if level_reach[lv] == 0.0:
-                    continue
-                scan_reach = (sphere[i, 3] + level_reach[lv]) * (1.0 + REACH_MARGIN)
-                dims_x, dims_y, dims_z = level_dims[lv, 0], level_dims[lv, 1], level_dims[lv, 2]
-                home_x = cell_along_axis(sphere[i, 0], grid_low[0], level_width[lv, 0], dims_x)
-                home_y = cell_along_axis(sphere[i, 1], grid_low[1], level_width[lv, 1], dims_y)
-                home_z = cell_along_axis(sphere[i, 2], grid_low[2], level_width[lv, 2], dims_z)
-                first_x, last_x = scan_steps(sphere[i, 0], scan_reach, grid_low[0], level_width[lv, 0], dims_x, home_x,
-                                             periodic)
-                first_y, last_y = scan_steps(sphere[i, 1], scan_reach, grid_low[1], level_width[lv, 1], dims_y, home_y,
-                                             periodic)
-                first_z, last_z = scan_steps(sphere[i, 2], scan_reach, grid_low[2], level_width[lv, 2], dims_z, home_z,
-                                             periodic)
-                for dx in range(first_x, last_x + 1):
-                    cx, inside = _cell_along(home_x, dx, dims_x, periodic)
-                    if not inside:
-                        continue
-                    for dy in range(first_y, last_y + 1):
-                        cy, inside = _cell_along(home_y, dy, dims_y, periodic)
-                        if not inside:
-                            continue
-                        row_of_cells = level_offset[lv] + (cx * dims_y + cy) * dims_z
-                        first_cell = row_of_cells + home_z + first_z
-                        last_cell = row_of_cells + home_z + last_z
-                        at_once = (in_runs and not periodic and
-                                   (mask < 0 or bucket_of(first_cell, mask) <= bucket_of(last_cell, mask)))
-                        for dz in range(first_z, first_z + 1 if at_once else last_z + 1):
-                            cz, inside = _cell_along(home_z, dz, dims_z, periodic)
-                            if not inside:
-                                continue
-                            if not at_once:
-                                first_cell = last_cell = row_of_cells + cz
-                            if in_runs:  # the rows of the keys from the first cell's to the last's, from i down
-                                key = (levels - 1 - lv) * buckets
-                                j = min(key_end[key + bucket_of(last_cell, mask)], i + 1) - 1
-                                key += bucket_of(first_cell, mask)
-                                stop = key_end[key - 1] if key > 0 else 0
-                            else:
-                                j = head[bucket_of(first_cell, mask)]
-                                stop = 0
-                            while j >= stop:
-                                # A shared bucket holds other cells too: take j in the cells asked for only, once.
-                                if j != i and (mask < 0 or first_cell <= cell_key[j] <= last_cell):
-                                    rx, sx = _nearest(sphere[j, 0] - sphere[i, 0], length[0], periodic)
-                                    ry, sy = _nearest(sphere[j, 1] - sphere[i, 1], length[1], periodic)
-                                    rz, sz = _nearest(sphere[j, 2] - sphere[i, 2], length[2], periodic)
-                                    reach = (sphere[i, 3] + sphere[j, 3]) * (1.0 + REACH_MARGIN)
-                                    if rx * rx + ry * ry + rz * rz < reach * reach:
-                                        if neighbour_count[i] == capacity or neighbour_count[j] == capacity:
-                                            full = True  # the call stops after this scan; its lists are not kept
-                                        else:
-                                            code = 9 * (sx + 1) + 3 * (sy + 1) + sz + 1
-                                            neighbours[i, neighbour_count[i]] = j << IMAGE_BITS | code
-                                            neighbour_count[i] += 1
-                                            neighbours[j, neighbour_count[j]] = i << IMAGE_BITS | (26 - code)
-                                            neighbour_count[j] += 1
-                                j = j - 1 if in_runs else next_in_cell[j]
+            found = list_overlaps(i, 0, level_reach[0], sphere, cell_key, key_end, head, next_in_cell, neighbours, mask,
+                                  level_reach, level_width, level_dims, level_offset, grid_low, length, periodic,
+                                  in_runs)
+            full = full or found > capacity  # the call stops after this scan; its lists are not kept
+            if not full:
+                full = not add_to_partners(i, found, neighbours, neighbour_count)
+                neighbour_count[i] = found
             if full:
                 break
         if full:
@@ -691,17 +827,28 @@ def pair_events_by_list_halves(state: ListState, image_shift: np.ndarray) -> Non
 
 @kernel
 def list_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
-                last_hit: np.ndarray, duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid,
-                state: ListState, budget: int, counters: np.ndarray, pair_log: np.ndarray,
+                last_hit: np.ndarray, duration: float, rebuild: bool, registered: bool, contacts: Contacts, box: Box,
+                grid: Grid, state: ListState, budget: int, counters: np.ndarray, pair_log: np.ndarray,
                 sort_rows: bool) -> float:
-    """``list_events`` on the caller's rows, as ``fast.cell_flight`` runs the cell engine: gathered on a rebuild
-    only, what changed scattered back, logged pairs in the caller's rows, one call from Python."""
-    if rebuild:
-        gather_lists(pos, vel, radius, mass, alive, last_hit, state)
+    """``list_events`` on the caller's rows (gathered before a rebuild, ``fly_lists``), as ``fast.cell_flight`` runs
+    the cell engine: what changed scattered back, logged pairs in the caller's rows."""
     logged = counters[PP]
-    flown = list_events(duration, rebuild, contacts, box, grid, state, budget, counters, pair_log)
+    flown = list_events(duration, rebuild, registered, contacts, box, grid, state, budget, counters, pair_log)
     if sort_rows:  # the engine's order becomes the caller's
         take_engine_order(state.order, state.radius, state.mass, radius, mass)
     scatter_lists(state, box, pos, vel, alive, last_hit)
     logged_pairs_in_caller_rows(pair_log, logged, counters, state.order)
     return flown
+
+
+def fly_lists(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
+              last_hit: np.ndarray, duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid,
+              state: ListState, budget: int, counters: np.ndarray, pair_log: np.ndarray, sort_rows: bool) -> float:
+    """One call of the neighbour-list engine on the caller's rows: on a rebuild they are gathered and registered
+    on all cores (``register_all``, from PARALLEL_FROM rows), then ``list_flight`` flies them."""
+    registered = False
+    if rebuild:
+        gather_lists(pos, vel, radius, mass, alive, last_hit, state)
+        registered = register_all(state.motion, state, grid.low, box, duration)
+    return list_flight(pos, vel, radius, mass, alive, last_hit, duration, rebuild, registered, contacts, box, grid,
+                       state, budget, counters, pair_log, sort_rows)

@@ -15,7 +15,7 @@ from .cells import Grid, alive_volume, plan_grid
 from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, BUDGET_HITS, COUNTER_NAMES, EVENTS, PP, Box, Contacts
 from .discrete import discrete_flight
 from .fast_cells import cell_flight, plan_cells
-from .fast_lists import FIRST_CAPACITY, list_flight, plan_lists
+from .fast_lists import FIRST_CAPACITY, fly_lists, plan_lists
 from .reference import reference_flight
 
 if TYPE_CHECKING:
@@ -37,8 +37,8 @@ class Neighbours(NamedTuple):
 
 CELLS = Neighbours('cells', lambda pos, vel, alive, radius, box, slots, duration, buffers:
                    plan_cells(pos, alive, radius, box, buffers), cell_flight, lambda state: False)
-LISTS = Neighbours('lists', plan_lists, list_flight, lambda state: bool(state.overflowed[0]))
-SWEPT = Neighbours('swept', partial(plan_lists, swept=True), list_flight, LISTS.overflowed)
+LISTS = Neighbours('lists', plan_lists, fly_lists, lambda state: bool(state.overflowed[0]))
+SWEPT = Neighbours('swept', partial(plan_lists, swept=True), fly_lists, LISTS.overflowed)
 BY_NAME = {neighbours.name: neighbours for neighbours in (CELLS, LISTS, SWEPT)}
 
 
