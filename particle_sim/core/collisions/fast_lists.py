@@ -27,7 +27,8 @@ partners on each level in the cells within its radius plus the largest radius re
 (``level_reach``), skipping levels where no one registered yet. A rebuild registers the rows in their order,
 coarsest first, so that each looks on its own level and those above only; a finer partner registers later and
 finds it. Its pair predictions then time each listed pair once (``pair_events_by_list_halves``: the settled
-fountain's frames 0.94-0.95x, same flight bit for bit).
+fountain's frames 0.94-0.95x, same flight bit for bit). From PARALLEL_FROM rows a rebuild registers on all cores
+(``register_all``) and leaves the lists the sequential order leaves, entry for entry.
 
 A particle's position, its time and its velocity are one row of ``motion``, so a partner costs one cache line
 (measured 1.1x at N = 32 000 against three arrays), and a registration reads a partner's ``sphere`` row and
@@ -43,7 +44,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..jit import helper, kernel, parallel_kernel, prange
+from ..jit import helper, hold, kernel, parallel_kernel, prange
 from .buffers import FRESH, Buffers
 from .calendar import Calendar, calendar_counters, earliest, fill_calendar, move, new_calendar, store_counters
 from .cells import (
@@ -214,21 +215,27 @@ def fastest_speed(vel: np.ndarray, alive: np.ndarray) -> float:
     return math.sqrt(fastest2)
 
 
-@kernel
+@parallel_kernel
 def gather_lists(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
                   last_hit: np.ndarray, state: ListState) -> None:
     """Copy the caller's rows into the engine's, in engine order (on a rebuild: between calls the engine's
     positions may lie up to a shell outside a periodic box, where the caller's are wrapped)."""
+    # One name a line: numba 0.68's parallel loops lose the writes through arrays unpacked from a tuple in one
+    # assignment (``a, b = state.a, state.b``).
     motion = state.motion
-    for r in range(state.order.shape[0]):
-        i = state.order[r]
+    order = state.order
+    engine_radius = state.radius
+    engine_mass = state.mass
+    engine_alive = state.alive
+    for r in prange(order.shape[0]):
+        i = order[r]
         for axis in range(3):
             motion[r, axis] = pos[i, axis]
             motion[r, 4 + axis] = vel[i, axis]
         motion[r, 7] = last_hit[i]
-        state.radius[r] = radius[i]
-        state.mass[r] = mass[i]
-        state.alive[r] = alive[i]
+        engine_radius[r] = radius[i]
+        engine_mass[r] = mass[i]
+        engine_alive[r] = alive[i]
 
 
 @kernel
@@ -453,6 +460,42 @@ def add_to_partners(i: int, found: int, neighbours: np.ndarray, neighbour_count:
 
 
 @helper
+def lone_event(i: int, t: float, motion: np.ndarray, sphere: np.ndarray, shell: np.ndarray, radius: np.ndarray,
+               bounds_mode: int, low: np.ndarray, high: np.ndarray, collide_obstacle: bool, obstacle_c: np.ndarray,
+               obstacle_r: float) -> tuple[float, int, int]:
+    """Row i's earliest event at time t that involves no other particle: leaving its sphere, a wall or a face of
+    the box, the obstacle (time, kind, the wall's axis or -1)."""
+    best, kind, other = NEVER, EVENT_NONE, -1
+    # Leaving the sphere: |d + v s| = shell with |d| <= shell, by the cancellation-free root.
+    rx = motion[i, 0] - sphere[i, 0]  # both move by a box length together, at a registration only
+    ry = motion[i, 1] - sphere[i, 1]
+    rz = motion[i, 2] - sphere[i, 2]
+    vv = motion[i, 4] * motion[i, 4] + motion[i, 5] * motion[i, 5] + motion[i, 6] * motion[i, 6]
+    if vv > 0.0:
+        b = rx * motion[i, 4] + ry * motion[i, 5] + rz * motion[i, 6]
+        c = min(rx * rx + ry * ry + rz * rz - shell[i] * shell[i], 0.0)
+        root = math.sqrt(b * b - vv * c)
+        dt = -c / (b + root) if b > 0.0 else (root - b) / vv
+        best, kind = t + dt, EVENT_EXIT
+    if bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE:
+        for axis in range(3):
+            if bounds_mode == BOUNDS_REFLECT:
+                dt = wall_time(motion[i, axis], motion[i, 4 + axis], radius[i], low[axis], high[axis])
+            else:
+                dt = face_time(motion[i, axis], motion[i, 4 + axis], low[axis], high[axis])
+            if t + dt < best:
+                best, other = t + dt, axis
+                kind = EVENT_WALL if bounds_mode == BOUNDS_REFLECT else EVENT_REMOVE
+    if collide_obstacle:
+        dt = time_of_impact(motion[i, 0] - obstacle_c[0], motion[i, 1] - obstacle_c[1], motion[i, 2] - obstacle_c[2],
+                            motion[i, 4], motion[i, 5], motion[i, 6], obstacle_r + radius[i])
+        if t + dt < best:
+            best, kind = t + dt, EVENT_OBSTACLE
+    hold(radius, low, high, obstacle_c)  # arrays used in some branches only: no reference counts per call
+    return best, kind, other
+
+
+@helper
 def link_in_runs(i: int, own: int, bucket: int, key_end: np.ndarray, levels: int, next_in_cell: np.ndarray,
                  prev_in_cell: np.ndarray, head: np.ndarray) -> None:
     """Row i's links in its bucket's list as the sequential registration leaves them, from the runs alone (every
@@ -485,23 +528,49 @@ def link_in_runs(i: int, own: int, bucket: int, key_end: np.ndarray, levels: int
 
 
 @parallel_kernel
-def register_all(motion: np.ndarray, state: ListState, grid_low: np.ndarray, box: Box, duration: float) -> bool:
+def register_all(motion: np.ndarray, state: ListState, grid_low: np.ndarray, box: Box, contacts: Contacts,
+                 duration: float) -> bool:
     """A rebuild's registration on all cores, the lists as the sequential one (``list_events``) leaves them, entry
     for entry: every row's sphere and links; then each row lists its partners in the rows before it, as it would
     when registering (on its own level with the largest sphere there so far), writing only its own list; then the
-    rows join their partners' lists in row order. False where a row is not alive or out of its key's run, or a
-    list would outgrow its capacity: nothing is kept, the sequential registration runs."""
+    rows join their partners' lists in row order; last, every row's ``lone_event``, the first prediction
+    ``list_events`` then leaves to it. False where a row is not alive or out of its key's run, or a list would
+    outgrow its capacity: nothing is kept, the sequential registration runs."""
     n = motion.shape[0]
-    radius, alive, shell, sphere, cell_key = state.radius, state.alive, state.shell, state.sphere, state.cell_key
-    key_end, head, next_in_cell, prev_in_cell = state.key_end, state.head, state.next_in_cell, state.prev_in_cell
-    neighbours, neighbour_count, mask = state.neighbours, state.neighbour_count, state.bucket_mask
-    level_width, level_dims, level_offset, level_reach = (state.level_width, state.level_dims, state.level_offset,
-                                                          state.level_reach)
-    swept, shell_floor, shell_cap = state.swept, state.shell_floor, state.shell_cap
-    levels, buckets = level_dims.shape[0], head.shape[0]
+    # One name a line, as in gather_lists.
+    radius = state.radius
+    alive = state.alive
+    shell = state.shell
+    sphere = state.sphere
+    cell_key = state.cell_key
+    key_end = state.key_end
+    head = state.head
+    next_in_cell = state.next_in_cell
+    prev_in_cell = state.prev_in_cell
+    neighbours = state.neighbours
+    neighbour_count = state.neighbour_count
+    level_width = state.level_width
+    level_dims = state.level_dims
+    level_offset = state.level_offset
+    level_reach = state.level_reach
+    event_time = state.event_time
+    event_kind = state.event_kind
+    event_partner = state.event_partner
+    event_partner_collisions = state.event_partner_collisions
+    mask = state.bucket_mask
+    swept = state.swept
+    shell_floor = state.shell_floor
+    shell_cap = state.shell_cap
+    levels = level_dims.shape[0]
+    buckets = head.shape[0]
     base_width = min(level_width[0, 0], level_width[0, 1], level_width[0, 2])
-    periodic = box.mode == BOUNDS_WRAP
-    low, high = box.low, box.high
+    mode = box.mode
+    low = box.low
+    high = box.high
+    obstacle_c = contacts.center
+    obstacle_r = contacts.radius
+    collide_obstacle = contacts.obstacle
+    periodic = mode == BOUNDS_WRAP
     level = np.empty(n, np.int64)
     misplaced = 0
     for i in prange(n):
@@ -536,6 +605,10 @@ def register_all(motion: np.ndarray, state: ListState, grid_low: np.ndarray, box
         neighbour_count[i] = found[i]
         if not add_to_partners(i, found[i], neighbours, neighbour_count):
             return False
+    for i in prange(n):
+        event_time[i], event_kind[i], event_partner[i] = lone_event(i, 0.0, motion, sphere, shell, radius, mode, low,
+                                                                    high, collide_obstacle, obstacle_c, obstacle_r)
+        event_partner_collisions[i] = 0
     return True
 
 
@@ -570,7 +643,6 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
     heap, queue_rows, first_in_bin = state.calendar.heap, state.calendar.rows, state.calendar.first
     current_bin, heap_size, in_bins, offset, bin_width = calendar_counters(state.calendar)
     periodic = bounds_mode == BOUNDS_WRAP
-    walls = bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE
     length = high - low
     image_shift = np.zeros((27, 3))  # [m] the shift of each image code
     if periodic:
@@ -586,16 +658,14 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
     key_end, buckets = state.key_end, head.shape[0]
     state.overflowed[0] = False
     if rebuild:
-        if not registered:
+        if not registered:  # else register_all did all but the pair predictions (``pair_events_by_list_halves``)
             head[:] = -1
             level_reach[:] = 0.0
-        for i in range(n):
-            if not registered:
+            for i in range(n):
                 motion[i, 3] = 0.0
                 neighbour_count[i] = 0
-            queue[i] = i
-        queued = n
-        registering = 0 if registered else n
+                queue[i] = i
+            queued = registering = n
     t = 0.0
     events = 0
     flown = duration
@@ -641,32 +711,8 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
             other = -1
             other_collisions = 0
             if alive[i]:
-                # Leaving the sphere: |d + v s| = shell with |d| <= shell, by the cancellation-free root.
-                rx = motion[i, 0] - sphere[i, 0]  # both move by a box length together, at a registration only
-                ry = motion[i, 1] - sphere[i, 1]
-                rz = motion[i, 2] - sphere[i, 2]
-                vv = motion[i, 4] * motion[i, 4] + motion[i, 5] * motion[i, 5] + motion[i, 6] * motion[i, 6]
-                if vv > 0.0:
-                    b = rx * motion[i, 4] + ry * motion[i, 5] + rz * motion[i, 6]
-                    c = min(rx * rx + ry * ry + rz * rz - shell[i] * shell[i], 0.0)
-                    root = math.sqrt(b * b - vv * c)
-                    dt = -c / (b + root) if b > 0.0 else (root - b) / vv
-                    best, kind = t + dt, EVENT_EXIT
-                if walls:
-                    for axis in range(3):
-                        if bounds_mode == BOUNDS_REFLECT:
-                            dt = wall_time(motion[i, axis], motion[i, 4 + axis], radius[i], low[axis], high[axis])
-                        else:
-                            dt = face_time(motion[i, axis], motion[i, 4 + axis], low[axis], high[axis])
-                        if t + dt < best:
-                            best, other = t + dt, axis
-                            kind = EVENT_WALL if bounds_mode == BOUNDS_REFLECT else EVENT_REMOVE
-                if collide_obstacle:
-                    dt = time_of_impact(motion[i, 0] - obstacle_c[0], motion[i, 1] - obstacle_c[1],
-                                        motion[i, 2] - obstacle_c[2], motion[i, 4], motion[i, 5], motion[i, 6],
-                                        obstacle_r + radius[i])
-                    if t + dt < best:
-                        best, kind = t + dt, EVENT_OBSTACLE
+                best, kind, other = lone_event(i, t, motion, sphere, shell, radius, bounds_mode, low, high,
+                                               collide_obstacle, obstacle_c, obstacle_r)
                 if collide_pairs and not half_lists:
                     for k in range(neighbour_count[i]):
                         j = neighbours[i, k] >> IMAGE_BITS
@@ -849,6 +895,6 @@ def fly_lists(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.nda
     registered = False
     if rebuild:
         gather_lists(pos, vel, radius, mass, alive, last_hit, state)
-        registered = register_all(state.motion, state, grid.low, box, duration)
+        registered = register_all(state.motion, state, grid.low, box, contacts, duration)
     return list_flight(pos, vel, radius, mass, alive, last_hit, duration, rebuild, registered, contacts, box, grid,
                        state, budget, counters, pair_log, sort_rows)
