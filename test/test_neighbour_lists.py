@@ -214,3 +214,24 @@ def test_a_rebuild_registered_on_all_cores_leaves_what_the_sequential_one_leaves
     assert not register_all.parallel(state.motion, state, grid.low, flight.box, flight.contacts, dt)
     grid, state = planned_rebuild(world, neighbours, capacity=2)  # lists of 10 and more partners
     assert not register_all.parallel(state.motion, state, grid.low, flight.box, flight.contacts, dt)
+
+
+def test_the_gather_on_all_cores_fills_every_engine_row_the_serial_one_fills():
+    """``gather_lists`` built parallel (whatever the row count) copies the caller's rows into every engine array
+    (motion, radius, mass, alive) as its serial build does: none is left as it was."""
+    world = gas_world(400, 0.4, mode='reflect', neighbours='lists')
+    world.step(1)
+    flight, particles, n = world.flight, world.particles, world.particles.n
+    columns = (particles.pos[:n], particles.vel[:n], particles.radius[:n], particles.mass[:n], np.ones(n, np.bool_),
+               particles.last_hit[:n])
+    gathered = []
+    for build in (gather_lists.serial, gather_lists.parallel):
+        _, state = BY_NAME['lists'].plan(columns[0], columns[1], columns[4], columns[2], flight.box, 64,
+                                         world.scene.dt, buffers=FRESH)
+        state.motion[:], state.radius[:], state.mass[:], state.alive[:] = -1.0, -1.0, -1.0, False
+        build(*columns, state)
+        gathered.append(state)
+    serial, parallel = gathered
+    assert serial.alive.all() and (serial.radius > 0).all()
+    for name in ('motion', 'radius', 'mass', 'alive'):
+        np.testing.assert_array_equal(getattr(serial, name), getattr(parallel, name), err_msg=name)
