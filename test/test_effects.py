@@ -9,7 +9,7 @@ from particle_sim.core.effects import field as field_module
 from particle_sim.core.effects import generator as generator_module
 from particle_sim.core.effects import gravity as gravity_module
 from particle_sim.core.effects.field import cell_lists, curve_vertices, influence_weight, segment_cells
-from particle_sim.core.effects.generator import sample_directions
+from particle_sim.core.effects.generator import place_on_sphere, sample_directions
 from particle_sim.core.effects.gravity import acceleration
 
 SCENES = Path(__file__).resolve().parents[1] / 'config' / 'scenes'
@@ -182,6 +182,30 @@ def test_generator_never_spawns_overlapping_and_counts_what_it_skips():
     assert d.min() >= 0.1 - 1e-9
     assert np.all(np.linalg.norm(pos - [0.5, 0, 0], axis=1) >= 0.35 - 1e-9)
     assert world.stats['spawn_skipped'] > 0
+
+
+def test_placement_tests_each_candidate_against_the_particles_of_its_x_slab_as_against_all():
+    """``place_on_sphere`` reads the particles near the surface by x (sorted), within the widest contact distance
+    of a candidate: it chooses the candidates a test against every particle chooses, with contact distances of
+    several sizes and particles packed at the surface."""
+    rng = np.random.default_rng(3)
+    center, radius, r = np.array([0.2, -0.1, 0.3]), 1.0, 0.02
+    others = center + radius * sample_directions(rng, 3000, 'uniform') * rng.uniform(0.98, 1.02, (3000, 1))
+    sigma = r + rng.choice([0.005, 0.02, 0.04], 3000)
+    others = others[np.argsort(others[:, 0], kind='stable')]
+    candidates = sample_directions(rng, 400 * 8, 'uniform')
+    chosen = place_on_sphere(candidates, 8, 400, center, radius, r, others, sigma, np.zeros(3), 0.0)
+    placed = []  # the candidates a test against every particle and every earlier spawn takes
+    for w in range(400):
+        for t in range(8):
+            p = center + radius * candidates[w * 8 + t]
+            free = np.all(((others - p) ** 2).sum(axis=1) >= sigma ** 2)
+            if free and all(((radius * (candidates[q] - candidates[w * 8 + t])) ** 2).sum() >= 4 * r * r
+                            for q in placed):
+                placed.append(w * 8 + t)
+                break
+    assert 50 < len(placed) < 400  # some were refused, some taken
+    np.testing.assert_array_equal(chosen, placed)
 
 
 def test_max_count_caps_and_lifetime_retires():

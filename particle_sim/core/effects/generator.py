@@ -45,7 +45,11 @@ def place_on_sphere(directions: np.ndarray, retries: int, wanted: int, center: n
                     others_pos: np.ndarray, others_sigma: np.ndarray, obstacle_c: np.ndarray,
                     obstacle_r: float) -> np.ndarray:
     """Indices into ``directions`` (``retries`` candidates per wanted particle) of the spawns that overlap no
-    particle, no earlier spawn and not the obstacle (``obstacle_r`` 0: none)."""
+    particle, no earlier spawn and not the obstacle (``obstacle_r`` 0: none). ``others_pos`` ascend in x: a
+    candidate is tested against those within the largest ``others_sigma`` of it in x only (the settled 96 000
+    fountain: 1 300 particles near its generator, each candidate against all of them took 2.2 ms a part)."""
+    others_x = others_pos[:, 0].copy()
+    widest = others_sigma.max() if others_sigma.shape[0] else 0.0
     chosen = np.empty(wanted, np.int64)
     placed = 0
     for w in range(wanted):
@@ -58,8 +62,9 @@ def place_on_sphere(directions: np.ndarray, retries: int, wanted: int, center: n
             if obstacle_r > 0.0:
                 ox, oy, oz = px - obstacle_c[0], py - obstacle_c[1], pz - obstacle_c[2]
                 ok = ox * ox + oy * oy + oz * oz >= (obstacle_r + r) ** 2
-            for j in range(others_pos.shape[0]):
-                if not ok:
+            slab = widest + 1e-9 * (widest + abs(px))  # rounding of px -/+ widest cannot leave out an overlap
+            for j in range(np.searchsorted(others_x, px - slab), others_x.shape[0]):
+                if not ok or others_x[j] > px + slab:
                     break
                 dx, dy, dz = others_pos[j, 0] - px, others_pos[j, 1] - py, others_pos[j, 2] - pz
                 ok = dx * dx + dy * dy + dz * dz >= others_sigma[j] ** 2
@@ -148,6 +153,7 @@ class Generator:
         # Only particles near the emitting surface can overlap a spawn.
         reach = r + (particles.radius[:n].max() if n else r)
         near = near_surface(particles.pos[:n], self.center, self.radius, reach)
+        near = near[np.argsort(particles.pos[near, 0], kind='stable')]  # place_on_sphere reads them by x
         candidates = sample_directions(world.rng, wanted * self.RETRIES, self.sampling)
         obstacle_c, obstacle_r = self.obstacle if self.obstacle is not None else (np.zeros(3), 0.0)
         chosen = place_on_sphere(candidates, self.RETRIES, wanted, self.center, self.radius, r,
