@@ -44,7 +44,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..jit import helper, hold, kernel, parallel_kernel, prange
+from ..jit import PARALLEL_FROM, helper, hold, kernel, parallel_kernel, prange
 from .buffers import FRESH, Buffers
 from .calendar import Calendar, calendar_counters, earliest, fill_calendar, move, new_calendar, store_counters
 from .cells import (
@@ -890,11 +890,14 @@ def list_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
 def fly_lists(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
               last_hit: np.ndarray, duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid,
               state: ListState, budget: int, counters: np.ndarray, pair_log: np.ndarray, sort_rows: bool) -> float:
-    """One call of the neighbour-list engine on the caller's rows: on a rebuild they are gathered and registered
-    on all cores (``register_all``, from PARALLEL_FROM rows), then ``list_flight`` flies them."""
+    """One call of the neighbour-list engine on the caller's rows: on a rebuild they are gathered, and from
+    PARALLEL_FROM rows registered on all cores (``register_all``), then ``list_flight`` flies them. Below, the
+    sequential registration in ``list_events`` leaves the same lists, and register_all's serial build, which
+    would only repeat it, is never compiled (a cold start of the small fountain: 76 s with it, 60 without)."""
     registered = False
     if rebuild:
         gather_lists(pos, vel, radius, mass, alive, last_hit, state)
-        registered = register_all(state.motion, state, grid.low, box, contacts, duration)
+        if state.motion.shape[0] >= PARALLEL_FROM:
+            registered = register_all.parallel(state.motion, state, grid.low, box, contacts, duration)
     return list_flight(pos, vel, radius, mass, alive, last_hit, duration, rebuild, registered, contacts, box, grid,
                        state, budget, counters, pair_log, sort_rows)
