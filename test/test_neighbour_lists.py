@@ -133,6 +133,18 @@ def test_lists_too_long_for_their_limit_hand_the_flight_to_cells_and_stay_exact(
     np.testing.assert_allclose(listed.positions, reference.positions, atol=1e-9)
 
 
+def planned_rebuild(world, neighbours: str, capacity: int = 64):
+    """A fresh plan of ``world``'s particles with ``neighbours``, gathered for a rebuild: (grid, state)."""
+    flight, particles, n = world.flight, world.particles, world.particles.n
+    pos, vel = particles.pos[:n].copy(), particles.vel[:n].copy()
+    radius, mass, last_hit = particles.radius[:n], particles.mass[:n], particles.last_hit[:n].copy()
+    alive = np.ones(n, np.bool_)
+    grid, state = BY_NAME[neighbours].plan(pos, vel, alive, radius, flight.box, capacity, world.scene.dt,
+                                           buffers=FRESH)
+    gather_lists(pos, vel, radius, mass, alive, last_hit, state)
+    return grid, state
+
+
 @pytest.mark.parametrize('mode, neighbours, rate', [('wrap', 'lists', 30.0), ('reflect', 'lists', 30.0),
                                                    ('reflect', 'swept', 60.0)])
 def test_a_rebuild_reading_runs_of_rows_lists_what_one_reading_cell_lists_does(mode, neighbours, rate):
@@ -142,15 +154,10 @@ def test_a_rebuild_reading_runs_of_rows_lists_what_one_reading_cell_lists_does(m
     cleared, which sends row 0 back."""
     world = gas_world(400, 0.4, mode=mode, neighbours=neighbours, rate=rate)
     world.step(2)
-    flight, particles, n = world.flight, world.particles, world.particles.n
+    flight, n = world.flight, world.particles.n
     results = []
     for clear_runs in (False, True):
-        pos, vel = particles.pos[:n].copy(), particles.vel[:n].copy()
-        radius, mass, last_hit = particles.radius[:n], particles.mass[:n], particles.last_hit[:n].copy()
-        alive = np.ones(n, np.bool_)
-        grid, state = BY_NAME[neighbours].plan(pos, vel, alive, radius, flight.box, 64, world.scene.dt,
-                                               buffers=FRESH)
-        gather_lists(pos, vel, radius, mass, alive, last_hit, state)
+        grid, state = planned_rebuild(world, neighbours)
         if clear_runs:
             state.key_end[:] = 0
         counters = np.zeros_like(flight.counters)
@@ -166,18 +173,6 @@ def test_a_rebuild_reading_runs_of_rows_lists_what_one_reading_cell_lists_does(m
                                       np.sort(lists.neighbours[i, :lists.neighbour_count[i]]))
     for name in ('event_time', 'event_kind', 'event_partner'):
         np.testing.assert_array_equal(getattr(runs, name), getattr(lists, name), err_msg=name)
-
-
-def planned_rebuild(world, neighbours: str, capacity: int = 64):
-    """A fresh plan of ``world``'s particles with ``neighbours``, gathered for a rebuild: (grid, state)."""
-    flight, particles, n = world.flight, world.particles, world.particles.n
-    pos, vel = particles.pos[:n].copy(), particles.vel[:n].copy()
-    radius, mass, last_hit = particles.radius[:n], particles.mass[:n], particles.last_hit[:n].copy()
-    alive = np.ones(n, np.bool_)
-    grid, state = BY_NAME[neighbours].plan(pos, vel, alive, radius, flight.box, capacity, world.scene.dt,
-                                           buffers=FRESH)
-    gather_lists(pos, vel, radius, mass, alive, last_hit, state)
-    return grid, state
 
 
 @pytest.mark.parametrize('mode, neighbours, rate', [('wrap', 'lists', 30.0), ('reflect', 'lists', 30.0),

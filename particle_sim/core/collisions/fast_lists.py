@@ -366,10 +366,16 @@ def place_sphere(i: int, remaining: float, motion: np.ndarray, radius: np.ndarra
 
 
 @helper
+def run_start(key: int, key_end: np.ndarray) -> int:
+    """The first of key ``key``'s rows in the sorted order (its run ends at key_end[key])."""
+    return key_end[key - 1] if key > 0 else 0
+
+
+@helper
 def in_own_run(i: int, own: int, bucket: int, key_end: np.ndarray, levels: int, buckets: int) -> bool:
     """Whether row i lies in the run of rows of its key (level ``own``, ``bucket``), where ``sphere_keys`` sorts it."""
     key = (levels - 1 - own) * buckets + bucket
-    return (key_end[key - 1] if key > 0 else 0) <= i < key_end[key]
+    return run_start(key, key_end) <= i < key_end[key]
 
 
 @helper
@@ -426,7 +432,7 @@ def list_overlaps(i: int, first_level: int, first_reach: float, sphere: np.ndarr
                         key = (levels - 1 - lv) * buckets
                         j = min(key_end[key + bucket_of(last_cell, mask)], i + 1) - 1
                         key += bucket_of(first_cell, mask)
-                        stop = key_end[key - 1] if key > 0 else 0
+                        stop = run_start(key, key_end)
                     else:
                         j = head[bucket_of(first_cell, mask)]
                         stop = 0
@@ -503,14 +509,13 @@ def link_in_runs(i: int, own: int, bucket: int, key_end: np.ndarray, levels: int
     buckets = head.shape[0]
     prefix = levels - 1 - own
     key = prefix * buckets + bucket
-    start = key_end[key - 1] if key > 0 else 0
     below, above = -1, -1
-    if i > start:
+    if i > run_start(key, key_end):
         below = i - 1
     else:
         for lower in range(prefix - 1, -1, -1):
             k = lower * buckets + bucket
-            if key_end[k] > (key_end[k - 1] if k > 0 else 0):
+            if key_end[k] > run_start(k, key_end):
                 below = key_end[k] - 1
                 break
     if i < key_end[key] - 1:
@@ -518,8 +523,8 @@ def link_in_runs(i: int, own: int, bucket: int, key_end: np.ndarray, levels: int
     else:
         for higher in range(prefix + 1, levels):
             k = higher * buckets + bucket
-            if key_end[k] > key_end[k - 1]:
-                above = key_end[k - 1]
+            if key_end[k] > run_start(k, key_end):
+                above = run_start(k, key_end)
                 break
     next_in_cell[i] = below
     prev_in_cell[i] = above
