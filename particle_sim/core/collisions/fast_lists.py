@@ -135,6 +135,9 @@ class ListState(NamedTuple):
     # key, the level of each sphere at the plan, coarsest first, and then the bucket of its cell (a counting sort)
     key_end: np.ndarray  # (levels * buckets + 1,) int32 the end of each key's rows in that order: key k's rows
     # are key_end[k - 1] (0 for k = 0) to key_end[k], each bucket's on each level, which a rebuild reads in runs
+    row_level: np.ndarray  # (n,) int8 ``register_all``'s rows: each row's level,
+    reach_before: np.ndarray  # (n,) [m] the largest sphere on its level up to the row (what it registers with),
+    found: np.ndarray  # (n,) int64 and the partners it found in the rows before it
     radius: np.ndarray  # (n,) [m] the particles in engine order (``gather_lists`` / ``scatter_lists``)
     mass: np.ndarray  # (n,) [kg]
     alive: np.ndarray  # (n,) bool
@@ -194,6 +197,8 @@ def plan_lists(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, radius: np.n
         event_partner=b.empty('event partner', n, np.int32),
         event_partner_collisions=b.empty('event partner collisions', n, np.int64), calendar=new_calendar(n, b),
         order=b.empty('order', n, np.int64), key_end=b.empty('key end', levels * buckets + 1, np.int32),
+        row_level=b.empty('row level', n, np.int8), reach_before=b.empty('reach before', n),
+        found=b.empty('found', n, np.int64),
         radius=b.empty('radius', n), mass=b.empty('mass', n), alive=b.empty('alive', n, np.bool_))
     key = b.empty('sort key', n, np.int64)
     if levels == 1:
@@ -576,31 +581,31 @@ def register_all(motion: np.ndarray, state: ListState, grid_low: np.ndarray, box
     obstacle_r = contacts.radius
     collide_obstacle = contacts.obstacle
     periodic = mode == BOUNDS_WRAP
-    level = np.empty(n, np.int64)
+    row_level = state.row_level  # from the plan's buffers: fresh pages cost a rebuild about 2 ms at 96 000 rows
+    reach_before = state.reach_before
+    found = state.found
     misplaced = 0
     for i in prange(n):
         motion[i, 3] = 0.0
         if alive[i]:
             own = place_sphere(i, duration, motion, radius, shell, sphere, cell_key, swept, shell_floor, shell_cap,
                                level_width, level_dims, level_offset, low, high, grid_low, base_width, periodic)
-            level[i] = own
+            row_level[i] = own
             misplaced += 0 if in_own_run(i, own, bucket_of(cell_key[i], mask), key_end, levels, buckets) else 1
         else:
             misplaced += 1
     if misplaced > 0:
         return False
-    reach_so_far = np.empty(n)  # the largest sphere on each row's level up to it: what its registration sees
     level_reach[:] = 0.0
     for i in range(n):
-        level_reach[level[i]] = max(level_reach[level[i]], sphere[i, 3])
-        reach_so_far[i] = level_reach[level[i]]
+        level_reach[row_level[i]] = max(level_reach[row_level[i]], sphere[i, 3])
+        reach_before[i] = level_reach[row_level[i]]
     head[:] = -1
     for i in prange(n):
-        link_in_runs(i, level[i], bucket_of(cell_key[i], mask), key_end, levels, next_in_cell, prev_in_cell, head)
-    found = np.empty(n, np.int64)
+        link_in_runs(i, row_level[i], bucket_of(cell_key[i], mask), key_end, levels, next_in_cell, prev_in_cell, head)
     length = high - low
     for i in prange(n):
-        found[i] = list_overlaps(i, level[i], reach_so_far[i], sphere, cell_key, key_end, head, next_in_cell,
+        found[i] = list_overlaps(i, row_level[i], reach_before[i], sphere, cell_key, key_end, head, next_in_cell,
                                  neighbours, mask, level_reach, level_width, level_dims, level_offset, grid_low,
                                  length, periodic, True)
     capacity = neighbours.shape[1]
