@@ -8,7 +8,7 @@ from particle_sim import Scene, World
 from particle_sim.core.effects import field as field_module
 from particle_sim.core.effects import generator as generator_module
 from particle_sim.core.effects import gravity as gravity_module
-from particle_sim.core.effects.field import cell_lists, curve_vertices, influence_weight, segment_cells
+from particle_sim.core.effects.field import cell_lists, curve_vertices, field_kick, influence_weight, segment_cells
 from particle_sim.core.effects.generator import place_on_sphere, sample_directions
 from particle_sim.core.effects.gravity import acceleration
 
@@ -95,13 +95,42 @@ def test_the_segment_walk_asks_for_the_rows_it_needs_when_given_too_few():
     world = field_world(curve=np.cumsum(rng.normal(0, 1.0, (30, 3)), axis=0), influence=0.7)
     grid = world.effect('field').grid
     walk = (grid.start, grid.direction, 0.7, grid.low, grid.width, grid.dims)
-    assert segment_cells(*walk, np.empty((1, 2), np.int32)) == -len(grid.items)
-    pairs = np.empty((len(grid.items), 2), np.int32)
-    assert segment_cells(*walk, pairs) == len(grid.items)
+    needed = -segment_cells(*walk, np.empty((1, 2), np.int32))
+    pairs = np.empty((needed, 2), np.int32)
+    assert segment_cells(*walk, pairs) == needed
     offsets, items = cell_lists(pairs, int(np.prod(grid.dims)))
-    assert np.array_equal(offsets, grid.offsets) and np.array_equal(items, grid.items)
     for c in rng.integers(len(offsets) - 1, size=50):  # each cell's segments ascend
         assert np.all(np.diff(items[offsets[c]:offsets[c + 1]]) > 0)
+    # The grid keeps of each cell's segments those that can be its closest (ascending still), far fewer.
+    for c in range(len(offsets) - 1):
+        kept = grid.items[grid.offsets[c]:grid.offsets[c + 1]]
+        assert np.all(np.isin(kept, items[offsets[c]:offsets[c + 1]])) and np.all(np.diff(kept) > 0)
+    assert len(grid.items) < 0.7 * needed
+
+
+@pytest.mark.parametrize('seed', [0, 1])
+def test_pruned_cells_give_each_particle_the_kick_of_all_the_segments_its_cell_is_within_reach_of(seed):
+    """Bit for bit, on random points, the curve's vertices (ties between two segments) and the cells' corners."""
+    rng = np.random.default_rng(seed)
+    world = field_world(curve=np.cumsum(rng.normal(0, 1.0, (12, 3)), axis=0), influence=0.7)
+    field = world.effect('field')
+    grid = field.grid
+    walk = (grid.start, grid.direction, 0.7, grid.low, grid.width, grid.dims)
+    pairs = np.empty((-segment_cells(*walk, np.empty((1, 2), np.int32)), 2), np.int32)
+    segment_cells(*walk, pairs)
+    every = cell_lists(pairs, int(np.prod(grid.dims)))
+    corners = grid.low + grid.width * rng.integers(0, grid.dims + 1, (2000, 3))
+    pos = np.vstack([field.vertices[rng.integers(len(field.vertices), size=3000)] + rng.normal(0, 0.4, (3000, 3)),
+                     field.vertices, corners])
+    vel = rng.normal(0, 1, pos.shape)
+    kicked = []
+    for offsets, items in ((grid.offsets, grid.items), every):
+        v = vel.copy()
+        field_kick(pos, v, grid.start, grid.direction, grid.inv_len2, grid.low, grid.width, grid.dims, offsets, items,
+                   1.5, 0.7, 0.6, 0.25)
+        kicked.append(v)
+    assert np.count_nonzero(np.any(kicked[1] != vel, axis=1)) > len(pos) // 3
+    assert np.array_equal(kicked[0], kicked[1])
 
 
 def naive_field_kick(pos, vel, vertices, speed, influence, blend):

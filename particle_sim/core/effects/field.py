@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..jit import kernel, parallel_kernel, prange
+from ..jit import helper, kernel, parallel_kernel, prange
 
 if TYPE_CHECKING:
     from ..scene import Scene
@@ -111,6 +111,82 @@ def cell_lists(pairs: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray]:
     return offsets, items
 
 
+@helper
+def segment_distance2(px: float, py: float, pz: float, start: np.ndarray, direction: np.ndarray, inv_len2: np.ndarray,
+                      s: int) -> float:
+    """Squared distance from (px, py, pz) to segment s, through its closest point."""
+    px -= start[s, 0]
+    py -= start[s, 1]
+    pz -= start[s, 2]
+    u = (px * direction[s, 0] + py * direction[s, 1] + pz * direction[s, 2]) * inv_len2[s]
+    u = min(max(u, 0.0), 1.0)
+    qx = px - u * direction[s, 0]
+    qy = py - u * direction[s, 1]
+    qz = pz - u * direction[s, 2]
+    return qx * qx + qy * qy + qz * qz
+
+
+@kernel
+def closest_candidates(offsets: np.ndarray, items: np.ndarray, start: np.ndarray, direction: np.ndarray,
+                       inv_len2: np.ndarray, low: np.ndarray, width: np.ndarray, dims: np.ndarray,
+                       influence: float, slack: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each cell's segments less those that cannot be the closest within L of any point of the cell: a segment
+    farther from the cell's box than min(L, the distance from the cell's farthest corner to the segment closest to
+    its centre) is farther than that one from every point of the cell (the same closest segment, fewer tests).
+
+    The farthest corner's distance is the largest over the box (a segment's distance is convex). The distance to
+    the box is bounded from below by the centre's less half the diagonal, and where that does not prune, by samples
+    along the segment at most width / 8 apart less half their spacing (it changes no faster than the point).
+    ``slack`` [m] and a relative margin keep rounding from pruning a tie."""
+    cells = offsets.shape[0] - 1
+    kept_offsets = np.zeros(cells + 1, np.int64)
+    kept = np.empty(items.shape[0], np.int64)
+    centre_d2 = np.empty(items.shape[0])
+    half_diagonal = 0.5 * math.sqrt(width[0] ** 2 + width[1] ** 2 + width[2] ** 2)
+    narrowest = min(width[0], min(width[1], width[2]))
+    corner = np.empty(3)
+    count = 0
+    for c in range(cells):
+        origin = ((c // (dims[1] * dims[2])) * width[0] + low[0], (c // dims[2] % dims[1]) * width[1] + low[1],
+                  (c % dims[2]) * width[2] + low[2])
+        nearest = -1
+        for m in range(offsets[c], offsets[c + 1]):
+            centre_d2[m] = segment_distance2(origin[0] + 0.5 * width[0], origin[1] + 0.5 * width[1],
+                                             origin[2] + 0.5 * width[2], start, direction, inv_len2, items[m])
+            if nearest < 0 or centre_d2[m] < centre_d2[nearest]:
+                nearest = m
+        if nearest < 0:
+            kept_offsets[c + 1] = count
+            continue
+        farthest2 = 0.0
+        for k in range(8):
+            for axis in range(3):
+                corner[axis] = origin[axis] + (k >> (2 - axis) & 1) * width[axis]
+            farthest2 = max(farthest2, segment_distance2(corner[0], corner[1], corner[2], start, direction, inv_len2,
+                                                         items[nearest]))
+        bound = min(math.sqrt(farthest2), influence) * (1.0 + 1e-9) + slack
+        for m in range(offsets[c], offsets[c + 1]):
+            s = items[m]
+            if math.sqrt(centre_d2[m]) - half_diagonal > bound:
+                continue
+            length = math.sqrt(1.0 / inv_len2[s])
+            samples = min(int(math.ceil(8.0 * length / narrowest)), 64) + 1
+            nearest2 = math.inf
+            for k in range(samples):
+                u = k / (samples - 1)
+                gap2 = 0.0
+                for axis in range(3):
+                    p = start[s, axis] + u * direction[s, axis]
+                    gap = max(origin[axis] - p, p - origin[axis] - width[axis], 0.0)
+                    gap2 += gap * gap
+                nearest2 = min(nearest2, gap2)
+            if math.sqrt(nearest2) - 0.5 * length / (samples - 1) <= bound:
+                kept[count] = s
+                count += 1
+        kept_offsets[c + 1] = count
+    return kept_offsets, kept[:count].copy()
+
+
 class SegmentGrid:
     """Segments of the curve, registered in the cells of a grid that they pass within L of."""
 
@@ -124,25 +200,33 @@ class SegmentGrid:
         self.inv_len2 = 1.0 / (self.direction ** 2).sum(axis=1)
         low = np.minimum(self.start, self.start + self.direction).min(axis=0) - influence
         high = np.maximum(self.start, self.start + self.direction).max(axis=0) + influence
-        # Cells of L/2 for curves of up to FINE_SEGMENTS segments: a particle tests about half the segments it
-        # would in cells of L (the settled 96 000 fountain: 13 -> 10 ms a kick). Each segment then registers in
-        # about 8x the cells, which the largest curves cannot afford (100 000 segments: 2 s and 29 M entries).
+        # Cells of L/4 for curves of up to FINE_SEGMENTS segments, keeping in each only the segments that can be
+        # the closest (``closest_candidates``): the settled 96 000 fountain's particles test 6.4 segments where
+        # cells of L/2 gave them 12.5 (9.4 pruned), a kick 3.2 ms on two threads against 5.1 (1 thread: 5.3 against
+        # 8.0, its exponent's root included). Each segment then registers in about 64x the cells of L, and pruning
+        # costs about 0.2 us an entry: a grid of 2 000 segments takes 10-25 ms for L = 0.7-1.2 (2-11 ms in cells of
+        # L/2 unpruned), which the largest curves cannot afford (100 000 segments in cells of L/2: 2 s, 29 M entries).
         # Cells are never narrower than the curve's largest extent / MAX_CELLS_PER_AXIS, on every axis: a flat
-        # curve's thin axis would otherwise take cells of L/2, and the walk steps of L/4 (L = 1e-9 froze it).
+        # curve's thin axis would otherwise take cells of L/4, and the walk steps of L/8 (L = 1e-9 froze it).
         # So a segment takes at most about 4 sqrt(3) MAX_CELLS_PER_AXIS steps, whatever L.
         fine = len(self.start) <= self.FINE_SEGMENTS
-        width = np.full(3, max(influence / 2 if fine else influence, (high - low).max() / self.MAX_CELLS_PER_AXIS))
+        width = np.full(3, max(influence / 4 if fine else influence, (high - low).max() / self.MAX_CELLS_PER_AXIS))
         self.dims = np.maximum(np.ceil((high - low) / width), 1).astype(np.int64)
         self.low, self.width = low, width
         # One walk into rows of (cell, segment), two rows a sample (the largest random curve takes 1.3), walked
-        # again only where that was short (cells of L/2 around short segments); then a counting sort by cell.
+        # again only where that was short (fine cells around short segments); then a counting sort by cell.
         pairs = np.empty((2 * len(self.start) + 2 * int(np.ceil(np.linalg.norm(self.direction, axis=1).sum()
                                                                  / (0.5 * width[0]))), 2), np.int32)
         count = segment_cells(self.start, self.direction, influence, low, width, self.dims, pairs)
         if count < 0:
             pairs = np.empty((-count, 2), np.int32)
             count = segment_cells(self.start, self.direction, influence, low, width, self.dims, pairs)
-        self.offsets, self.items = cell_lists(pairs[:count], int(np.prod(self.dims)))
+        offsets, items = cell_lists(pairs[:count], int(np.prod(self.dims)))
+        if fine:
+            slack = 1e-12 * float(np.abs(np.concatenate([low, high])).max())  # [m] the rounding of a position
+            offsets, items = closest_candidates(offsets, items, self.start, self.direction, self.inv_len2, low, width,
+                                                self.dims, influence, slack)
+        self.offsets, self.items = offsets, items
 
 
 @parallel_kernel
@@ -166,15 +250,7 @@ def field_kick(pos: np.ndarray, vel: np.ndarray, seg_start: np.ndarray, seg_dir:
         best = -1
         for m in range(offsets[c], offsets[c + 1]):
             s = items[m]
-            px = pos[i, 0] - seg_start[s, 0]
-            py = pos[i, 1] - seg_start[s, 1]
-            pz = pos[i, 2] - seg_start[s, 2]
-            u = (px * seg_dir[s, 0] + py * seg_dir[s, 1] + pz * seg_dir[s, 2]) * seg_inv_len2[s]
-            u = min(max(u, 0.0), 1.0)
-            qx = px - u * seg_dir[s, 0]
-            qy = py - u * seg_dir[s, 1]
-            qz = pz - u * seg_dir[s, 2]
-            d2 = qx * qx + qy * qy + qz * qz
+            d2 = segment_distance2(pos[i, 0], pos[i, 1], pos[i, 2], seg_start, seg_dir, seg_inv_len2, s)
             if d2 < best_d2:  # items ascend, so ties keep the first segment
                 best_d2 = d2
                 best = s
@@ -182,7 +258,12 @@ def field_kick(pos: np.ndarray, vel: np.ndarray, seg_start: np.ndarray, seg_dir:
             continue
         weight = math.cos(math.pi * math.sqrt(best_d2) / (2.0 * influence)) ** 2
         f = blend * weight
-        if exponent != 1.0:
+        # The strang kicks of two substeps take square roots, within an ulp of pow (a kick 0.85x the time).
+        if exponent == 0.5:
+            f = 1.0 - math.sqrt(1.0 - f)
+        elif exponent == 0.25:
+            f = 1.0 - math.sqrt(math.sqrt(1.0 - f))
+        elif exponent != 1.0:
             f = 1.0 - (1.0 - f) ** exponent
         scale = speed * math.sqrt(seg_inv_len2[best])
         for axis in range(3):
