@@ -23,6 +23,7 @@ from sensor_msgs.msg import PointCloud2
 from support import spin_until
 
 from particle_sim import Scene, SceneError, World
+from particle_sim.core.jit import COMPILE_SECONDS, compile_counts
 from particle_sim.core.params import MAX_CURVE_POINTS, NODE_TABLE, SECTION_KEYS, TABLE
 from particle_sim.ros.cloud import spawn_cloud
 from particle_sim.ros.descriptors import to_ros
@@ -109,19 +110,28 @@ def random_cloud(rng: random.Random) -> PointCloud2:
 def test_random_set_requests_never_break_the_running_simulator(ros_context):
     """REQUESTS requests: random values, every bound and just past it, several parameters in one request,
     bursts sent without waiting, and spawn clouds among them; every one answered, every refusal with a reason,
-    every frame finite and within the budget."""
+    every frame finite and within the budget, but for the few that compile a kernel a value first calls for."""
     simulator = SimulatorNode(context=ros_context)  # the fountain: every effect, 2 000 particles at most
     names = sorted(n for n in simulator._parameters if n not in ('scene', 'instance', 'use_sim_time'))
     assert len(names) >= 20
     by_name = {**{p.ros_name: p for p in TABLE if p.ros_name}, **{p.ros_name: p for p in NODE_TABLE}}
     edges = [(name, value) for name in names if name in by_name for value in bound_values(by_name[name])]
     frames = []
+    compiling = []  # frames that compiled a kernel first needed then (fast particles: the lists' sphere keys)
+    compiled = [compile_counts()[0]]
     original_advance = simulator.advance
 
     def timed_advance():
         started = time.thread_time()
         original_advance()
-        frames.append(time.thread_time() - started)
+        spent = time.thread_time() - started
+        if spent >= COMPILE_SECONDS:  # a frame that took less compiled nothing
+            compiled.append(compile_counts()[0])
+            if compiled[-1] > compiled[-2]:
+                compiling.append(spent)  # once per install, as a first start: not a frame of the budget
+                spent = -1.0
+        if spent >= 0.0:
+            frames.append(spent)
         positions = simulator.world.positions
         assert np.isfinite(positions).all() and np.isfinite(simulator.world.velocities).all()
 
@@ -182,7 +192,9 @@ def test_random_set_requests_never_break_the_running_simulator(ros_context):
         probe.destroy_node()
     assert counts['accepted'] > 1000 and counts['refused'] > 2000, counts
     assert len(frames) > REQUESTS // 100
-    print(f"fuzz: {sent} requests ({counts}), {len(frames)} frames, slowest {max(frames):.3f} s")
+    print(f"fuzz: {sent} requests ({counts}), {len(frames)} frames, slowest {max(frames):.3f} s; "
+          f"{len(compiling)} compiled kernels first needed ({sum(compiling):.1f} s)")
+    assert len(compiling) <= 10, compiling  # a few kernels at most, each compiled once
     # On a loaded machine a frame now and then goes past the budget (0.50 and 0.59 s in two clean-clone runs, the
     # next slowest 0.39): at most one in 10 000, and none past twice the budget (README, guarantees).
     over = [f for f in frames if f >= FRAME_BUDGET_S]
