@@ -118,19 +118,19 @@ def test_random_set_requests_never_break_the_running_simulator(ros_context):
     edges = [(name, value) for name in names if name in by_name for value in bound_values(by_name[name])]
     frames = []
     compiling = []  # frames that compiled a kernel first needed then (fast particles: the lists' sphere keys)
-    compiled = [compile_counts()[0]]
+    compiled = [compile_counts()[0]]  # kernels compiled in this process so far
     original_advance = simulator.advance
 
     def timed_advance():
         started = time.thread_time()
         original_advance()
         spent = time.thread_time() - started
-        if spent >= COMPILE_SECONDS:  # a frame that took less compiled nothing
-            compiled.append(compile_counts()[0])
-            if compiled[-1] > compiled[-2]:
-                compiling.append(spent)  # once per install, as a first start: not a frame of the budget
-                spent = -1.0
-        if spent >= 0.0:
+        # A frame under COMPILE_SECONDS compiled nothing; one that compiled is a first start's pause, once per
+        # install, not a frame of the budget.
+        if spent >= COMPILE_SECONDS and compile_counts()[0] > compiled[0]:
+            compiled[0] = compile_counts()[0]
+            compiling.append(spent)
+        else:
             frames.append(spent)
         positions = simulator.world.positions
         assert np.isfinite(positions).all() and np.isfinite(simulator.world.velocities).all()
