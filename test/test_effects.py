@@ -127,7 +127,7 @@ def test_pruned_cells_give_each_particle_the_kick_of_all_the_segments_its_cell_i
     for offsets, items in ((grid.offsets, grid.items), every):
         v = vel.copy()
         field_kick(pos, v, grid.start, grid.direction, grid.inv_len2, grid.low, grid.width, grid.dims, offsets, items,
-                   1.5, 0.7, 0.6, 0.25)
+                   1.5, 0.7, 0.6, 0.25, 1e6)
         kicked.append(v)
     assert np.count_nonzero(np.any(kicked[1] != vel, axis=1)) > len(pos) // 3
     assert np.array_equal(kicked[0], kicked[1])

@@ -75,8 +75,8 @@ def test_the_serial_and_parallel_versions_of_a_kernel_keep_their_own_cache_entri
     script = ("import sys, numpy as np\nfrom particle_sim.core.effects.gravity import gravity_kick\n"
               "pos = np.random.rand(64, 3)\n"
               "first, second = (gravity_kick.serial, gravity_kick.parallel)[::int(sys.argv[1])]\n"
-              "first(pos, np.zeros_like(pos), np.zeros(3), 1.0, 0.1, 0.01)\n"
-              "second(pos, np.zeros_like(pos), np.zeros(3), 1.0, 0.1, 0.01)\n"
+              "first(pos, np.zeros_like(pos), np.zeros(3), 1.0, 0.1, 0.01, 1e6)\n"
+              "second(pos, np.zeros_like(pos), np.zeros(3), 1.0, 0.1, 0.01, 1e6)\n"
               "print(second.stats.cache_hits.total(), second.stats.cache_misses.total())\n")
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
     for order in ('1', '-1'):

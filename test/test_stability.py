@@ -6,7 +6,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from support import random_layout, world_of
 
-from particle_sim import Scene, World
+from particle_sim import Scene, UnstableStep, World
 from particle_sim.bench.common import gas_world, kinetic_energy
 
 
@@ -72,6 +72,41 @@ def test_particles_beyond_the_coordinate_and_speed_limits_are_refused():
     with pytest.raises(ValueError, match=r'velocities\[0\]: faster than 10000 m/s'):
         world.add_particles([[0, 0, 0]], [[2e6, 0, 0]])
     assert world.count_alive == 0
+
+
+KICKS = {'effects.gravity': {'gravity': {'k': 10.0, 'center': [0.0, 0.0, 0.0]}},
+         'effects.field': {'field': {'curve': [[-2, 0, 0], [2, 0, 0]], 'speed': 20.0, 'influence': 1.0,
+                                     'blend': 1.0}}}
+
+
+@pytest.mark.parametrize('section', sorted(KICKS))
+def test_a_kick_that_makes_a_speed_unfit_refuses_its_frame_and_names_itself(section):
+    """Each kick checks the velocities it changes in its own kernel: one pushed past the speed limit refuses the
+    frame, naming the kick and the particle, and the world is back where the frame began."""
+    world = World(Scene.from_dict({'effects': KICKS[section]}))
+    ids = world.add_particles([[0.0, 0.3, 0.0], [5.0, 5.0, 5.0], [0.0, -0.2, 0.0]],
+                              [[0.1, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.1]])
+    world.step(2)
+    before = world.positions, world.velocities, world.frame
+    world.speed_limit = 1.0  # the kicks reach 2-20 m/s near the centre or the curve
+    with pytest.raises(UnstableStep, match=f'^{section} made a velocity non-finite or faster than 1 m/s') as refused:
+        world.step(1)
+    assert refused.value.section == section and refused.value.particle_id in (ids[0], ids[2])
+    np.testing.assert_array_equal(world.positions, before[0])
+    np.testing.assert_array_equal(world.velocities, before[1])
+    assert world.frame == before[2]
+
+
+def test_a_speed_no_kick_changed_is_refused_after_the_flight():
+    """The field's kick counts only the rows it changes; a particle out of its reach that is too fast (as a long
+    run of kicks could leave it) is found by the check after the flight."""
+    world = World(Scene.from_dict({'effects': {'field': dict(KICKS['effects.field']['field'], speed=1.0)}}))
+    far = world.add_particles([[0.0, 0.5, 0.0], [0.0, 5.0, 0.0]], [[0.1, 0.0, 0.0], [0.0, 0.0, 0.0]])[1]
+    world.speed_limit = 1.5
+    world.particles.vel[1] = [0.0, 0.0, 2.0]
+    with pytest.raises(UnstableStep, match='^flight made a state') as refused:
+        world.step(1)
+    assert refused.value.particle_id == far
 
 
 def test_grazing_contacts_change_nothing():

@@ -34,8 +34,9 @@ class World:
     for half the part, flies and collides exactly for the whole part, and kicks for the other half; with
     ``first_order`` it kicks for the whole part before the flight.
 
-    After every kick and every flight the state is checked: a non-finite value or a speed above
-    ``speed_limit`` refuses the frame (``UnstableStep``) and puts the state back as it was before it.
+    Each kick checks the velocities it changes, and after every flight the whole state is checked: a non-finite
+    value or a speed above ``speed_limit`` refuses the frame (``UnstableStep``) and puts the state back as it was
+    before it.
     """
 
     speed_limit = 1e6  # [m/s]: 100x the fastest speed a parameter can ask for
@@ -239,12 +240,15 @@ class World:
     def _apply(self, effects: list, h: float, timings: dict):
         for effect in effects:
             started = clock.perf_counter()
-            if effect.apply(self, h):
+            unfit = effect.apply(self, h)
+            if unfit is not None:
                 self.flight.invalidate()
-                self._check(effect.section, 'made a velocity')
+                if unfit:  # the same test as _check's, which names the first unfit particle
+                    self._check(effect.section, 'made a velocity')
             timings[f'time.{effect.name}'] += clock.perf_counter() - started
 
     def _check(self, section: str, what: str):
+        """Refuse the frame (UnstableStep) if a position or velocity is non-finite or a speed above the limit."""
         n = self.particles.n
         bad = first_unfit(self.particles.pos[:n], self.particles.vel[:n], self.speed_limit)
         if bad >= 0:

@@ -26,8 +26,11 @@ class Effect(Protocol):
     def configure(self, scene: Scene) -> None:
         """Take new runtime values of its section (already validated by the scene)."""
 
-    def apply(self, world: World, h: float) -> bool:
-        """Do its one job for a duration h [s]; True when velocities or the population changed."""
+    def apply(self, world: World, h: float) -> int | None:
+        """Do its one job for a duration h [s]. None when it changed no velocity and no one's presence; else how
+        many of the rows it changed it left non-finite or faster than ``world.speed_limit`` (the World then
+        refuses the frame), counted in the kernel that changed them: a pass of its own over every row took
+        0.2-0.3 ms at 96 000 particles, ten times a frame."""
 
 
 # Order of application: emit, then kick.

@@ -233,8 +233,11 @@ class SegmentGrid:
 def field_kick(pos: np.ndarray, vel: np.ndarray, seg_start: np.ndarray, seg_dir: np.ndarray,
                seg_inv_len2: np.ndarray, grid_low: np.ndarray, cell_width: np.ndarray, grid_dims: np.ndarray,
                offsets: np.ndarray, items: np.ndarray, speed: float, influence: float, blend: float,
-               exponent: float) -> None:
-    """Blend each particle's velocity toward speed * tangent of its closest curve point, weighted by w(d)."""
+               exponent: float, speed_limit: float) -> int:
+    """Blend each particle's velocity toward speed * tangent of its closest curve point, weighted by w(d); returns
+    how many of the velocities it changed it left non-finite or faster than ``speed_limit``."""
+    limit2 = speed_limit * speed_limit
+    unfit = 0
     for i in prange(pos.shape[0]):
         c = 0
         outside = False
@@ -268,6 +271,8 @@ def field_kick(pos: np.ndarray, vel: np.ndarray, seg_start: np.ndarray, seg_dir:
         scale = speed * math.sqrt(seg_inv_len2[best])
         for axis in range(3):
             vel[i, axis] += f * (scale * seg_dir[best, axis] - vel[i, axis])
+        unfit += 0 if vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2 <= limit2 else 1  # NaN is not <=
+    return unfit
 
 
 class Field:
@@ -292,12 +297,11 @@ class Field:
             self.vertices = curve_vertices(*geometry[:3])
             self.grid = SegmentGrid(self.vertices, self.influence)
 
-    def apply(self, world: World, h: float) -> bool:
+    def apply(self, world: World, h: float) -> int | None:
         particles = world.particles
         if self.blend == 0.0 or particles.n == 0:
-            return False
+            return None
         g = self.grid
-        field_kick(particles.pos[:particles.n], particles.vel[:particles.n], g.start, g.direction, g.inv_len2,
-                   g.low, g.width, g.dims, g.offsets, g.items, self.speed, self.influence, self.blend,
-                   h / self.dt)
-        return True
+        return field_kick(particles.pos[:particles.n], particles.vel[:particles.n], g.start, g.direction,
+                          g.inv_len2, g.low, g.width, g.dims, g.offsets, g.items, self.speed, self.influence,
+                          self.blend, h / self.dt, world.speed_limit)

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..jit import kernel
+from ..state import first_unfit
 
 if TYPE_CHECKING:
     from ..scene import Scene
@@ -114,15 +115,16 @@ class Generator:
         self.lifetime = scene.get('effects.generator.lifetime')
         self.capacity = sphere_capacity(self.radius, self.default_radius)
 
-    def apply(self, world: World, h: float) -> bool:
+    def apply(self, world: World, h: float) -> int | None:
         particles = world.particles
         changed = False
         if self.lifetime > 0.0 and particles.n:
             removed = particles.keep(world.time_now - particles.birth[:particles.n] < self.lifetime)
             world.count('expired', removed)
             changed = removed > 0
+        nothing_added = 0 if changed else None  # what to return where no spawn is added
         if self.rate == 0.0:
-            return changed
+            return nothing_added
         self.pending += self.rate * h
         wanted = int(self.pending)
         self.pending -= wanted
@@ -134,17 +136,18 @@ class Generator:
             world.count('spawn_skipped', wanted - self.capacity)
             wanted = self.capacity
         if wanted == 0:
-            return changed
+            return nothing_added
         r = self.default_radius
         directions = self._place(world, wanted, r)
         world.count('spawn_skipped', wanted - len(directions))
-        if len(directions):
-            particles.append(self.center + self.radius * directions, self.speed * directions,
-                             np.full(len(directions), r), np.full(len(directions), self.default_mass),
-                             world.time_now)
-            world.count('spawned', len(directions))
-            changed = True
-        return changed
+        if not len(directions):
+            return nothing_added
+        first = particles.n
+        particles.append(self.center + self.radius * directions, self.speed * directions,
+                         np.full(len(directions), r), np.full(len(directions), self.default_mass), world.time_now)
+        world.count('spawned', len(directions))
+        return 0 if first_unfit(particles.pos[first:particles.n], particles.vel[first:particles.n],
+                                world.speed_limit) < 0 else 1
 
     def _place(self, world, wanted: int, r: float) -> np.ndarray:
         """(k, 3) unit directions whose spawn point overlaps no particle and not the obstacle."""

@@ -13,9 +13,13 @@ if TYPE_CHECKING:
 
 
 @parallel_kernel
-def gravity_kick(pos: np.ndarray, vel: np.ndarray, center: np.ndarray, k: float, softening: float, h: float) -> None:
-    """v += a h for every particle; the softening keeps a finite at p = c."""
+def gravity_kick(pos: np.ndarray, vel: np.ndarray, center: np.ndarray, k: float, softening: float, h: float,
+                 speed_limit: float) -> int:
+    """v += a h for every particle (the softening keeps a finite at p = c); returns how many velocities it left
+    non-finite or faster than ``speed_limit``, checked while each row is at hand."""
     eps2 = softening * softening
+    limit2 = speed_limit * speed_limit
+    unfit = 0
     for i in prange(pos.shape[0]):
         dx = center[0] - pos[i, 0]
         dy = center[1] - pos[i, 1]
@@ -27,6 +31,8 @@ def gravity_kick(pos: np.ndarray, vel: np.ndarray, center: np.ndarray, k: float,
         vel[i, 0] += scale * dx
         vel[i, 1] += scale * dy
         vel[i, 2] += scale * dz
+        unfit += 0 if vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2 <= limit2 else 1  # NaN is not <=
+    return unfit
 
 
 def acceleration(pos: np.ndarray, center: np.ndarray, k: float, softening: float) -> np.ndarray:
@@ -53,10 +59,9 @@ class Gravity:
         self.k = scene.get('effects.gravity.k')
         self.softening = scene.get('effects.gravity.softening')
 
-    def apply(self, world: World, h: float) -> bool:
+    def apply(self, world: World, h: float) -> int | None:
         particles = world.particles
         if self.k == 0.0 or particles.n == 0:
-            return False
-        gravity_kick(particles.pos[:particles.n], particles.vel[:particles.n], self.center, self.k,
-                     self.softening, h)
-        return True
+            return None
+        return gravity_kick(particles.pos[:particles.n], particles.vel[:particles.n], self.center, self.k,
+                            self.softening, h, world.speed_limit)
