@@ -14,7 +14,7 @@ from visualization_msgs.msg import MarkerArray
 
 from ..bag import COMPRESSIONS, BagWriter
 from ..core import Scene, World
-from ..core.jit import use_threads
+from ..core.jit import PARALLEL_FROM, use_threads
 from ..ros.cloud import cloud_cdr
 from ..ros.markers import describe, to_cdr, to_message
 from ..ros.memory import keep_freed_memory
@@ -47,7 +47,7 @@ def main():
     publisher = node.create_publisher(MarkerArray, 'bench_particles', PARTICLES_QOS)
     cloud_publisher = node.create_publisher(PointCloud2, 'bench_particles_cloud', PARTICLES_QOS)
     cores = use_threads(0)
-    print(f'(PointCloud2 bytes "1 / {cores}": filled on one thread / on {cores}, from 50 000 particles)')
+    print(f'(PointCloud2 bytes "1 / {cores}": filled on one thread / on {cores}, from {PARALLEL_FROM} particles)')
     print('| N | MarkerArray objects: build + publish ms | MarkerArray bytes | speed-up | PointCloud2 bytes |')
     print('|---|---|---|---|---|')
     worlds = {n: lattice_world(n) for n in (1_000, 10_000, 100_000)}

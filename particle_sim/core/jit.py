@@ -65,10 +65,13 @@ def kernel(function: Callable) -> Any:
     return dispatcher
 
 
-# Below this many rows the parallel kernels run serially: waking the thread pool costs more than the work
-# (measured: a 900-particle gravity kick 0.01 ms serial, 0.5 ms on two threads). PARTICLE_SIM_PARALLEL_FROM
-# changes it (0: always parallel, as the thread tests do).
-PARALLEL_FROM = int(os.environ.get('PARTICLE_SIM_PARALLEL_FROM', 50_000))
+# Below this many rows the parallel kernels run serially: waking the thread pool costs more than the work.
+# Measured on two cores: the gravity kick of 1 000 rows 7 us serial, 8 on both; of 5 000, 31 against 23; the
+# fountain_large scene settled at 5 000 / 10 000 / 20 000 / 30 000 alive, alternating in one process with the
+# threshold then (50 000): frames 5.8 / 10.0 / 16.0 / 23.5 ms against 7.1 / 13.3 / 25.4 / 37.3; from 1 000
+# rows the 1 500-particle curve_flow's frames took 0.87 ms against 0.75. PARTICLE_SIM_PARALLEL_FROM changes
+# it (0: always parallel, as the thread tests do).
+PARALLEL_FROM = int(os.environ.get('PARTICLE_SIM_PARALLEL_FROM', 5_000))
 
 
 class ParallelKernel:

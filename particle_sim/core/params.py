@@ -92,8 +92,8 @@ TABLE: tuple[Param, ...] = (
     P('integrator', 'choice', 'strang',
       'strang: half kick, exact flight, half kick in each part (second order); first_order: kick, then flight',
       choices=('strang', 'first_order')),
-    P('threads', 'int', 0, 'cores for the parallel kernels (kicks, clouds, for 50 000 particles and more; 0: all); '
-      'results do not depend on it', '', 0, 1024),
+    P('threads', 'int', 0, 'cores for the parallel kernels (kicks, clouds, rebuilds of neighbour lists; for 5 000 '
+      'particles and more; 0: all); results do not depend on it', '', 0, 1024),
     P('seed', 'int', 0, 'seed of the random generator (emission directions)', '', 0, 2**63 - 1),
     P('particles.radius', 'float', 0.05, 'radius of particles added without one', 'm', 0.0, 100.0,
       low_open=True),
