@@ -60,9 +60,11 @@ MIN_DEADLINE_EVENTS = 2_000
 # cell (the engine writes them back there, ``Particles.sort_for_flight`` moves the rest): the next gather and
 # scatter, and the kicks between flights, then read rows in the order of space (the settled 96 000 fountain,
 # alternating with rows in birth order: frames 0.85-0.88x, the field's kicks 0.67-0.78x, flights 0.85-0.90x; the
-# same state bit for bit, particle by particle). Row order is not part of a World's contract (ids are); pairs
-# logged before a sort name the rows of then. PARTICLE_SIM_SORT_FROM changes it, a Flight's sort_from its own.
-SORT_FROM = int(os.environ.get('PARTICLE_SIM_SORT_FROM', 20_000))
+# same state bit for bit, particle by particle; settled at 10 000 / 20 000 alive, with the parallel kernels
+# from 5 000 rows: 0.92x / 0.95x, at 5 000 no change). Row order is not part of a World's contract (ids are);
+# pairs logged before a sort name the rows of then. PARTICLE_SIM_SORT_FROM changes it, a Flight's sort_from
+# its own.
+SORT_FROM = int(os.environ.get('PARTICLE_SIM_SORT_FROM', 10_000))
 
 
 class Flight:
