@@ -6,7 +6,7 @@ import weakref
 
 import numpy as np
 
-from .jit import kernel
+from .jit import helper, kernel
 
 
 class Particles:
@@ -124,13 +124,19 @@ def compact(mask: np.ndarray, pos: np.ndarray, vel: np.ndarray, radius: np.ndarr
     return kept
 
 
+@helper
+def too_fast(vel: np.ndarray, i: int, limit2: float) -> bool:
+    """Whether row i's velocity is non-finite or its speed squared above ``limit2`` (NaN is not <=): the one test
+    of a velocity, in the kicks and in ``first_unfit``."""
+    return not (vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1] + vel[i, 2] * vel[i, 2] <= limit2)
+
+
 @kernel
 def first_unfit(pos: np.ndarray, vel: np.ndarray, speed_limit: float) -> int:
     """Index of the first particle with a non-finite position or velocity or a speed above the limit; -1."""
     limit2 = speed_limit * speed_limit
     for i in range(pos.shape[0]):
-        v2 = vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1] + vel[i, 2] * vel[i, 2]
-        if not (v2 <= limit2) or not (math.isfinite(pos[i, 0]) and math.isfinite(pos[i, 1])
-                                      and math.isfinite(pos[i, 2])):
+        if too_fast(vel, i, limit2) or not (math.isfinite(pos[i, 0]) and math.isfinite(pos[i, 1])
+                                            and math.isfinite(pos[i, 2])):
             return i
     return -1

@@ -243,7 +243,7 @@ class World:
             unfit = effect.apply(self, h)
             if unfit is not None:
                 self.flight.invalidate()
-                if unfit:  # the same test as _check's, which names the first unfit particle
+                if unfit:  # too_fast, as in _check's pass, which names the first unfit particle
                     self._check(effect.section, 'made a velocity')
             timings[f'time.{effect.name}'] += clock.perf_counter() - started
 

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..jit import helper, kernel, parallel_kernel, prange
+from ..state import too_fast
 
 if TYPE_CHECKING:
     from ..scene import Scene
@@ -271,7 +272,7 @@ def field_kick(pos: np.ndarray, vel: np.ndarray, seg_start: np.ndarray, seg_dir:
         scale = speed * math.sqrt(seg_inv_len2[best])
         for axis in range(3):
             vel[i, axis] += f * (scale * seg_dir[best, axis] - vel[i, axis])
-        unfit += 0 if vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2 <= limit2 else 1  # NaN is not <=
+        unfit += 1 if too_fast(vel, i, limit2) else 0
     return unfit
 
 

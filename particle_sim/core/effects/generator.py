@@ -117,12 +117,11 @@ class Generator:
 
     def apply(self, world: World, h: float) -> int | None:
         particles = world.particles
-        changed = False
+        nothing_added = None  # what to return where no spawn is added: 0 once some expired (all of them fit)
         if self.lifetime > 0.0 and particles.n:
             removed = particles.keep(world.time_now - particles.birth[:particles.n] < self.lifetime)
             world.count('expired', removed)
-            changed = removed > 0
-        nothing_added = 0 if changed else None  # what to return where no spawn is added
+            nothing_added = 0 if removed else None
         if self.rate == 0.0:
             return nothing_added
         self.pending += self.rate * h

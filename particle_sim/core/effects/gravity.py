@@ -6,6 +6,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..jit import parallel_kernel, prange
+from ..state import too_fast
 
 if TYPE_CHECKING:
     from ..scene import Scene
@@ -31,7 +32,7 @@ def gravity_kick(pos: np.ndarray, vel: np.ndarray, center: np.ndarray, k: float,
         vel[i, 0] += scale * dx
         vel[i, 1] += scale * dy
         vel[i, 2] += scale * dz
-        unfit += 0 if vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2 <= limit2 else 1  # NaN is not <=
+        unfit += 1 if too_fast(vel, i, limit2) else 0
     return unfit
 
 
