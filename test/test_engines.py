@@ -409,14 +409,12 @@ def test_a_refused_frame_puts_rows_sorted_during_it_back(monkeypatch):
     world.flight.sort_from = 0
     world.step(5)
     before = {name: getattr(world, name).copy() for name in ('ids', 'positions', 'velocities', 'radii', 'masses')}
-    checked = world._check
+    fly = world.flight.fly
 
-    def refuse_after_the_flight(section, what):
-        checked(section, what)
-        if section == 'effects.collisions':
-            raise UnstableStep(section, 0, 'made a state (refused by the test)')
-    monkeypatch.setattr(world, '_check', refuse_after_the_flight)
-    with pytest.raises(UnstableStep):
+    def flight_left_row_0_unfit(*args):
+        return fly(*args)._replace(unfit=0)
+    monkeypatch.setattr(world.flight, 'fly', flight_left_row_0_unfit)
+    with pytest.raises(UnstableStep, match='effects.collisions'):
         world.step(1)
     for name, value in before.items():
         np.testing.assert_array_equal(getattr(world, name), value, err_msg=name)

@@ -109,6 +109,37 @@ def test_a_speed_no_kick_changed_is_refused_after_the_flight():
     assert refused.value.particle_id == far
 
 
+@pytest.mark.parametrize('engine, neighbours', [('fast', 'cells'), ('fast', 'lists'), ('fast', 'swept'),
+                                               ('reference', 'auto'), ('discrete', 'auto')])
+def test_a_flight_with_collisions_refuses_a_state_it_leaves_unfit(engine, neighbours):
+    """Each engine checks the rows it leaves (the fast ones in the pass that copies their rows back, in the
+    order they sorted them to): a particle faster than the limit is named, and the world is back at the frame's
+    start; the same world flies on once the limit allows it."""
+    world = World(Scene.from_dict({
+        'effects': {'collisions': {'engine': engine, 'neighbours': neighbours},
+                    'bounds': {'min': [-2.0] * 3, 'max': [2.0] * 3, 'mode': 'reflect'}}}))
+    world.flight.sort_from = 0
+    g = np.linspace(-1.5, 1.5, 4)
+    lattice = np.stack(np.meshgrid(g, g, g, indexing='ij'), axis=-1).reshape(-1, 3)
+    velocities = np.random.default_rng(2).normal(0.0, 0.3, lattice.shape)
+    ids = world.add_particles(lattice, velocities)
+    world.step(3)
+    fast = int(np.flatnonzero(world.ids == ids[37])[0])
+    world.particles.vel[fast] = [0.0, 0.0, 1.2]
+    world.flight.invalidate()
+    world.speed_limit = 1.0
+    before = world.positions, world.velocities, world.frame
+    with pytest.raises(UnstableStep, match='^effects.collisions made a state non-finite or faster') as refused:
+        world.step(1)
+    assert refused.value.particle_id == ids[37]
+    np.testing.assert_array_equal(world.positions, before[0])
+    np.testing.assert_array_equal(world.velocities, before[1])
+    assert world.frame == before[2]
+    world.speed_limit = 2.0
+    world.step(1)
+    assert world.frame == before[2] + 1
+
+
 def test_grazing_contacts_change_nothing():
     world = world_of()
     world.add_particles([[0, 0, 0], [1, 0.1, 0]], [[1, 0, 0], [-1, 0, 0]])

@@ -1,7 +1,6 @@
 """The particles as a structure of arrays, sized once to the scene's capacity."""
 from __future__ import annotations
 
-import math
 import weakref
 
 import numpy as np
@@ -127,8 +126,23 @@ def compact(mask: np.ndarray, pos: np.ndarray, vel: np.ndarray, radius: np.ndarr
 @helper
 def too_fast(vel: np.ndarray, i: int, limit2: float) -> bool:
     """Whether row i's velocity is non-finite or its speed squared above ``limit2`` (NaN is not <=): the one test
-    of a velocity, in the kicks and in ``first_unfit``."""
+    of a velocity, in the kicks and in ``unfit``."""
     return not (vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1] + vel[i, 2] * vel[i, 2] <= limit2)
+
+
+@helper
+def unfit(pos: np.ndarray, vel: np.ndarray, i: int, limit2: float) -> bool:
+    """Whether row i's position is non-finite or its velocity ``too_fast``: what a frame refuses. x - x is 0 for
+    a finite x and NaN otherwise; both arrays are read on every call, so numba's inlining counts no references."""
+    finite = (pos[i, 0] - pos[i, 0]) + (pos[i, 1] - pos[i, 1]) + (pos[i, 2] - pos[i, 2]) == 0.0
+    return too_fast(vel, i, limit2) or not finite
+
+
+@helper
+def first_unfit_row(first: int, pos: np.ndarray, vel: np.ndarray, r: int, limit2: float, i: int) -> int:
+    """``first``, or the caller row i of engine row r where r is ``unfit`` and i comes before ``first`` (-1: none
+    yet): the first unfit caller row, from a pass over the engine's rows in their own order."""
+    return i if unfit(pos, vel, r, limit2) and (first < 0 or i < first) else first
 
 
 @kernel
@@ -136,7 +150,19 @@ def first_unfit(pos: np.ndarray, vel: np.ndarray, speed_limit: float) -> int:
     """Index of the first particle with a non-finite position or velocity or a speed above the limit; -1."""
     limit2 = speed_limit * speed_limit
     for i in range(pos.shape[0]):
-        if too_fast(vel, i, limit2) or not (math.isfinite(pos[i, 0]) and math.isfinite(pos[i, 1])
-                                            and math.isfinite(pos[i, 2])):
+        if unfit(pos, vel, i, limit2):
             return i
     return -1
+
+
+@kernel
+def fly_straight(pos: np.ndarray, vel: np.ndarray, duration: float, speed_limit: float) -> int:
+    """Move every row along its velocity for ``duration`` [s] (a flight where nothing collides) and return
+    the first ``unfit`` one, -1 if none, in one pass."""
+    limit2 = speed_limit * speed_limit
+    first = -1
+    for i in range(pos.shape[0]):
+        for axis in range(3):
+            pos[i, axis] += vel[i, axis] * duration
+        first = first_unfit_row(first, pos, vel, i, limit2, i)
+    return first

@@ -221,12 +221,14 @@ class World:
         for part_index in range(substeps):
             started = clock.perf_counter()
             used = int(self.flight.counters[EVENTS]) - events_before
-            flown, alive = self.flight.fly(self.particles, h, max(self.flight.budget - used, 0), deadline)
-            if flown < h:
-                self._stats['flight_cut'] += h - flown
-            if not alive.all():
-                self.particles.keep(alive)
-            self._check('effects.collisions' if self.flight.has_collisions else 'flight', 'made a state')
+            flown = self.flight.fly(self.particles, h, max(self.flight.budget - used, 0), self.speed_limit, deadline)
+            if flown.unfit >= 0:
+                self._refuse('effects.collisions' if self.flight.has_collisions else 'flight', flown.unfit,
+                             'made a state')
+            if flown.time < h:
+                self._stats['flight_cut'] += h - flown.time
+            if flown.removed:
+                self.particles.keep(flown.alive)
             if self.flight.timing_key:
                 timings[self.flight.timing_key] += clock.perf_counter() - started
             self.time_now = self.time + (part_index + 1) * h
@@ -252,8 +254,12 @@ class World:
         n = self.particles.n
         bad = first_unfit(self.particles.pos[:n], self.particles.vel[:n], self.speed_limit)
         if bad >= 0:
-            raise UnstableStep(section, int(self.particles.ids[bad]),
-                               f'{what} non-finite or faster than {self.speed_limit:g} m/s')
+            self._refuse(section, bad, what)
+
+    def _refuse(self, section: str, row: int, what: str):
+        """Raise UnstableStep for the particle in ``row``, which ``section`` left unfit."""
+        raise UnstableStep(section, int(self.particles.ids[row]), f'{what} non-finite or faster than '
+                           f'{self.speed_limit:g} m/s')
 
     def deepest_overlap(self) -> float:
         """The deepest overlap of any two alive particles, as a fraction of their contact distance (0: none)."""

@@ -40,6 +40,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..jit import kernel
+from ..state import first_unfit_row
 from .buffers import FRESH, Buffers
 from .calendar import Calendar, calendar_counters, earliest, fill_calendar, move, new_calendar, store_counters
 from .cells import Grid, bucket_of, bucket_order, cell_along_axis, neighbour_along, plan_buckets, plan_grid
@@ -145,24 +146,29 @@ def gather_cells(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.
 
 @kernel
 def finish_and_scatter(state: CellState, flown: float, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray,
-                       last_hit: np.ndarray) -> None:
+                       last_hit: np.ndarray, speed_limit: float) -> int:
     """End a call in one pass over the rows: every alive particle brought to the time flown, which becomes the
     next call's time 0 (positions, events, last collisions), and what the call changed (positions, velocities,
-    removals, collision times) copied back into the caller's rows."""
+    removals, collision times) copied back into the caller's rows. Returns the first caller row left alive and
+    ``unfit``, -1 if none: the World's check of the flight, in the pass that copies the rows."""
+    limit2 = speed_limit * speed_limit
+    first = -1
     for r in range(state.order.shape[0]):
+        i = state.order[r]
         if state.alive[r]:
             lag = flown - state.position_time[r]
             for axis in range(3):
                 state.pos[r, axis] += state.vel[r, axis] * lag
+            first = first_unfit_row(first, state.pos, state.vel, r, limit2, i)
         state.position_time[r] = 0.0
         state.event_time[r] -= flown
         state.last_hit[r] -= flown
-        i = state.order[r]
         for axis in range(3):
             pos[i, axis] = state.pos[r, axis]
             vel[i, axis] = state.vel[r, axis]
         alive[i] = state.alive[r]
         last_hit[i] = state.last_hit[r]
+    return first
 
 
 @kernel
@@ -238,21 +244,22 @@ def pair_events_by_half_shell(pos: np.ndarray, vel: np.ndarray, radius: np.ndarr
 def cell_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
                 last_hit: np.ndarray, duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid,
                 state: CellState, budget: int, counters: np.ndarray, pair_log: np.ndarray,
-                sort_rows: bool) -> float:
-    """``cell_events`` on the caller's rows; returns the time flown. The rows are gathered into engine order on
-    a rebuild only: between calls nothing else changes them without invalidating the flight (a kick, a spawn,
-    a removal, a restore), so the engine's rows are the caller's. After the call what it changed goes back,
-    collision times on the next call's clock, and the pairs it logged name the caller's rows. One call from
-    Python instead of three: numba unboxes the state's arrays at every call (about 10 us each here)."""
+                sort_rows: bool, speed_limit: float) -> tuple[float, int]:
+    """``cell_events`` on the caller's rows; returns (the time flown, the first caller row left unfit or -1). The
+    rows are gathered into engine order on a rebuild only: between calls nothing else changes them without
+    invalidating the flight (a kick, a spawn, a removal, a restore), so the engine's rows are the caller's. After
+    the call what it changed goes back, collision times on the next call's clock, and the pairs it logged name the
+    caller's rows. One call from Python instead of three: numba unboxes the state's arrays at every call (about
+    10 us each here)."""
     if rebuild:
         gather_cells(pos, vel, radius, mass, alive, last_hit, state)
     logged = counters[PP]
     flown = cell_events(duration, rebuild, contacts, box, grid, state, budget, counters, pair_log)
     if sort_rows:  # the engine's order becomes the caller's
         take_engine_order(state.order, state.radius, state.mass, radius, mass)
-    finish_and_scatter(state, flown, pos, vel, alive, last_hit)
+    unfit = finish_and_scatter(state, flown, pos, vel, alive, last_hit, speed_limit)
     logged_pairs_in_caller_rows(pair_log, logged, counters, state.order)
-    return flown
+    return flown, unfit
 
 
 @kernel

@@ -45,6 +45,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..jit import PARALLEL_FROM, helper, hold, kernel, parallel_kernel, prange
+from ..state import first_unfit_row
 from .buffers import FRESH, Buffers
 from .calendar import Calendar, calendar_counters, earliest, fill_calendar, move, new_calendar, store_counters
 from .cells import (
@@ -245,10 +246,13 @@ def gather_lists(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.
 
 @kernel
 def scatter_lists(state: ListState, box: Box, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray,
-                   last_hit: np.ndarray) -> None:
+                   last_hit: np.ndarray, speed_limit: float) -> int:
     """Copy what a call changed (positions, wrapped into a periodic box; velocities; removals; collision times)
-    back into the caller's rows."""
+    back into the caller's rows; returns the first caller row left alive and ``unfit``, -1 if none (the World's
+    check of the flight, in the pass that copies the rows)."""
     motion = state.motion
+    limit2 = speed_limit * speed_limit
+    first = -1
     for r in range(state.order.shape[0]):
         i = state.order[r]
         for axis in range(3):
@@ -263,6 +267,9 @@ def scatter_lists(state: ListState, box: Box, pos: np.ndarray, vel: np.ndarray, 
             vel[i, axis] = motion[r, 4 + axis]
         alive[i] = state.alive[r]
         last_hit[i] = motion[r, 7]
+        if state.alive[r]:
+            first = first_unfit_row(first, pos, vel, i, limit2, i)
+    return first
 
 
 @helper
@@ -885,21 +892,22 @@ def pair_events_by_list_halves(state: ListState, image_shift: np.ndarray) -> Non
 def list_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
                 last_hit: np.ndarray, duration: float, rebuild: bool, registered: bool, contacts: Contacts, box: Box,
                 grid: Grid, state: ListState, budget: int, counters: np.ndarray, pair_log: np.ndarray,
-                sort_rows: bool) -> float:
+                sort_rows: bool, speed_limit: float) -> tuple[float, int]:
     """``list_events`` on the caller's rows (gathered before a rebuild, ``fly_lists``), as ``fast.cell_flight`` runs
-    the cell engine: what changed scattered back, logged pairs in the caller's rows."""
+    the cell engine: what changed scattered back and checked, logged pairs in the caller's rows."""
     logged = counters[PP]
     flown = list_events(duration, rebuild, registered, contacts, box, grid, state, budget, counters, pair_log)
     if sort_rows:  # the engine's order becomes the caller's
         take_engine_order(state.order, state.radius, state.mass, radius, mass)
-    scatter_lists(state, box, pos, vel, alive, last_hit)
+    unfit = scatter_lists(state, box, pos, vel, alive, last_hit, speed_limit)
     logged_pairs_in_caller_rows(pair_log, logged, counters, state.order)
-    return flown
+    return flown, unfit
 
 
 def fly_lists(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
               last_hit: np.ndarray, duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid,
-              state: ListState, budget: int, counters: np.ndarray, pair_log: np.ndarray, sort_rows: bool) -> float:
+              state: ListState, budget: int, counters: np.ndarray, pair_log: np.ndarray, sort_rows: bool,
+              speed_limit: float) -> tuple[float, int]:
     """One call of the neighbour-list engine on the caller's rows: on a rebuild they are gathered, and from
     PARALLEL_FROM rows registered on all cores (``register_all``), then ``list_flight`` flies them. Below, the
     sequential registration in ``list_events`` leaves the same lists, and register_all's serial build, which
@@ -910,4 +918,4 @@ def fly_lists(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.nda
         if state.motion.shape[0] >= PARALLEL_FROM:
             registered = register_all.parallel(state.motion, state, grid.low, box, contacts, duration)
     return list_flight(pos, vel, radius, mass, alive, last_hit, duration, rebuild, registered, contacts, box, grid,
-                       state, budget, counters, pair_log, sort_rows)
+                       state, budget, counters, pair_log, sort_rows, speed_limit)

@@ -10,9 +10,21 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 
 from ..params import LISTS_FROM_PACKING, LONGEST_LISTS
+from ..state import Particles, first_unfit, fly_straight
 from .buffers import Buffers
 from .cells import Grid, alive_volume, plan_grid
-from .contact import BOUNDS_CODES, BOUNDS_NONE, BOUNDS_WRAP, BUDGET_HITS, COUNTER_NAMES, EVENTS, PP, Box, Contacts
+from .contact import (
+    BOUNDS_CODES,
+    BOUNDS_NONE,
+    BOUNDS_WRAP,
+    BUDGET_HITS,
+    COUNTER_NAMES,
+    EVENTS,
+    PP,
+    REMOVED,
+    Box,
+    Contacts,
+)
 from .discrete import discrete_flight
 from .fast_cells import cell_flight, plan_cells
 from .fast_lists import FIRST_CAPACITY, fly_lists, plan_lists
@@ -20,18 +32,17 @@ from .reference import reference_flight
 
 if TYPE_CHECKING:
     from ..scene import Scene
-    from ..state import Particles
 
 
 class Neighbours(NamedTuple):
     """One way for the fast engine to find partners, as the few functions ``Flight`` calls (the shape of JAX-MD's
     ``NeighborListFns``): ``plan`` a grid and a fresh state for the particles, ``fly`` one call on the caller's
-    rows (gathering them on a rebuild, scattering them after, into the engine's order when asked), ``overflowed``:
-    whether a call stopped because a list was full."""
+    rows (gathering them on a rebuild, scattering and checking them after, into the engine's order when asked:
+    the time flown and the first unfit row), ``overflowed``: whether a call stopped because a list was full."""
 
     name: str  # 'cells', 'lists' or 'swept', as the scene's neighbours key names them
     plan: Callable[..., tuple[Grid, Any]]  # (pos, vel, alive, radius, box, list slots, duration, buffers)
-    fly: Callable[..., float]
+    fly: Callable[..., tuple[float, int]]
     overflowed: Callable[[Any], bool]
 
 
@@ -40,6 +51,16 @@ CELLS = Neighbours('cells', lambda pos, vel, alive, radius, box, slots, duration
 LISTS = Neighbours('lists', plan_lists, fly_lists, lambda state: bool(state.overflowed[0]))
 SWEPT = Neighbours('swept', partial(plan_lists, swept=True), fly_lists, LISTS.overflowed)
 BY_NAME = {neighbours.name: neighbours for neighbours in (CELLS, LISTS, SWEPT)}
+
+
+class Flown(NamedTuple):
+    """What a flight did: the time flown, which rows are still alive, how many it removed, and the first alive
+    row with a non-finite position or velocity or a speed above the limit (-1: none)."""
+
+    time: float
+    alive: np.ndarray
+    removed: int
+    unfit: int
 
 
 class Planned(NamedTuple):
@@ -136,19 +157,22 @@ class Flight:
         """'cells', 'lists' or 'swept': how the fast engine found partners in its last call (None: not planned)."""
         return self.planned.neighbours.name if self.planned is not None else None
 
-    def fly(self, particles: Particles, duration: float, budget: int,
-            deadline: float | None = None) -> tuple[float, np.ndarray]:
+    def fly(self, particles: Particles, duration: float, budget: int, speed_limit: float,
+            deadline: float | None = None) -> Flown:
         """Fly particles 0..n-1 for ``duration`` within ``budget`` events and, with the fast engine, until the
-        ``deadline`` (a time.perf_counter() value) at most; (time flown, alive mask)."""
+        ``deadline`` (a time.perf_counter() value) at most, and find the first row left alive with a non-finite
+        position or velocity or a speed above ``speed_limit`` (the engines in the pass that copies their rows
+        back, rather than a pass of their own after it: 10-20 us a frame of 5 000 particles)."""
         n = particles.n
         pos, vel = particles.pos[:n], particles.vel[:n]
         alive = np.ones(n, dtype=np.bool_)
         if not self.interacts or n == 0:
-            pos += vel * duration
-            return duration, alive
+            return Flown(duration, alive, 0, fly_straight(pos, vel, duration, speed_limit))
         radius, mass, last_hit = particles.radius[:n], particles.mass[:n], particles.last_hit[:n]
+        removed = int(self.counters[REMOVED])
         if self.engine == 'fast':
-            return self._fly_fast(particles, alive, duration, budget, deadline), alive
+            flown, unfit = self._fly_fast(particles, alive, duration, budget, deadline, speed_limit)
+            return Flown(flown, alive, int(self.counters[REMOVED]) - removed, unfit)
         if self.engine == 'reference':
             flown = reference_flight(pos, vel, radius, mass, alive, last_hit, duration, self.contacts, self.box,
                                      budget, self.counters, self.pair_log)
@@ -157,7 +181,9 @@ class Flight:
                                     self.contacts, self.box, plan_grid(pos, alive, radius, self.box), self.counters,
                                     self.pair_log)
         last_hit -= flown  # the next flight's clock starts where this one stopped
-        return flown, alive
+        rows = np.flatnonzero(alive)
+        unfit = first_unfit(pos[rows], vel[rows], speed_limit)
+        return Flown(flown, alive, int(self.counters[REMOVED]) - removed, int(rows[unfit]) if unfit >= 0 else -1)
 
     def _plan(self, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, radius: np.ndarray,
               duration: float) -> Planned:
@@ -190,17 +216,19 @@ class Flight:
         return 'swept' if self.kicked and self.mode != BOUNDS_WRAP else 'cells'
 
     def _fly_fast(self, particles: Particles, alive: np.ndarray, duration: float, budget: int,
-                  deadline: float | None) -> float:
+                  deadline: float | None, speed_limit: float) -> tuple[float, int]:
         """Fly with the fast engine, on rows sorted by cell (fast_cells.py's docstring); a neighbour list that
         outgrows its capacity stops a call, which then goes on with 1.5 times the capacity, or with cells from
         there on where that would pass LONGEST_LISTS (particles of very different sizes). With a ``deadline``
         the engine is called for DEADLINE_EVENTS events at a time, fewer as the deadline nears, and flight stops
-        at the deadline as it does at the end of the budget. From ``sort_from`` particles a plan sorts the rows."""
+        at the deadline as it does at the end of the budget, or at a call that left a row unfit. From
+        ``sort_from`` particles a plan sorts the rows; (time flown, the first unfit row or -1)."""
         n = particles.n
         pos, vel, radius, mass = particles.pos[:n], particles.vel[:n], particles.radius[:n], particles.mass[:n]
         last_hit = particles.last_hit[:n]
         flown = 0.0
         chunk = DEADLINE_EVENTS
+        removed = self.counters[REMOVED]
         while True:
             call_budget = min(budget, chunk) if deadline is not None else budget
             called = time.perf_counter()
@@ -212,8 +240,12 @@ class Flight:
             if sort_rows:
                 self._sort_rows(particles, state.order)
             events = self.counters[EVENTS]
-            flown += neighbours.fly(pos, vel, radius, mass, alive, last_hit, duration - flown, rebuild, self.contacts,
-                                    self.box, grid, state, call_budget, self.counters, self.pair_log, sort_rows)
+            called_flown, unfit = neighbours.fly(pos, vel, radius, mass, alive, last_hit, duration - flown, rebuild,
+                                                 self.contacts, self.box, grid, state, call_budget, self.counters,
+                                                 self.pair_log, sort_rows, speed_limit)
+            flown += called_flown
+            if unfit >= 0:
+                break
             used = int(self.counters[EVENTS] - events)
             budget -= used
             chunk_ended = flown < duration and used >= call_budget and budget > 0
@@ -228,9 +260,9 @@ class Flight:
             self.list_capacity += self.list_capacity // 2
             self.lists_outgrown = self.list_capacity > LONGEST_LISTS
             self.planned = None
-        if not alive.all():
+        if self.counters[REMOVED] > removed:
             self.invalidate()
-        return flown
+        return flown, unfit
 
     def _sort_rows(self, particles: Particles, order: np.ndarray) -> None:
         """Before a call that leaves the rows in ``order`` (the old row of each new one): the columns the engine
