@@ -46,13 +46,14 @@ class Particles:
         removed, self.n = self.n - kept, kept
         return removed
 
-    def sort_for_flight(self, order: np.ndarray) -> None:
+    def sort_for_flight(self, order: np.ndarray, every_column: bool = False) -> None:
         """Before a flight that writes rows 0..n-1 back in ``order`` (the old row of each new one: the fast
-        engine's, sorted by cell), put the columns it does not carry, birth times and ids, in that order too."""
+        engine's, sorted by cell), put the columns it does not carry, birth times and ids, in that order too;
+        ``every_column``: all of them, for an engine that flies the rows in place."""
         self._before_rows_move()
         n = self.n
-        self.birth[:n] = self.birth[:n][order]
-        self.ids[:n] = self.ids[:n][order]
+        for array in self._arrays() if every_column else (self.birth, self.ids):
+            array[:n] = array[:n][order]
 
     def _before_rows_move(self) -> None:
         """Give each open snapshot the columns rows only move in, as they are, before ``keep`` or a sort moves

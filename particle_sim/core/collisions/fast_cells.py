@@ -26,8 +26,9 @@ A cell crossing leaves the velocity as it was, so outside periodic boxes it re-p
 cells it brings in and the earliest pair of the particle's last scan (``pair_partner``), unless that partner
 collided since; partners that collided re-predicted themselves, with this particle among their neighbours.
 
-The engine's rows are the caller's rows sorted by cell (``CellState.order``), so that the partners a
-scan reads sit close together in memory; ``cell_flight`` gathers them (on a rebuild) and scatters them.
+The engine flies the caller's rows in place, with no copy of its own to gather or scatter (a frame of the
+5 000-sphere gas at 240 frames/s spent 50-60 us copying them back); from ``Flight.sort_from`` particles a plan
+first sorts them by cell (``CellState.order``), so that the partners a scan reads sit close together in memory.
 
 Times are local to one call of ``cell_flight``: the call starts at 0 and, at its end, every particle is
 brought to the time flown and every pending event is shifted back by it, so predictions carry over to
@@ -64,10 +65,8 @@ from .contact import (
     Box,
     Contacts,
     face_time,
-    logged_pairs_in_caller_rows,
     obstacle_response,
     pair_response,
-    take_engine_order,
     time_of_impact,
     wall_time,
 )
@@ -98,13 +97,7 @@ class CellState(NamedTuple):
     pair_partner: np.ndarray  # (n,) int32 the earliest pair of the last scan, even when later than the event; -1
     pair_collisions: np.ndarray  # (n,) int64 that partner's collision counter then
     calendar: Calendar  # the event queue, by event_time
-    order: np.ndarray  # (n,) int64 the caller's row of each engine row: the engine works in bucket order
-    pos: np.ndarray  # (n, 3) [m] the particles in engine order: ``gather_cells`` fills these before a call,
-    vel: np.ndarray  # (n, 3) [m/s] ``scatter_rows`` puts pos, vel and alive back after it
-    radius: np.ndarray  # (n,) [m]
-    mass: np.ndarray  # (n,) [kg]
-    alive: np.ndarray  # (n,) bool
-    last_hit: np.ndarray  # (n,) [s] each particle's last collision on the call's clock (the TC model's memory)
+    order: np.ndarray  # (n,) int64 the rows in bucket order, for a plan that sorts the caller's rows by cell
 
 
 def plan_cells(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
@@ -123,51 +116,27 @@ def plan_cells(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
         event_partner_collisions=b.zeros('event partner collisions', n, np.int64),
         event_shift=b.zeros('event shift', (n, 3)), pair_partner=b.full('pair partner', n, -1, np.int32),
         pair_collisions=b.zeros('pair collisions', n, np.int64), calendar=new_calendar(n, b),
-        order=bucket_order(pos, grid, mask, buckets, b), pos=b.empty('pos', (n, 3)), vel=b.empty('vel', (n, 3)),
-        radius=b.empty('radius', n), mass=b.empty('mass', n), alive=b.empty('alive', n, np.bool_),
-        last_hit=b.empty('last hit', n))
+        order=bucket_order(pos, grid, mask, buckets, b))
     return grid, state
 
 
 @kernel
-def gather_cells(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
-                last_hit: np.ndarray, state: CellState) -> None:
-    """Copy the caller's rows into the engine's, in engine order."""
-    for r in range(state.order.shape[0]):
-        i = state.order[r]
-        for axis in range(3):
-            state.pos[r, axis] = pos[i, axis]
-            state.vel[r, axis] = vel[i, axis]
-        state.radius[r] = radius[i]
-        state.mass[r] = mass[i]
-        state.alive[r] = alive[i]
-        state.last_hit[r] = last_hit[i]
-
-
-@kernel
-def finish_and_scatter(state: CellState, flown: float, pos: np.ndarray, vel: np.ndarray, alive: np.ndarray,
-                       last_hit: np.ndarray, speed_limit: float) -> int:
+def finish_call(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, last_hit: np.ndarray, state: CellState,
+                flown: float, speed_limit: float) -> int:
     """End a call in one pass over the rows: every alive particle brought to the time flown, which becomes the
-    next call's time 0 (positions, events, last collisions), and what the call changed (positions, velocities,
-    removals, collision times) copied back into the caller's rows. Returns the first caller row left alive and
-    ``unfit``, -1 if none: the World's check of the flight, in the pass that copies the rows."""
+    next call's time 0 (positions, events, last collisions). Returns the first row left alive and ``unfit``,
+    -1 if none: the World's check of the flight, in this pass."""
     limit2 = speed_limit * speed_limit
     first = -1
-    for r in range(state.order.shape[0]):
-        i = state.order[r]
-        if state.alive[r]:
-            lag = flown - state.position_time[r]
+    for i in range(pos.shape[0]):
+        if alive[i]:
+            lag = flown - state.position_time[i]
             for axis in range(3):
-                state.pos[r, axis] += state.vel[r, axis] * lag
-            first = first_unfit_row(first, state.pos, state.vel, r, limit2, i)
-        state.position_time[r] = 0.0
-        state.event_time[r] -= flown
-        state.last_hit[r] -= flown
-        for axis in range(3):
-            pos[i, axis] = state.pos[r, axis]
-            vel[i, axis] = state.vel[r, axis]
-        alive[i] = state.alive[r]
-        last_hit[i] = state.last_hit[r]
+                pos[i, axis] += vel[i, axis] * lag
+            first = first_unfit_row(first, pos, vel, i, limit2, i)
+        state.position_time[i] = 0.0
+        state.event_time[i] -= flown
+        last_hit[i] -= flown
     return first
 
 
@@ -245,33 +214,24 @@ def cell_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                 last_hit: np.ndarray, duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid,
                 state: CellState, budget: int, counters: np.ndarray, pair_log: np.ndarray,
                 sort_rows: bool, speed_limit: float) -> tuple[float, int]:
-    """``cell_events`` on the caller's rows; returns (the time flown, the first caller row left unfit or -1). The
-    rows are gathered into engine order on a rebuild only: between calls nothing else changes them without
-    invalidating the flight (a kick, a spawn, a removal, a restore), so the engine's rows are the caller's. After
-    the call what it changed goes back, collision times on the next call's clock, and the pairs it logged name the
-    caller's rows. One call from Python instead of three: numba unboxes the state's arrays at every call (about
-    10 us each here)."""
-    if rebuild:
-        gather_cells(pos, vel, radius, mass, alive, last_hit, state)
-    logged = counters[PP]
-    flown = cell_events(duration, rebuild, contacts, box, grid, state, budget, counters, pair_log)
-    if sort_rows:  # the engine's order becomes the caller's
-        take_engine_order(state.order, state.radius, state.mass, radius, mass)
-    unfit = finish_and_scatter(state, flown, pos, vel, alive, last_hit, speed_limit)
-    logged_pairs_in_caller_rows(pair_log, logged, counters, state.order)
-    return flown, unfit
+    """``cell_events`` on the caller's rows, in place (``sort_rows``: ``Flight`` sorted them into ``state.order``
+    before the call), then ``finish_call``; returns (the time flown, the first row left unfit or -1). One call from
+    Python instead of two: numba unboxes the state's arrays at every call (about 10 us here)."""
+    flown = cell_events(pos, vel, radius, mass, alive, last_hit, duration, rebuild, contacts, box, grid, state,
+                        budget, counters, pair_log)
+    return flown, finish_call(pos, vel, alive, last_hit, state, flown, speed_limit)
 
 
 @kernel
-def cell_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid, state: CellState,
-                budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
+def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
+                last_hit: np.ndarray, duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid,
+                state: CellState, budget: int, counters: np.ndarray, pair_log: np.ndarray) -> float:
     """Process events in time order until ``duration`` or the budget; returns the time flown. Positions are
-    left at each particle's last event (``position_time``): ``finish_and_scatter`` brings them to the end.
+    left at each particle's last event (``position_time``): ``finish_call`` brings them to the end.
 
-    With ``rebuild``, first sort into cells and predict every particle from scratch (O(N)). Moves the state's
-    rows (``gather_cells`` fills them): positions and velocities change in place, ``alive`` is cleared on removal.
+    With ``rebuild``, first sort into cells and predict every particle from scratch (O(N)). Moves the caller's
+    rows: positions, velocities and collision times change in place, ``alive`` is cleared on removal.
     """
-    pos, vel, radius, mass, alive = state.pos, state.vel, state.radius, state.mass, state.alive
     n = pos.shape[0]
     bounds_mode, low, high = box.mode, box.low, box.high
     collide_pairs, collide_obstacle = contacts.pairs, contacts.obstacle
@@ -285,7 +245,6 @@ def cell_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
     heap, queue_rows, first_in_bin = state.calendar.heap, state.calendar.rows, state.calendar.first
     current_bin, heap_size, in_bins, offset, bin_width = calendar_counters(state.calendar)
     pair_partner, pair_collisions = state.pair_partner, state.pair_collisions
-    last_hit = state.last_hit
     periodic = bounds_mode == BOUNDS_WRAP
     walls = bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE
     queue = np.empty(max(n, 2), np.int64)
@@ -504,6 +463,6 @@ def cell_events(duration: float, rebuild: bool, contacts: Contacts, box: Box, gr
                 prev_in_cell[head[b]] = i
             head[b] = i
     counters[EVENTS] += events
-    # finish_and_scatter lowers every event time by the time flown: the calendar's clock moves on by it
+    # finish_call lowers every event time by the time flown: the calendar's clock moves on by it
     store_counters(state.calendar, current_bin, heap_size, in_bins, offset + flown, bin_width)
     return flown

@@ -37,19 +37,22 @@ if TYPE_CHECKING:
 class Neighbours(NamedTuple):
     """One way for the fast engine to find partners, as the few functions ``Flight`` calls (the shape of JAX-MD's
     ``NeighborListFns``): ``plan`` a grid and a fresh state for the particles, ``fly`` one call on the caller's
-    rows (gathering them on a rebuild, scattering and checking them after, into the engine's order when asked:
-    the time flown and the first unfit row), ``overflowed``: whether a call stopped because a list was full."""
+    rows (in place, or gathering them on a rebuild and scattering them after, into the engine's order when asked;
+    checking them: the time flown and the first unfit row), ``overflowed``: whether a call stopped because a list
+    was full; ``in_place``: whether it flies the caller's rows themselves (a sort then moves every column before
+    the call) or copies of them in rows of its own (the sort moves the columns it does not carry)."""
 
     name: str  # 'cells', 'lists' or 'swept', as the scene's neighbours key names them
     plan: Callable[..., tuple[Grid, Any]]  # (pos, vel, alive, radius, box, list slots, duration, buffers)
     fly: Callable[..., tuple[float, int]]
     overflowed: Callable[[Any], bool]
+    in_place: bool
 
 
 CELLS = Neighbours('cells', lambda pos, vel, alive, radius, box, slots, duration, buffers:
-                   plan_cells(pos, alive, radius, box, buffers), cell_flight, lambda state: False)
-LISTS = Neighbours('lists', plan_lists, fly_lists, lambda state: bool(state.overflowed[0]))
-SWEPT = Neighbours('swept', partial(plan_lists, swept=True), fly_lists, LISTS.overflowed)
+                   plan_cells(pos, alive, radius, box, buffers), cell_flight, lambda state: False, True)
+LISTS = Neighbours('lists', plan_lists, fly_lists, lambda state: bool(state.overflowed[0]), False)
+SWEPT = Neighbours('swept', partial(plan_lists, swept=True), fly_lists, LISTS.overflowed, False)
 BY_NAME = {neighbours.name: neighbours for neighbours in (CELLS, LISTS, SWEPT)}
 
 
@@ -78,7 +81,8 @@ class Planned(NamedTuple):
 DEADLINE_EVENTS = 100_000
 MIN_DEADLINE_EVENTS = 2_000
 # From this many particles a plan of the fast engine leaves the caller's rows in the engine's order, sorted by
-# cell (the engine writes them back there, ``Particles.sort_for_flight`` moves the rest): the next gather and
+# cell (the lists write them back there and ``Particles.sort_for_flight`` moves the rest; for the cells, which fly
+# the caller's rows in place, it moves them all before the call): the next gather and
 # scatter, and the kicks between flights, then read rows in the order of space (the settled 96 000 fountain,
 # alternating with rows in birth order: frames 0.85-0.88x, the field's kicks 0.67-0.78x, flights 0.85-0.90x; the
 # same state bit for bit, particle by particle; settled at 10 000 / 20 000 alive, with the parallel kernels
@@ -238,7 +242,7 @@ class Flight:
                 self.planned = self._plan(pos, vel, alive, radius, duration - flown)
             neighbours, grid, state = self.planned
             if sort_rows:
-                self._sort_rows(particles, state.order)
+                self._sort_rows(particles, state.order, every_column=neighbours.in_place)
             events = self.counters[EVENTS]
             called_flown, unfit = neighbours.fly(pos, vel, radius, mass, alive, last_hit, duration - flown, rebuild,
                                                  self.contacts, self.box, grid, state, call_budget, self.counters,
@@ -264,10 +268,11 @@ class Flight:
             self.invalidate()
         return flown, unfit
 
-    def _sort_rows(self, particles: Particles, order: np.ndarray) -> None:
+    def _sort_rows(self, particles: Particles, order: np.ndarray, every_column: bool) -> None:
         """Before a call that leaves the rows in ``order`` (the old row of each new one): the columns the engine
-        does not carry go there now, and the pairs logged so far are renamed to the rows they will have."""
-        particles.sort_for_flight(order)
+        does not carry (``every_column``: all of them) go there now, and the pairs logged so far are renamed to
+        the rows they will have."""
+        particles.sort_for_flight(order, every_column)
         logged = self.pair_log[:min(int(self.counters[PP]), len(self.pair_log))]
         new_row = np.empty(len(order), np.int64)
         new_row[order] = np.arange(len(order))
