@@ -223,17 +223,33 @@ def test_fast_matches_reference_with_mixed_radii_and_masses(bounds, neighbours):
         np.testing.assert_allclose((fast.masses[:, None] * fast.velocities).sum(axis=0), momentum, atol=1e-9)
 
 
+@pytest.mark.parametrize('bounds', ['reflect', 'wrap'])
 @pytest.mark.parametrize('neighbours', ['cells', 'lists', 'swept'])
-def test_fast_and_reference_collide_the_same_pairs_in_the_same_order(neighbours):
+def test_fast_and_reference_collide_the_same_pairs_in_the_same_order(neighbours, bounds):
+    """In a periodic box too: there a cell crossing re-predicts from the layer it brings in and its partner's
+    image, a crossing through the box's face from all 27 cells."""
     positions, velocities = random_layout(5, 80, None)
     logs = []
     for engine in ('reference', neighbours):
-        world = world_of(engine, bounds='reflect')
+        world = world_of(engine, bounds=bounds)
         world.add_particles(positions, velocities)
         world.record_pairs(10_000)
         world.step(30)
         logs.append(world.recorded_pairs)
     assert len(logs[0]) == world.stats['pp_collisions'] > 20
+    np.testing.assert_array_equal(logs[0], logs[1])
+
+
+def test_a_periodic_gas_collides_the_same_pairs_as_the_reference_across_its_faces():
+    """A gas in a periodic box 6 cells wide, where many pairs meet through the box's faces: the cell engine (its
+    crossings re-predict from the layer they bring in and the partner's image) logs the reference's pairs."""
+    logs = []
+    for engine in ('reference', 'fast'):
+        world = gas_world(150, 0.25, engine=engine, mode='wrap', neighbours='cells', rate=60.0)
+        world.record_pairs(100_000)
+        world.step(20)
+        logs.append(world.recorded_pairs)
+    assert world.flight.neighbours_in_use == 'cells' and len(logs[0]) > 300
     np.testing.assert_array_equal(logs[0], logs[1])
 
 

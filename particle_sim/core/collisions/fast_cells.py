@@ -22,9 +22,11 @@ reference counting, as ``jit.hold`` explains). What runs once per call (sorting 
 rebuild, filling the calendar, bringing everyone to the end) is in kernels of its own. ``fast_lists`` follows
 the same rule.
 
-A cell crossing leaves the velocity as it was, so outside periodic boxes it re-predicts from the layer of
-cells it brings in and the earliest pair of the particle's last scan (``pair_partner``), unless that partner
-collided since; partners that collided re-predicted themselves, with this particle among their neighbours.
+A cell crossing leaves the velocity as it was, so it re-predicts from the layer of cells it brings in and the
+earliest pair of the particle's last scan (``pair_partner``, with its image in a periodic box: ``pair_shift``),
+unless that partner collided since; partners that collided re-predicted themselves, with this particle among
+their neighbours. A crossing through a periodic face changes the images and scans all 27 cells, as does any
+crossing in a periodic box fewer than 3 cells wide.
 
 The engine flies the caller's rows in place, with no copy of its own to gather or scatter (a frame of the
 5 000-sphere gas at 240 frames/s spent 50-60 us copying them back); from ``Flight.sort_from`` particles a plan
@@ -96,6 +98,7 @@ class CellState(NamedTuple):
     event_shift: np.ndarray  # (n, 3) [m] periodic image shift of the partner
     pair_partner: np.ndarray  # (n,) int32 the earliest pair of the last scan, even when later than the event; -1
     pair_collisions: np.ndarray  # (n,) int64 that partner's collision counter then
+    pair_shift: np.ndarray  # (n, 3) [m] and the periodic image shift of it (0 outside periodic boxes)
     calendar: Calendar  # the event queue, by event_time
     order: np.ndarray  # (n,) int64 the rows in bucket order, for a plan that sorts the caller's rows by cell
 
@@ -115,7 +118,8 @@ def plan_cells(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
         event_partner=b.full('event partner', n, -1, np.int32),
         event_partner_collisions=b.zeros('event partner collisions', n, np.int64),
         event_shift=b.zeros('event shift', (n, 3)), pair_partner=b.full('pair partner', n, -1, np.int32),
-        pair_collisions=b.zeros('pair collisions', n, np.int64), calendar=new_calendar(n, b),
+        pair_collisions=b.zeros('pair collisions', n, np.int64), pair_shift=b.zeros('pair shift', (n, 3)),
+        calendar=new_calendar(n, b),
         order=bucket_order(pos, grid, mask, buckets, b))
     return grid, state
 
@@ -174,9 +178,10 @@ def pair_events_by_half_shell(pos: np.ndarray, vel: np.ndarray, radius: np.ndarr
     event_time, event_kind, event_partner = state.event_time, state.event_kind, state.event_partner
     event_partner_collisions, event_shift = state.event_partner_collisions, state.event_shift
     collisions, pair_partner, pair_collisions = state.collisions, state.pair_partner, state.pair_collisions
+    pair_shift = state.pair_shift
     n = pos.shape[0]
     pair_time = np.full(n, NEVER)
-    pair_shift = np.zeros((n, 3))
+    pair_shift[:] = 0.0
     pair_partner[:] = -1
     for b in range(head.shape[0]):  # bucket by bucket: neighbours' rows are then mostly in the cache already
         i = head[b]
@@ -244,8 +249,10 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
     event_partner_collisions, event_shift = state.event_partner_collisions, state.event_shift
     heap, queue_rows, first_in_bin = state.calendar.heap, state.calendar.rows, state.calendar.first
     current_bin, heap_size, in_bins, offset, bin_width = calendar_counters(state.calendar)
-    pair_partner, pair_collisions = state.pair_partner, state.pair_collisions
+    pair_partner, pair_collisions, pair_shift = state.pair_partner, state.pair_collisions, state.pair_shift
     periodic = bounds_mode == BOUNDS_WRAP
+    # A crossing scans the layer it brings in only where offsets name distinct cells (3 or more per periodic axis).
+    layer_scans = not periodic or min(dims[0], dims[1], dims[2]) >= 3
     walls = bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE
     queue = np.empty(max(n, 2), np.int64)
     queued = 0
@@ -289,10 +296,11 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                     j = pair_partner[i]  # the earliest pair among the cells that stay, from the last scan
                     if j >= 0:
                         lag = t - pos_time[j]
+                        sx, sy, sz = pair_shift[i, 0], pair_shift[i, 1], pair_shift[i, 2]
                         dt = time_of_impact(
-                            pos[j, 0] + vel[j, 0] * lag - pos[i, 0], pos[j, 1] + vel[j, 1] * lag - pos[i, 1],
-                            pos[j, 2] + vel[j, 2] * lag - pos[i, 2], vel[j, 0] - vel[i, 0], vel[j, 1] - vel[i, 1],
-                            vel[j, 2] - vel[i, 2], radius[i] + radius[j])
+                            pos[j, 0] + vel[j, 0] * lag + sx - pos[i, 0], pos[j, 1] + vel[j, 1] * lag + sy - pos[i, 1],
+                            pos[j, 2] + vel[j, 2] * lag + sz - pos[i, 2], vel[j, 0] - vel[i, 0],
+                            vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2], radius[i] + radius[j])
                         pair_best, pair_other, pair_other_collisions = t + dt, j, collisions[j]
                 for axis in range(3):
                     v = vel[i, axis]
@@ -358,6 +366,9 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                                     j = next_in_cell[j]
                     pair_partner[i] = pair_other
                     pair_collisions[i] = pair_other_collisions
+                    pair_shift[i, 0] = sx
+                    pair_shift[i, 1] = sy
+                    pair_shift[i, 2] = sz
                     if pair_best < best:
                         best, kind, other, other_collisions = pair_best, EVENT_PAIR, pair_other, pair_other_collisions
                     else:
@@ -445,7 +456,8 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
             axis = event_partner[i] >> 1
             step = 1 if event_partner[i] & 1 else -1
             c = cell[i, axis] + step
-            if c < 0 or c >= dims[axis]:
+            wrapped = c < 0 or c >= dims[axis]
+            if wrapped:
                 # A periodic face: re-enter through the opposite one. Partners' recorded images change.
                 pos[i, axis] = low[axis] if step > 0 else high[axis]
                 c = c % dims[axis]
@@ -454,7 +466,7 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
             # Its velocity is unchanged: the pairs of the cells that stay are known from its last scan, while
             # their earliest pair_partner has not collided since (the partners that did re-predicted themselves).
             j = pair_partner[i]
-            if not periodic and (j < 0 or (alive[j] and collisions[j] == pair_collisions[i])):
+            if layer_scans and not wrapped and (j < 0 or (alive[j] and collisions[j] == pair_collisions[i])):
                 crossed = event_partner[i]
             b = bucket_of((cell[i, 0] * dims[1] + cell[i, 1]) * dims[2] + cell[i, 2], mask)
             next_in_cell[i] = head[b]
