@@ -354,15 +354,22 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                                 while j >= 0:
                                     if j != i:
                                         lag = t - pos_time[j]
-                                        dt = time_of_impact(
-                                            pos[j, 0] + vel[j, 0] * lag + shift_x - pos[i, 0],
-                                            pos[j, 1] + vel[j, 1] * lag + shift_y - pos[i, 1],
-                                            pos[j, 2] + vel[j, 2] * lag + shift_z - pos[i, 2],
-                                            vel[j, 0] - vel[i, 0], vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2],
-                                            radius[i] + radius[j])
-                                        if t + dt < pair_best:
-                                            pair_best, pair_other, pair_other_collisions = t + dt, j, collisions[j]
-                                            sx, sy, sz = shift_x, shift_y, shift_z
+                                        rx = pos[j, 0] + vel[j, 0] * lag + shift_x - pos[i, 0]
+                                        ry = pos[j, 1] + vel[j, 1] * lag + shift_y - pos[i, 1]
+                                        rz = pos[j, 2] + vel[j, 2] * lag + shift_z - pos[i, 2]
+                                        vx = vel[j, 0] - vel[i, 0]
+                                        vy = vel[j, 1] - vel[i, 1]
+                                        vz = vel[j, 2] - vel[i, 2]
+                                        b = rx * vx + ry * vy + rz * vz
+                                        sigma = radius[i] + radius[j]
+                                        # Receding, or its time c / (-b + sqrt(disc)) >= c / (-2 b) is no earlier
+                                        # than the best: no root needed (as in fast_lists).
+                                        if b < 0.0 and (rx * rx + ry * ry + rz * rz - sigma * sigma
+                                                        < (pair_best - t) * (-2.0 * b)):
+                                            dt = time_of_impact(rx, ry, rz, vx, vy, vz, sigma)
+                                            if t + dt < pair_best:
+                                                pair_best, pair_other, pair_other_collisions = t + dt, j, collisions[j]
+                                                sx, sy, sz = shift_x, shift_y, shift_z
                                     j = next_in_cell[j]
                     pair_partner[i] = pair_other
                     pair_collisions[i] = pair_other_collisions
