@@ -9,7 +9,7 @@ from particle_sim.core.effects import field as field_module
 from particle_sim.core.effects import generator as generator_module
 from particle_sim.core.effects import gravity as gravity_module
 from particle_sim.core.effects.field import cell_lists, curve_vertices, field_kick, influence_weight, segment_cells
-from particle_sim.core.effects.generator import place_on_sphere, sample_directions
+from particle_sim.core.effects.generator import near_surface, place_on_sphere, sample_directions
 from particle_sim.core.effects.gravity import acceleration
 
 SCENES = Path(__file__).resolve().parents[1] / 'config' / 'scenes'
@@ -211,6 +211,21 @@ def test_generator_never_spawns_overlapping_and_counts_what_it_skips():
     assert d.min() >= 0.1 - 1e-9
     assert np.all(np.linalg.norm(pos - [0.5, 0, 0], axis=1) >= 0.35 - 1e-9)
     assert world.stats['spawn_skipped'] > 0
+
+
+@pytest.mark.parametrize('radius, reach', [(1.0, 0.1), (0.05, 0.1)])
+def test_near_surface_finds_every_particle_within_reach_of_the_sphere_and_few_beyond(radius, reach):
+    """Compared in squares, with a relative margin of 1e-9: every particle whose distance to the surface is under
+    ``reach`` is a candidate (inside a sphere smaller than the reach, the centre too), and none beyond the margin."""
+    rng = np.random.default_rng(4)
+    center = np.array([0.3, -0.2, 0.1])
+    distances = np.concatenate([rng.uniform(0.0, radius + 2 * reach, 4000), [0.0, radius + reach, radius - reach]])
+    pos = center + sample_directions(rng, len(distances), 'uniform') * distances[:, None]
+    found = set(near_surface(pos, center, radius, reach).tolist())
+    gap = np.abs(np.linalg.norm(pos - center, axis=1) - radius)
+    assert set(np.flatnonzero(gap < reach).tolist()) <= found
+    assert all(gap[i] < reach * (1 + 1e-6) for i in found)
+    assert (4000 in found) == (radius < reach)  # the particle at the centre
 
 
 def test_placement_tests_each_candidate_against_the_particles_of_its_x_slab_as_against_all():
