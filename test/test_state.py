@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from particle_sim.core.state import Particles, Snapshot
+from particle_sim.core.state import Particles
 
 
 @pytest.mark.parametrize('share', [0.0, 0.3, 1.0])
@@ -45,32 +45,6 @@ def test_a_snapshot_restores_every_column_after_moves_removals_and_appends():
         assert particles.n == 40 and particles.next_id == 40
         for array, old in zip(particles._arrays(), before):
             np.testing.assert_array_equal(array[:40], old)
-
-
-def test_a_kept_snapshot_taken_again_restores_the_later_state_in_the_same_memory():
-    """The World's rollback point is one kept snapshot, taken again each frame into its own memory: each taking
-    restores what it saw, whatever moved since, and once closed, rows that move copy nothing for it."""
-    rng = np.random.default_rng(7)
-    particles = filled(rng)
-    kept = Snapshot(0, 0, [], kept=True)
-    for _ in range(3):
-        particles.pos[:particles.n] += 1.0
-        particles.append(rng.normal(size=(2, 3)), rng.normal(size=(2, 3)), np.full(2, 0.3), np.ones(2), 1.0)
-        before = [array[:particles.n].copy() for array in particles._arrays()]
-        n, next_id = particles.n, particles.next_id
-        particles.snapshot(into=kept)
-        memory = [buffer.ctypes.data for buffer in kept.buffers.values()]
-        particles.vel[:n] *= -1.0
-        particles.keep(rng.random(n) < 0.5)
-        particles.restore(kept)
-        assert particles.n == n and particles.next_id == next_id
-        for array, old in zip(particles._arrays(), before):
-            np.testing.assert_array_equal(array[:n], old)
-        assert [buffer.ctypes.data for buffer in kept.buffers.values()][:len(memory)] == memory
-        particles.close(kept)
-        kept.fixed = None
-        particles.keep(rng.random(particles.n) < 0.9)
-        assert kept.fixed is None
 
 
 def test_a_snapshot_for_other_particles_must_be_complete():

@@ -216,11 +216,9 @@ def main(argv=None):
         part = world.scene.dt / world.scene.get('substeps')
         _, engine = neighbours.plan(pos, vel, alive, radius, world.flight.box, world.flight.list_capacity, part)
         state = sum(a.nbytes for a in world.particles._arrays()) / world.particles.capacity
-        rollback = sum(a.nbytes for a in world._rollback.buffers.values()) / world.particles.capacity
         held = sum(v.nbytes for v in engine if isinstance(v, np.ndarray)) / n
-        print(f'memory: {state + rollback + held:.0f} bytes per particle at {n} alive (state {state:.0f} per slot '
-              f'of the capacity, the frames\' rollback copies {rollback:.0f}, fast engine {held:.0f} with its '
-              f'{neighbours.name} neighbours)')
+        print(f'memory: {state + held:.0f} bytes per particle at {n} alive (state {state:.0f} per slot of the '
+              f'capacity, fast engine {held:.0f} with its {neighbours.name} neighbours)')
     node.destroy_node()
     rclpy.shutdown()
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')

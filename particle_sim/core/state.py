@@ -60,26 +60,20 @@ class Particles:
         them."""
         for snapshot in self._open:
             if snapshot.fixed is None:
-                snapshot.fixed = [snapshot.copy_of(column, array) for column, array in enumerate(self._fixed(), 3)]
+                snapshot.fixed = [array[:snapshot.n].copy() for array in self._fixed()]
 
-    def snapshot(self, complete: bool = False, into: Snapshot | None = None) -> Snapshot:
+    def snapshot(self, complete: bool = False) -> Snapshot:
         """The alive rows as they are, to put back with ``restore`` (a refused frame keeps the old state).
         Positions, velocities and collision times, which a frame changes in place, are copied now; the other
-        columns only when ``keep`` reorders rows while the snapshot is open (most frames remove nobody), or
-        now with ``complete`` (a snapshot for another Particles). ``into``: a snapshot taken again, in its own
-        memory (``Snapshot.kept``), open until ``close``."""
-        snapshot = into if into is not None else Snapshot(self.n, self.next_id, [])
-        snapshot.n, snapshot.next_id, snapshot.fixed = self.n, self.next_id, None
-        snapshot.moving = [snapshot.copy_of(column, array) for column, array in enumerate(self._moving())]
+        columns only when ``keep`` reorders rows while the snapshot is alive (most frames remove nobody), or
+        now with ``complete`` (a snapshot for another Particles)."""
+        n = self.n
+        snapshot = Snapshot(n, self.next_id, [array[:n].copy() for array in self._moving()])
         if complete:
-            snapshot.fixed = [snapshot.copy_of(column, array) for column, array in enumerate(self._fixed(), 3)]
+            snapshot.fixed = [array[:n].copy() for array in self._fixed()]
         else:
             self._open.add(snapshot)
         return snapshot
-
-    def close(self, snapshot: Snapshot) -> None:
-        """Stop keeping ``snapshot`` able to restore: rows that move from now on copy nothing for it."""
-        self._open.discard(snapshot)
 
     def restore(self, snapshot: Snapshot) -> None:
         if snapshot.fixed is None and snapshot not in self._open:
@@ -101,29 +95,13 @@ class Particles:
 
 
 class Snapshot:
-    """Rows 0..n-1 of a Particles as they were (``Particles.snapshot``). A ``kept`` one is taken again and again
-    (the World's rollback point, every frame) into memory of its own, as long as the columns: fresh memory for
-    each frame's copies (the moving columns, and the others when rows move) cost 4.6-4.9 ms a frame at 96 000
-    particles, copies into memory touched before 0.35-0.42."""
+    """Rows 0..n-1 of a Particles as they were (``Particles.snapshot``)."""
 
-    __slots__ = ('n', 'next_id', 'moving', 'fixed', 'kept', 'buffers', '__weakref__')
+    __slots__ = ('n', 'next_id', 'moving', 'fixed', '__weakref__')
 
-    def __init__(self, n: int, next_id: int, moving: list, kept: bool = False) -> None:
+    def __init__(self, n: int, next_id: int, moving: list) -> None:
         self.n, self.next_id, self.moving = n, next_id, moving
         self.fixed: list | None = None  # the columns rows only move in: copied before the first reordering
-        self.kept = kept
-        self.buffers: dict[int, np.ndarray] = {}  # a kept snapshot's memory, by column
-
-    def copy_of(self, column: int, array: np.ndarray) -> np.ndarray:
-        """Rows 0..n-1 of ``array`` (the Particles' column number ``column``): a new copy, or for a kept snapshot
-        a copy into its memory for that column."""
-        if not self.kept:
-            return array[:self.n].copy()
-        buffer = self.buffers.get(column)
-        if buffer is None or buffer.shape != array.shape:
-            buffer = self.buffers[column] = np.empty_like(array)
-        np.copyto(buffer[:self.n], array[:self.n])
-        return buffer[:self.n]
 
 
 @kernel

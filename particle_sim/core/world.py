@@ -15,7 +15,7 @@ from .effects import REGISTRY, Effect
 from .jit import CompileNotice, use_threads
 from .params import BY_PATH, MAX_COORDINATE, MAX_SPEED, Param
 from .scene import Scene, SceneError
-from .state import Particles, Snapshot, first_unfit
+from .state import Particles, first_unfit
 
 OVERLAP_TOLERANCE = 1e-9  # relative to the contact distance
 
@@ -59,7 +59,6 @@ class World:
         self._stats: dict[str, float] = {name: 0 for name in COUNTER_NAMES}
         self._stats.update(spawned=0, spawn_skipped=0, spawn_capped=0, expired=0, flight_cut=0.0)
         self._timings: dict[str, float] = {}
-        self._rollback = Snapshot(0, 0, [], kept=True)  # each frame's rollback point, in memory kept between frames
         if scene.get('particles.initial'):
             self.add_particles(*initial_particles(scene, self.rng))
 
@@ -173,24 +172,19 @@ class World:
 
     def _step(self, frames: int):
         for _ in range(frames):
-            saved = self._state_with(self.particles.snapshot(into=self._rollback))
+            saved = self.snapshot()
             try:
                 self._frame()
             except UnstableStep:
                 self.restore(saved)
                 raise
-            finally:
-                self.particles.close(self._rollback)
             self.frame += 1
 
     def snapshot(self) -> tuple:
         """The state as it is now (particles, counters, random generator), for ``restore``: a caller that adds
         particles before a frame can take them back with the frame, as ``step`` does with its own changes."""
-        return self._state_with(self.particles.snapshot())
-
-    def _state_with(self, particles: Snapshot) -> tuple:
-        """A ``snapshot`` holding these particles."""
-        return self.frame, particles, self.flight.counters.copy(), dict(self._stats), self.rng.bit_generator.state
+        return (self.frame, self.particles.snapshot(), self.flight.counters.copy(), dict(self._stats),
+                self.rng.bit_generator.state)
 
     def restore(self, saved: tuple) -> None:
         """Put back the state of a ``snapshot`` of this world (the parameters stay as they are)."""
