@@ -140,10 +140,10 @@ def unfit(pos: np.ndarray, vel: np.ndarray, i: int, limit2: float) -> bool:
 
 
 @helper
-def first_unfit_row(first: int, pos: np.ndarray, vel: np.ndarray, r: int, limit2: float, i: int) -> int:
-    """``first``, or the caller row i of engine row r where r is ``unfit`` and i comes before ``first`` (-1: none
-    yet): the first unfit caller row, from a pass over the engine's rows in their own order."""
-    return i if unfit(pos, vel, r, limit2) and (first < 0 or i < first) else first
+def first_unfit_row(first: int, pos: np.ndarray, vel: np.ndarray, i: int, limit2: float) -> int:
+    """``first``, or row i where it is ``unfit`` and comes before ``first`` (-1: none yet): the first unfit row,
+    from a pass over the rows in any order (the lists' scatter visits them in the engine's)."""
+    return i if unfit(pos, vel, i, limit2) and (first < 0 or i < first) else first
 
 
 @kernel
@@ -165,5 +165,5 @@ def fly_straight(pos: np.ndarray, vel: np.ndarray, duration: float, speed_limit:
     for i in range(pos.shape[0]):
         for axis in range(3):
             pos[i, axis] += vel[i, axis] * duration
-        first = first_unfit_row(first, pos, vel, i, limit2, i)
+        first = first_unfit_row(first, pos, vel, i, limit2)
     return first

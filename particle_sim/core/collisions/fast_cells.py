@@ -137,7 +137,7 @@ def finish_call(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, last_hit: n
             lag = flown - state.position_time[i]
             for axis in range(3):
                 pos[i, axis] += vel[i, axis] * lag
-            first = first_unfit_row(first, pos, vel, i, limit2, i)
+            first = first_unfit_row(first, pos, vel, i, limit2)
         state.position_time[i] = 0.0
         state.event_time[i] -= flown
         last_hit[i] -= flown

@@ -268,7 +268,7 @@ def scatter_lists(state: ListState, box: Box, pos: np.ndarray, vel: np.ndarray, 
         alive[i] = state.alive[r]
         last_hit[i] = motion[r, 7]
         if state.alive[r]:
-            first = first_unfit_row(first, pos, vel, i, limit2, i)
+            first = first_unfit_row(first, pos, vel, i, limit2)
     return first
 
 

@@ -176,7 +176,10 @@ class Flight:
         removed = int(self.counters[REMOVED])
         if self.engine == 'fast':
             flown, unfit = self._fly_fast(particles, alive, duration, budget, deadline, speed_limit)
-            return Flown(flown, alive, int(self.counters[REMOVED]) - removed, unfit)
+            removed = int(self.counters[REMOVED]) - removed
+            if removed:
+                self.invalidate()
+            return Flown(flown, alive, removed, unfit)
         if self.engine == 'reference':
             flown = reference_flight(pos, vel, radius, mass, alive, last_hit, duration, self.contacts, self.box,
                                      budget, self.counters, self.pair_log)
@@ -232,7 +235,6 @@ class Flight:
         last_hit = particles.last_hit[:n]
         flown = 0.0
         chunk = DEADLINE_EVENTS
-        removed = self.counters[REMOVED]
         while True:
             call_budget = min(budget, chunk) if deadline is not None else budget
             called = time.perf_counter()
@@ -264,8 +266,6 @@ class Flight:
             self.list_capacity += self.list_capacity // 2
             self.lists_outgrown = self.list_capacity > LONGEST_LISTS
             self.planned = None
-        if self.counters[REMOVED] > removed:
-            self.invalidate()
         return flown, unfit
 
     def _sort_rows(self, particles: Particles, order: np.ndarray, every_column: bool) -> None:
