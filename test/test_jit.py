@@ -86,3 +86,28 @@ def test_the_serial_and_parallel_versions_of_a_kernel_keep_their_own_cache_entri
         assert (hits, misses) == ((0, 1) if order == '1' else (1, 0)), order  # compiled once each, then loaded
     assert sorted(path.name.split('-')[0] for path in tmp_path.rglob('gravity.gravity_kick*.nbi')) == [
         'gravity.gravity_kick_parallel', 'gravity.gravity_kick_serial']
+
+
+def test_prefetch_row_leaves_every_array_as_it_was_and_takes_any_row_type():
+    """A prefetch is a hint: kernels that ask for rows of 1-d and 2-d arrays of several types, by int32 and int64
+    rows, compile and compute what they computed without it; the arrays are unchanged."""
+    import numpy as np
+
+    from particle_sim.core.jit import njit, prefetch_row
+
+    @njit
+    def summed(rows, table, flags, order):
+        total = 0.0
+        for k in range(order.shape[0]):
+            prefetch_row(table, order[k])
+            prefetch_row(rows, np.int32(order[k]))
+            prefetch_row(flags, order[k])
+            total += table[order[k], 1] + rows[order[k]] + flags[order[k]]
+        return total
+
+    rng = np.random.default_rng(3)
+    rows, table = rng.random(50), rng.random((50, 8))
+    flags, order = rng.random(50) < 0.5, rng.permutation(50)
+    kept = rows.copy(), table.copy(), flags.copy()
+    assert summed(rows, table, flags, order) == pytest.approx(table[order, 1].sum() + rows.sum() + flags.sum())
+    assert all(np.array_equal(a, b) for a, b in zip((rows, table, flags), kept))

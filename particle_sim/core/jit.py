@@ -53,7 +53,11 @@ def _choose_cache_dir() -> str | None:
 CACHE_DIR = _choose_cache_dir()
 
 # NUMBA_CACHE_DIR must be set before numba is imported; prange is re-exported for the parallel kernels.
+from llvmlite import ir  # noqa: E402
 from numba import config, njit, prange, set_num_threads  # noqa: E402, F401
+from numba import types as numba_types  # noqa: E402
+from numba.core import cgutils  # noqa: E402
+from numba.extending import intrinsic  # noqa: E402
 
 KERNELS: list = []  # every compiled dispatcher, for the compile counts
 
@@ -127,6 +131,28 @@ def hold(a: Any, b: Any, c: Any, d: Any) -> None:
     numba 0.68 keeps an increment and a decrement per array and call (measured: 35-45 ns a call of a helper that
     does almost nothing, against 2-4 ns)."""
     return None
+
+
+@intrinsic
+def _prefetch_row(typingctx: Any, array: Any, row: Any) -> Any:
+    """Ask the CPU to bring the cache line of ``array[row, 0...]`` in, without waiting for it (LLVM's prefetch:
+    a read, kept in every level): a row the event loop will read soon arrives while it works on the present one."""
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        array_type = signature.args[0]
+        rows = context.make_array(array_type)(context, builder, args[0])
+        index = ([context.cast(builder, args[1], signature.args[1], numba_types.intp)]
+                 + [context.get_constant(numba_types.intp, 0)] * (array_type.ndim - 1))
+        pointer = builder.bitcast(cgutils.get_item_pointer(context, builder, array_type, rows, index),
+                                  ir.IntType(8).as_pointer())
+        i32 = ir.IntType(32)
+        prefetch = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [pointer.type, i32, i32, i32]), 'llvm.prefetch.p0i8')
+        builder.call(prefetch, [pointer, ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+    return numba_types.void(array, row), codegen
+
+
+prefetch_row: Any = _prefetch_row  # called as prefetch_row(array, row) in kernels (numba supplies typingctx)
 
 
 def compile_counts() -> tuple[int, int]:

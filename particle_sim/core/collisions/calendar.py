@@ -242,6 +242,17 @@ def earliest(heap: np.ndarray, rows: np.ndarray, first: np.ndarray, event_time: 
 
 
 @helper
+def likely_next(heap: np.ndarray, first: np.ndarray, event_time: np.ndarray, current: int, heap_size: int) -> int:
+    """The row whose event most likely follows the earliest one (heap[0]) once it is done: the sooner of the
+    heap's next two, else the first of the next bin's list (-1: none), for an engine to ask for its rows early."""
+    row = first[(current + 1) & (first.shape[0] - 2)]
+    if heap_size > 1:
+        row = heap[2] if heap_size > 2 and event_time[heap[2]] < event_time[heap[1]] else heap[1]
+    hold(heap, first, event_time, event_time)
+    return row
+
+
+@helper
 def push(heap: np.ndarray, rows: np.ndarray, event_time: np.ndarray, i: int, heap_size: int) -> int:
     """Put row i, in no list, into the heap of ``heap_size`` rows; returns the heap's new size."""
     rows[i, BIN] = IN_HEAP

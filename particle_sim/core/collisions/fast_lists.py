@@ -36,6 +36,13 @@ cell key, in rows sorted by level and cell (the rebuild of the settled fountain 
 with separate centre, radius, shell, level and cell arrays in level-0 order; 1.9x so). Queue and times work as
 in the cell engine (``fast_cells``), and for the reason measured there (reference counting) the per-event path
 is written inline.
+
+Once the state outgrows the caches an event mostly waits for memory, so it first asks for the rows it will read
+(its partners' motion, its partner's list) and for those of the particle whose event likely comes next
+(``likely_next``), without waiting for them (``prefetch_row``): the gas at packing 0.45, alternating five times,
+medians 4.8e5 against 3.6e5 collisions/s at N = 32 000 and 2.3e5 against 2.0e5 at 256 000, the same flight; a
+second stage (the next particle's partners, once its list has come) gave 4.7e5 and 1.8e5. The cell engine, asked
+for the next particle's rows alike, gained nothing (packing 0.25 at N = 4 000 and 256 000, the 5 000-sphere gas).
 """
 from __future__ import annotations
 
@@ -44,10 +51,19 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..jit import PARALLEL_FROM, helper, hold, kernel, parallel_kernel, prange
+from ..jit import PARALLEL_FROM, helper, hold, kernel, parallel_kernel, prange, prefetch_row
 from ..state import first_unfit_row
 from .buffers import FRESH, Buffers
-from .calendar import Calendar, calendar_counters, earliest, fill_calendar, move, new_calendar, store_counters
+from .calendar import (
+    Calendar,
+    calendar_counters,
+    earliest,
+    fill_calendar,
+    likely_next,
+    move,
+    new_calendar,
+    store_counters,
+)
 from .cells import (
     Grid,
     alive_extent,
@@ -777,6 +793,19 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
             break
         events += 1
         kind = event_kind[i]
+        # Start loading what comes next while this event works (beyond the caches, memory latency is most of an
+        # event's cost): the partners' rows its predictions read, and the rows of the likely next event's particle.
+        for k in range(neighbour_count[i]):
+            prefetch_row(motion, neighbours[i, k] >> IMAGE_BITS)
+        if kind == EVENT_PAIR:
+            prefetch_row(neighbours, event_partner[i])
+        coming = likely_next(heap, first_in_bin, event_time, current_bin, heap_size)
+        if coming >= 0:
+            prefetch_row(motion, coming)
+            prefetch_row(neighbours, coming)
+            prefetch_row(event_partner, coming)
+            prefetch_row(event_partner_collisions, coming)
+            prefetch_row(queue_rows, coming)
         lag = t - motion[i, 3]
         for axis in range(3):
             motion[i, axis] += motion[i, 4 + axis] * lag
