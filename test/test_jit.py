@@ -91,6 +91,8 @@ def test_the_serial_and_parallel_versions_of_a_kernel_keep_their_own_cache_entri
 def test_prefetch_row_leaves_every_array_as_it_was_and_takes_any_row_type():
     """A prefetch is a hint: kernels that ask for rows of 1-d and 2-d arrays of several types, by int32 and int64
     rows, compile and compute what they computed without it; the arrays are unchanged."""
+    import platform
+
     import numpy as np
 
     from particle_sim.core.jit import njit, prefetch_row
@@ -111,3 +113,5 @@ def test_prefetch_row_leaves_every_array_as_it_was_and_takes_any_row_type():
     kept = rows.copy(), table.copy(), flags.copy()
     assert summed(rows, table, flags, order) == pytest.approx(table[order, 1].sum() + rows.sum() + flags.sum())
     assert all(np.array_equal(a, b) for a, b in zip((rows, table, flags), kept))
+    if platform.machine() in ('x86_64', 'AMD64'):  # the hint reaches the machine code, once per array
+        assert next(iter(summed.inspect_asm().values())).count('prefetcht0') >= 3
