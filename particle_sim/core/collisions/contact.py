@@ -158,24 +158,3 @@ def obstacle_response(vel: np.ndarray, i: int, rx: float, ry: float, rz: float, 
         vel[i, first + 2] -= scale * rz
     hold(vel, last_hit, last_hit, last_hit)  # as in pair_response
     return approaching
-
-
-@helper
-def take_engine_order(order: np.ndarray, engine_radius: np.ndarray, engine_mass: np.ndarray, radius: np.ndarray,
-                      mass: np.ndarray) -> None:
-    """Make the engine's rows the caller's from now on: radii and masses into the caller's rows in engine order,
-    and ``order`` the identity, so that what the call changed goes back there too (``Flight`` sorts the other
-    columns)."""
-    for r in range(order.shape[0]):
-        radius[r] = engine_radius[r]
-        mass[r] = engine_mass[r]
-        order[r] = r
-
-
-@helper
-def logged_pairs_in_caller_rows(pair_log: np.ndarray, logged: int, counters: np.ndarray, order: np.ndarray) -> None:
-    """The pairs logged since ``logged`` named by the caller's rows: an engine logs its own rows (``order`` maps
-    them back)."""
-    for k in range(logged, min(counters[PP], pair_log.shape[0])):
-        pair_log[k, 0] = order[pair_log[k, 0]]
-        pair_log[k, 1] = order[pair_log[k, 1]]
