@@ -63,7 +63,8 @@ ROSDEP_INDEX = {'python3-numpy', 'python3-numba', 'python3-yaml', 'python3-matpl
 PIP_ONLY = {'mcap': 'mcap', 'zstandard': 'zstandard', 'lz4': 'lz4', 'imageio_ffmpeg': 'imageio-ffmpeg',
             'foxglove': 'foxglove-sdk', 'distributed': 'distributed', 'viser': 'viser'}
 # Imports whose rosdep key is not the module's own name.
-ROSDEP_KEYS = {'numpy': 'python3-numpy', 'numba': 'python3-numba', 'yaml': 'python3-yaml',
+# llvmlite is numba's own dependency (numba imports it): the python3-numba key brings it.
+ROSDEP_KEYS = {'numpy': 'python3-numpy', 'numba': 'python3-numba', 'llvmlite': 'python3-numba', 'yaml': 'python3-yaml',
                'matplotlib': 'python3-matplotlib', 'rosbags': 'python3-rosbags-pip', 'pytest': 'python3-pytest',
                'hypothesis': 'python3-hypothesis', 'mcap_ros2': 'mcap-ros2-support', 'launch': 'ros2launch',
                'websockets': 'python3-websockets', 'PIL': 'python3-pil', 'tqdm': 'python3-tqdm',
