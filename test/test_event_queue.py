@@ -12,6 +12,7 @@ from particle_sim.core.collisions.calendar import (
     SLOT,
     earliest,
     fill_calendar,
+    likely_next,
     move,
     new_calendar,
 )
@@ -156,3 +157,26 @@ def test_bins_sized_for_a_storm_of_tiny_times_widen_when_only_the_overflow_is_le
     assert queue.width > 1e6 * narrow
     assert queue.in_bins + queue.heap_size == np.isfinite(keys).sum()  # no more than a quarter lap: all in bins
     assert queue.holds()
+
+
+def test_the_likely_next_row_is_the_next_event_of_the_heap_or_a_row_of_the_next_bin():
+    """``likely_next``, the row an engine asks memory for early, names at each pop the next pending event where
+    the heap holds more than the earliest, else a row listed in the next bin (or -1 when that bin is empty)."""
+    rng = np.random.default_rng(7)
+    queue = Queue(rng.exponential(1.0, 400))
+    bins = len(queue.calendar.first) - 1
+    seen_heap = seen_bin = 0
+    for _ in range(1200):
+        i = queue.earliest()
+        heap, rows, first, keys = queue.arrays()
+        coming = likely_next(heap, first, keys, queue.current, queue.heap_size)
+        if queue.heap_size > 1:
+            assert keys[coming] == np.sort(keys[heap[:queue.heap_size]])[1]
+            seen_heap += 1
+        else:
+            assert coming == first[(queue.current + 1) % bins]
+            assert coming == -1 or rows[coming, BIN] == queue.current + 1
+            seen_bin += coming >= 0
+        keys[i] += rng.exponential(1.0)
+        queue.move(i)
+    assert seen_heap > 100 and seen_bin > 100  # both cases were met
