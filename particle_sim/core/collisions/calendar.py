@@ -245,7 +245,8 @@ def earliest(heap: np.ndarray, rows: np.ndarray, first: np.ndarray, event_time: 
 def likely_next(heap: np.ndarray, first: np.ndarray, event_time: np.ndarray, current: int, heap_size: int) -> int:
     """The row whose event most likely follows the earliest one (heap[0]) once it is done: the sooner of the
     heap's next two, else the first of the next bin's list (-1: none), for an engine to ask for its rows early."""
-    row = first[(current + 1) & (first.shape[0] - 2)]
+    bins = first.shape[0] - 1
+    row = first[(current + 1) & (bins - 1)]
     if heap_size > 1:
         row = heap[2] if heap_size > 2 and event_time[heap[2]] < event_time[heap[1]] else heap[1]
     hold(heap, first, event_time, event_time)

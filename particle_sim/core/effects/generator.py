@@ -18,7 +18,7 @@ if TYPE_CHECKING:
 def near_surface(pos: np.ndarray, center: np.ndarray, radius: float, reach: float) -> np.ndarray:
     """Indices of particles whose centre is within ``reach`` of the sphere's surface, or by rounding a little
     farther (a relative 1e-9: only more candidates for the exact overlap test), compared in squares: no root per
-    particle (0.37 ms a part for the 96 000 of the settled fountain)."""
+    particle (the 96 000 of the settled fountain: 0.20-0.22 ms a part, against 0.32-0.33 with a root each)."""
     outer2 = ((radius + reach) * (1.0 + 1e-9)) ** 2
     inner2 = ((radius - reach) * (1.0 - 1e-9)) ** 2 if radius > reach else -1.0
     found = np.empty(pos.shape[0], np.int64)
