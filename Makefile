@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test test-fast lint report bench soak clean simulation-interfaces browser
+.PHONY: venv demo test test-fast lint report bench counts soak clean simulation-interfaces browser
 
 # The editable install in compat mode is a path entry, not an import hook, so a clone folder named
 # particle_sim in the working directory (a namespace package) cannot shadow the package.
@@ -58,6 +58,13 @@ report: $(STAMP)
 # C_CODE=path of EDMD's Single/mdSingle.c times the C code in the same run (github.com/FSmallenburg/EDMD; gcc)
 bench: $(STAMP)  # all benchmark scripts; writes docs/benchmarks.md from what they print (~15 min)
 	$(PY) -m particle_sim.bench $(if $(C_CODE),--c-code $(C_CODE))
+
+# Instructions and cache misses per collision under valgrind's cachegrind, ours against C_CODE where given (~5 min)
+counts: $(STAMP)
+	@command -v valgrind >/dev/null || { [ "$$(id -u)" = 0 ] && \
+		{ apt-get install -y -q valgrind || { apt-get update -q && apt-get install -y -q valgrind; }; }; } || \
+		{ echo "make: counts needs valgrind: sudo apt install valgrind"; exit 1; }
+	$(PY) -m particle_sim.bench.counts $(if $(C_CODE),--c-code $(C_CODE))
 
 clean:
 	rm -rf $(VENV) build install log out .build

@@ -27,14 +27,17 @@ SETTINGS = {  # what a copy of mdSingle.c sets, as the C declaration each replac
 }
 
 
-def configured_source(text: str, packing: float, n: int) -> str:
+def configured_source(text: str, packing: float, n: int, maxtime: float | None = None) -> str:
     """``text`` of mdSingle.c set to N particles at ``packing`` from an FCC crystal, reporting every
-    REPORT_INTERVAL and running until stopped. N must be 4 k^3 (the code's FCC start)."""
+    REPORT_INTERVAL and running until stopped, or until ``maxtime`` (its simulated time) where given. N must be
+    4 k^3 (the code's FCC start)."""
     k = round((n / 4) ** (1 / 3))
     if 4 * k ** 3 != n:
         raise ValueError(f'N = {n}: the C code starts from an FCC crystal of 4 k^3 particles')
     values = {name: value for name, (_, value) in SETTINGS.items()}
     values.update(packfrac=repr(packing), N=str(n))
+    if maxtime is not None:
+        values['maxtime'] = repr(float(maxtime))
     declarations = {name: declaration for name, (declaration, _) in SETTINGS.items()}
     declarations.update(packfrac='double packfrac = ', N='int N = ')
     for name, declaration in declarations.items():
@@ -53,22 +56,28 @@ def steady_rate(reports: list[tuple[float, int]]) -> float:
     return (last - first) / (ended - started)
 
 
-def c_code_rate(source: Path, packing: float, n: int, seconds: float) -> float:
-    """The C code's collisions per second over about ``seconds`` of its steady run, built from ``source``."""
+def build_c_code(source: Path, packing: float, n: int, folder: Path, maxtime: float | None = None) -> Path:
+    """The C code from ``source`` set to the gas (``configured_source``) and built in ``folder``: its program."""
     source = Path(source)
     if shutil.which('gcc') is None:
         raise RuntimeError('--c-code: gcc is not installed (Debian: apt install gcc)')
+    for part in source.parent.glob('*.[ch]'):  # its header and the random generator it includes
+        shutil.copy(part, folder)
+    (folder / source.name).write_text(configured_source(source.read_text(), packing, n, maxtime))
+    built = subprocess.run(['gcc', *CFLAGS, source.name, '-o', 'md', '-lm'], cwd=folder, capture_output=True,
+                           text=True)
+    if built.returncode != 0:
+        raise RuntimeError(f'--c-code {source}: gcc failed:\n{built.stderr.strip()}')
+    return folder / 'md'
+
+
+def c_code_rate(source: Path, packing: float, n: int, seconds: float) -> float:
+    """The C code's collisions per second over about ``seconds`` of its steady run, built from ``source``."""
     with tempfile.TemporaryDirectory(prefix='edmd_') as folder:
-        work = Path(folder)
-        for part in source.parent.glob('*.[ch]'):  # its header and the random generator it includes
-            shutil.copy(part, work)
-        (work / source.name).write_text(configured_source(source.read_text(), packing, n))
-        built = subprocess.run(['gcc', *CFLAGS, source.name, '-o', 'md', '-lm'], cwd=work, capture_output=True,
-                               text=True)
-        if built.returncode != 0:
-            raise RuntimeError(f'--c-code {source}: gcc failed:\n{built.stderr.strip()}')
+        program = build_c_code(source, packing, n, Path(folder))
         reports: list[tuple[float, int]] = []
-        with subprocess.Popen(['stdbuf', '-oL', './md'], cwd=work, stdout=subprocess.PIPE, text=True) as run:
+        with subprocess.Popen(['stdbuf', '-oL', str(program)], cwd=folder, stdout=subprocess.PIPE,
+                              text=True) as run:
             assert run.stdout is not None
             for line in run.stdout:
                 found = REPORT.match(line)
