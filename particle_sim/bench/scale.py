@@ -201,7 +201,7 @@ def main(argv=None):
         print('| rate /s | alive N | frame ms | 30 Hz |')
         print('|---|---|---|---|')
         largest = 0
-        for rate in (1000, 2000, 3000, 3500, 4000, 7000, 10000):
+        for rate in (1000, 2000, 3000, 3250, 3500, 4000, 7000, 10000):  # finer near 30 Hz
             world = World(scene_with('fountain_large', threads=args.threads, **{'effects.generator.rate': rate}))
             settle(world)
             r = measure(world, publishers, frames=30)
