@@ -68,7 +68,9 @@ def host_cpu_env() -> dict[str, str]:
     import llvmlite.binding as llvm
     from numba.core.codegen import get_host_cpu_features
 
-    return {**os.environ, 'NUMBA_CPU_NAME': llvm.get_host_cpu_name(), 'NUMBA_CPU_FEATURES': get_host_cpu_features()}
+    return {**os.environ, 'NUMBA_CPU_NAME': llvm.get_host_cpu_name(), 'NUMBA_CPU_FEATURES': get_host_cpu_features(),
+            'PYTHONHASHSEED': '0', 'OPENBLAS_NUM_THREADS': '1', 'OMP_NUM_THREADS': '1',
+            'NUMBA_NUM_THREADS': '1'}
 
 
 def our_counts(n: int, packing: float, frames: int, folder: Path) -> Counts:
