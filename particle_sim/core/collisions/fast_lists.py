@@ -388,6 +388,7 @@ def place_sphere(i: int, remaining: float, motion: np.ndarray, radius: np.ndarra
         cells = level_dims[own, axis]
         flat = flat * cells + cell_along_axis(x, grid_low[axis], level_width[own, axis], cells)
     cell_key[i] = level_offset[own] + flat
+    hold(low, high, radius, shell)  # as in lone_event
     return own
 
 
@@ -474,6 +475,8 @@ def list_overlaps(i: int, first_level: int, first_reach: float, sphere: np.ndarr
                                     neighbours[i, found] = j << IMAGE_BITS | 9 * (sx + 1) + 3 * (sy + 1) + sz + 1
                                 found += 1
                         j = j - 1 if in_runs else next_in_cell[j]
+    hold(head, key_end, next_in_cell, cell_key)  # as in lone_event
+    hold(neighbours, level_reach, sphere, sphere)
     return found
 
 
@@ -523,7 +526,8 @@ def lone_event(i: int, t: float, motion: np.ndarray, sphere: np.ndarray, shell: 
                             motion[i, 4], motion[i, 5], motion[i, 6], obstacle_r + radius[i])
         if t + dt < best:
             best, kind = t + dt, EVENT_OBSTACLE
-    hold(radius, low, high, obstacle_c)  # arrays used in some branches only: no reference counts per call
+    hold(motion, sphere, shell, radius)  # every array used on the one exit: no reference counts per call (13 calls a
+    hold(low, high, obstacle_c, obstacle_c)  # prediction without: 2.2 % of the gas' instructions at packing 0.45)
     return best, kind, other
 
 
