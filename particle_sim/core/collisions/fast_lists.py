@@ -113,6 +113,7 @@ SWEPT_CELL = 1.5  # level 0's cell width in contact distances (the settled fount
 MAX_LEVELS = 3
 LEVEL_MARGIN = 1e-8  # a sphere's diameter stays this much under its level's cell width
 IMAGE_BITS, IMAGE_MASK = 5, 31  # a list entry's low bits name the partner's image (27 codes); rows < 2**26
+ROW_MASK = (1 << (31 - IMAGE_BITS)) - 1  # an entry's row bits
 
 
 class ListState(NamedTuple):
@@ -299,6 +300,13 @@ def _nearest(d: float, length: float, periodic: bool) -> tuple[float, int]:
 
 
 @helper
+def listed_row(entry: int) -> int:
+    """The row a list entry names. Masked to its bits, so that the compiler knows it is not negative and leaves out
+    numba's wrap-around of a negative index at each use (bench.counts: 5 339 -> 5 089 instructions a collision)."""
+    return (entry >> IMAGE_BITS) & ROW_MASK
+
+
+@helper
 def _cell_along(c: int, step: int, cells: int, periodic: bool) -> tuple[int, bool]:
     """(cell c + step on one axis, whether to scan it): the cell engine's ``neighbour_along``, but on a periodic axis
     of 1 or 2 cells each cell once (a list must not name a partner twice)."""
@@ -420,21 +428,26 @@ def list_overlaps(i: int, first_level: int, first_reach: float, sphere: np.ndarr
     (their keys follow each other unless their buckets wrap around), the settled fountain's rebuild 0.77x the time
     of walking the lists of each cell."""
     levels, buckets, capacity = level_dims.shape[0], head.shape[0], neighbours.shape[1]
+    # In locals, i's sphere and the box stay in registers through the scan; read from their arrays, they were read
+    # again at every candidate (the list's stores might alias them): 5 724 -> 5 339 instructions a collision
+    # (bench.counts, N = 4 000, packing 0.45).
+    centre_x, centre_y, centre_z, own_radius = sphere[i, 0], sphere[i, 1], sphere[i, 2], sphere[i, 3]
+    length_x, length_y, length_z = length[0], length[1], length[2]
     found = 0
     for lv in range(first_level, levels):
         largest = first_reach if lv == first_level else level_reach[lv]
         if largest == 0.0:
             continue
-        scan_reach = (sphere[i, 3] + largest) * (1.0 + REACH_MARGIN)
+        scan_reach = (own_radius + largest) * (1.0 + REACH_MARGIN)
         dims_x, dims_y, dims_z = level_dims[lv, 0], level_dims[lv, 1], level_dims[lv, 2]
-        home_x = cell_along_axis(sphere[i, 0], grid_low[0], level_width[lv, 0], dims_x)
-        home_y = cell_along_axis(sphere[i, 1], grid_low[1], level_width[lv, 1], dims_y)
-        home_z = cell_along_axis(sphere[i, 2], grid_low[2], level_width[lv, 2], dims_z)
-        first_x, last_x = scan_steps(sphere[i, 0], scan_reach, grid_low[0], level_width[lv, 0], dims_x, home_x,
+        home_x = cell_along_axis(centre_x, grid_low[0], level_width[lv, 0], dims_x)
+        home_y = cell_along_axis(centre_y, grid_low[1], level_width[lv, 1], dims_y)
+        home_z = cell_along_axis(centre_z, grid_low[2], level_width[lv, 2], dims_z)
+        first_x, last_x = scan_steps(centre_x, scan_reach, grid_low[0], level_width[lv, 0], dims_x, home_x,
                                      periodic)
-        first_y, last_y = scan_steps(sphere[i, 1], scan_reach, grid_low[1], level_width[lv, 1], dims_y, home_y,
+        first_y, last_y = scan_steps(centre_y, scan_reach, grid_low[1], level_width[lv, 1], dims_y, home_y,
                                      periodic)
-        first_z, last_z = scan_steps(sphere[i, 2], scan_reach, grid_low[2], level_width[lv, 2], dims_z, home_z,
+        first_z, last_z = scan_steps(centre_z, scan_reach, grid_low[2], level_width[lv, 2], dims_z, home_z,
                                      periodic)
         for dx in range(first_x, last_x + 1):
             cx, inside = _cell_along(home_x, dx, dims_x, periodic)
@@ -466,10 +479,10 @@ def list_overlaps(i: int, first_level: int, first_reach: float, sphere: np.ndarr
                     while j >= stop:
                         # A shared bucket holds other cells too: take j in the cells asked for only, once.
                         if j != i and (mask < 0 or first_cell <= cell_key[j] <= last_cell):
-                            rx, sx = _nearest(sphere[j, 0] - sphere[i, 0], length[0], periodic)
-                            ry, sy = _nearest(sphere[j, 1] - sphere[i, 1], length[1], periodic)
-                            rz, sz = _nearest(sphere[j, 2] - sphere[i, 2], length[2], periodic)
-                            reach = (sphere[i, 3] + sphere[j, 3]) * (1.0 + REACH_MARGIN)
+                            rx, sx = _nearest(sphere[j, 0] - centre_x, length_x, periodic)
+                            ry, sy = _nearest(sphere[j, 1] - centre_y, length_y, periodic)
+                            rz, sz = _nearest(sphere[j, 2] - centre_z, length_z, periodic)
+                            reach = (own_radius + sphere[j, 3]) * (1.0 + REACH_MARGIN)
                             if rx * rx + ry * ry + rz * rz < reach * reach:
                                 if found < capacity:
                                     neighbours[i, found] = j << IMAGE_BITS | 9 * (sx + 1) + 3 * (sy + 1) + sz + 1
@@ -486,7 +499,7 @@ def add_to_partners(i: int, found: int, neighbours: np.ndarray, neighbour_count:
     code); False where one of those lists is full."""
     capacity = neighbours.shape[1]
     for k in range(found):
-        j = neighbours[i, k] >> IMAGE_BITS
+        j = listed_row(neighbours[i, k])
         if neighbour_count[j] == capacity:
             return False
         neighbours[j, neighbour_count[j]] = i << IMAGE_BITS | (26 - (neighbours[i, k] & IMAGE_MASK))
@@ -750,7 +763,7 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
                                                collide_obstacle, obstacle_c, obstacle_r)
                 if collide_pairs and not half_lists:
                     for k in range(neighbour_count[i]):
-                        j = neighbours[i, k] >> IMAGE_BITS
+                        j = listed_row(neighbours[i, k])
                         code = neighbours[i, k] & IMAGE_MASK
                         lag = t - motion[j, 3]
                         rx = motion[j, 0] + motion[j, 4] * lag + image_shift[code, 0] - motion[i, 0]
@@ -798,7 +811,7 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
         # Start loading what comes next while this event works (beyond the caches, memory latency is most of an
         # event's cost): the partners' rows its predictions read, and the rows of the likely next event's particle.
         for k in range(neighbour_count[i]):
-            prefetch_row(motion, neighbours[i, k] >> IMAGE_BITS)
+            prefetch_row(motion, listed_row(neighbours[i, k]))
         if kind == EVENT_PAIR:
             prefetch_row(neighbours, event_partner[i])
         coming = likely_next(heap, first_in_bin, event_time, current_bin, heap_size)
@@ -847,10 +860,10 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
         elif kind == EVENT_REMOVE or kind == EVENT_EXIT:
             # Leave the neighbours' lists and the cell's (both kinds); an exit then registers again.
             for k in range(neighbour_count[i]):
-                j = neighbours[i, k] >> IMAGE_BITS
+                j = listed_row(neighbours[i, k])
                 last = neighbour_count[j] - 1
                 for m in range(last + 1):
-                    if neighbours[j, m] >> IMAGE_BITS == i:
+                    if listed_row(neighbours[j, m]) == i:
                         neighbours[j, m] = neighbours[j, last]
                         break
                 neighbour_count[j] = last
@@ -892,7 +905,7 @@ def pair_events_by_list_halves(state: ListState, image_shift: np.ndarray) -> Non
     event_partner_collisions = state.event_partner_collisions
     for i in range(motion.shape[0]):  # rows that are not alive have empty lists
         for k in range(neighbour_count[i]):
-            j = neighbours[i, k] >> IMAGE_BITS
+            j = listed_row(neighbours[i, k])
             if j < i:
                 continue
             code = neighbours[i, k] & IMAGE_MASK
