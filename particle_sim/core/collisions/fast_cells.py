@@ -251,6 +251,9 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
     current_bin, heap_size, in_bins, offset, bin_width = calendar_counters(state.calendar)
     pair_partner, pair_collisions, pair_shift = state.pair_partner, state.pair_collisions, state.pair_shift
     periodic = bounds_mode == BOUNDS_WRAP
+    # The grid and the box in locals, which a scan reads from registers or the stack instead of its arrays.
+    dims_x, dims_y, dims_z = dims[0], dims[1], dims[2]
+    length_x, length_y, length_z = high[0] - low[0], high[1] - low[1], high[2] - low[2]
     # A crossing scans the layer it brings in only where offsets name distinct cells (3 or more per periodic axis).
     layer_scans = not periodic or min(dims[0], dims[1], dims[2]) >= 3
     walls = bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE
@@ -331,26 +334,20 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                     if t + dt < best:
                         best, kind = t + dt, EVENT_OBSTACLE
                 if collide_pairs and not half_shell:
-                    for dx in range(-1, 2):
-                        if dx < lo_x or dx > hi_x:
-                            continue
-                        cx, shift_x, inside_x = neighbour_along(cell[i, 0], dx, dims[0], high[0] - low[0], periodic)
+                    for dx in range(lo_x, hi_x + 1):
+                        cx, shift_x, inside_x = neighbour_along(cell[i, 0], dx, dims_x, length_x, periodic)
                         if not inside_x:
                             continue
-                        for dy in range(-1, 2):
-                            if dy < lo_y or dy > hi_y:
-                                continue
-                            cy, shift_y, inside_y = neighbour_along(cell[i, 1], dy, dims[1], high[1] - low[1], periodic)
+                        for dy in range(lo_y, hi_y + 1):
+                            cy, shift_y, inside_y = neighbour_along(cell[i, 1], dy, dims_y, length_y, periodic)
                             if not inside_y:
                                 continue
-                            for dz in range(-1, 2):
-                                if dz < lo_z or dz > hi_z:
-                                    continue
-                                cz, shift_z, inside_z = neighbour_along(cell[i, 2], dz, dims[2], high[2] - low[2],
-                                                                   periodic)
+                            row_of_cells = (cx * dims_y + cy) * dims_z
+                            for dz in range(lo_z, hi_z + 1):
+                                cz, shift_z, inside_z = neighbour_along(cell[i, 2], dz, dims_z, length_z, periodic)
                                 if not inside_z:
                                     continue
-                                j = head[bucket_of((cx * dims[1] + cy) * dims[2] + cz, mask)]
+                                j = head[bucket_of(row_of_cells + cz, mask)]
                                 while j >= 0:
                                     if j != i:
                                         lag = t - pos_time[j]
