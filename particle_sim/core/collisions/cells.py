@@ -12,6 +12,7 @@ from .contact import BOUNDS_WRAP, Box
 
 CELLS_PER_PARTICLE = 8.0
 MAX_CELLS_PER_AXIS = 1 << 20
+NON_NEGATIVE = (1 << 63) - 1  # every bit of an int64 but its sign
 
 
 class Grid(NamedTuple):
@@ -230,8 +231,10 @@ def order_by_key(key: np.ndarray, start: np.ndarray, order: np.ndarray) -> np.nd
 
 @helper
 def bucket_of(flat: int, mask: int) -> int:
-    """The bucket of a flat cell index: its low bits (odd cells per row and plane spread neighbours apart)."""
-    return flat & mask
+    """The bucket of a flat cell index: its low bits (odd cells per row and plane spread neighbours apart). Masked
+    to the bits of a non-negative int64 too, so that the compiler knows it and leaves out numba's wrap-around of
+    a negative index where it reads the bucket's head."""
+    return flat & mask & NON_NEGATIVE
 
 
 @helper
