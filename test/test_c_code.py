@@ -62,6 +62,10 @@ def test_cachegrind_counts_come_from_the_process_that_ran_longest(monkeypatch, t
     monkeypatch.setattr(subprocess, 'run', fake_run)
     counts, out = cachegrind(['./md'], tmp_path, {})
     assert counts == {'I': 4210802560, 'D1': 58416947, 'LLd': 1487299} and out == 'counted 5 8\n'
+    monkeypatch.setattr(subprocess, 'run', lambda command, **kwargs: subprocess.CompletedProcess(
+        command, 0, stdout='', stderr='==1== Cachegrind, a cache and branch-prediction profiler\n'))
+    with pytest.raises(RuntimeError, match='no cachegrind summary'):
+        cachegrind(['./md'], tmp_path, {})
 
 
 def test_counts_per_collision_are_the_longer_run_less_the_shorter():

@@ -59,12 +59,16 @@ def cachegrind(command: list[str], cwd: Path, env: dict[str, str]) -> tuple[dict
         if found:
             pid = line.split('==')[1]
             processes.setdefault(pid, {})[found.group(1)] = int(found.group(3).replace(',', ''))
+    if not processes:
+        raise RuntimeError(f'{" ".join(command)}: no cachegrind summary in its output\n{ran.stderr[-2000:]}')
     longest = max(processes.values(), key=lambda counts: counts.get('I', 0))
     return longest, ran.stdout
 
 
 def host_cpu_env() -> dict[str, str]:
-    """The environment with numba's CPU name and features fixed to this machine's: the cache's keys."""
+    """The environment of a counted run of ours: numba's CPU name and features fixed to this machine's (the
+    cache's keys), and the run made repeatable: one thread for BLAS, OpenMP and numba (idle BLAS threads spin
+    into the counts) and a fixed hash seed."""
     import llvmlite.binding as llvm
     from numba.core.codegen import get_host_cpu_features
 
