@@ -125,8 +125,10 @@ def main(argv=None) -> int:
     rows = {}
     with tempfile.TemporaryDirectory(prefix='counts_') as folder:
         work = Path(folder)
-        subprocess.run([sys.executable, '-c', OUR_GAS, '500', str(args.packing), '0'], env=host_cpu_env(),
-                       check=True, capture_output=True)  # kernels compiled or loaded natively, for this CPU
+        # The kernels compiled (or loaded) natively for this CPU first, on the counted gas itself: from
+        # PARALLEL_FROM rows its rebuild runs kernels that a smaller gas would leave for cachegrind to compile.
+        subprocess.run([sys.executable, '-c', OUR_GAS, str(args.n), str(args.packing), '0'], env=host_cpu_env(),
+                       check=True, capture_output=True)
         rows['ours'] = per_collision(our_counts(args.n, args.packing, 0, work),
                                      our_counts(args.n, args.packing, args.frames, work))
         if args.c_code is not None:
