@@ -9,7 +9,7 @@ from support import world_of
 from particle_sim.bench.common import gas_box_side, gas_world
 from particle_sim.core import Scene, World
 from particle_sim.core.collisions.buffers import FRESH
-from particle_sim.core.collisions.fast_lists import IMAGE_BITS, gather_lists, list_events, register_all
+from particle_sim.core.collisions.fast_lists import IMAGE_BITS, IMAGE_MASK, gather_lists, list_events, register_all
 from particle_sim.core.collisions.flight import BY_NAME
 
 SCENES = Path(__file__).resolve().parents[1] / 'config' / 'scenes'
@@ -44,6 +44,14 @@ def test_lists_are_symmetric_complete_and_hold_their_particles(mode, neighbours,
     overlapping = (apart < reach) & ~np.eye(n, dtype=bool)
     assert overlapping.sum(axis=1).mean() > 4
     np.testing.assert_array_equal(listed, overlapping)
+    if mode == 'wrap':  # each entry's image code names the partner's nearest image
+        rows = np.repeat(np.arange(n), state.neighbour_count)
+        entries = np.concatenate([state.neighbours[i, :state.neighbour_count[i]] for i in range(n)])
+        codes = entries & IMAGE_MASK
+        shift = np.stack([codes // 9 - 1, codes // 3 % 3 - 1, codes % 3 - 1], axis=1) * length
+        seen = centers[entries >> IMAGE_BITS] + shift - centers[rows]
+        assert np.any(codes != 13), 'no pair across a face: the test would not see a wrong image'
+        np.testing.assert_allclose(seen, images(seen, length), atol=1e-12)
     if neighbours == 'swept':  # sized by speed: spheres on more than one level
         levels = np.searchsorted(state.level_offset, state.cell_key, side='right') - 1
         assert len(set(levels[state.alive])) >= 2

@@ -114,6 +114,7 @@ MAX_LEVELS = 3
 LEVEL_MARGIN = 1e-8  # a sphere's diameter stays this much under its level's cell width
 IMAGE_BITS, IMAGE_MASK = 5, 31  # a list entry's low bits name the partner's image (27 codes); rows < 2**26
 ROW_MASK = (1 << (31 - IMAGE_BITS)) - 1  # an entry's row bits
+SAME_IMAGE = 13  # the image code of no shift
 
 
 class ListState(NamedTuple):
@@ -307,13 +308,38 @@ def listed_row(entry: int) -> int:
 
 
 @helper
-def _cell_along(c: int, step: int, cells: int, periodic: bool) -> tuple[int, bool]:
-    """(cell c + step on one axis, whether to scan it): the cell engine's ``neighbour_along``, but on a periodic axis
-    of 1 or 2 cells each cell once (a list must not name a partner twice)."""
+def _cell_along(c: int, step: int, cells: int, periodic: bool) -> tuple[int, int, bool]:
+    """(cell c + step on one axis, which image of what it holds lies at that step: -1 past the low end of a periodic
+    axis, 1 past the high end, else 0, whether to scan it): the cell engine's ``neighbour_along``, but on a periodic
+    axis of 1 or 2 cells each cell once (a list must not name a partner twice)."""
     if periodic and (cells == 1 and step != 0 or cells == 2 and step < 0):
-        return c, False
+        return c, 0, False
     o, _, inside = neighbour_along(c, step, cells, 0.0, periodic)
-    return o, inside
+    return o, (-1 if c + step < 0 else 1 if c + step >= cells else 0), inside
+
+
+@helper
+def list_if_overlapping(i: int, j: int, found: int, neighbours: np.ndarray, sphere: np.ndarray, cell_key: np.ndarray,
+                        mask: int, first_cell: int, last_cell: int, x: float, y: float, z: float, own_radius: float,
+                        code: int, nearest_each: bool, length_x: float, length_y: float, length_z: float) -> int:
+    """Write row j into row i's list at ``found`` (while it fits) where j is another particle in the cells
+    first_cell..last_cell whose sphere overlaps i's of ``own_radius`` at (x, y, z): the image of i's centre that the
+    cells' image ``code`` names, or, where ``nearest_each`` (a periodic axis of under 3 cells), i's centre and the
+    nearest image of j (a bucket shared by cells holds others too); returns how many are found with j."""
+    if j != i and (mask < 0 or first_cell <= cell_key[j] <= last_cell):
+        rx, ry, rz = sphere[j, 0] - x, sphere[j, 1] - y, sphere[j, 2] - z
+        if nearest_each:
+            rx, sx = _nearest(rx, length_x, True)
+            ry, sy = _nearest(ry, length_y, True)
+            rz, sz = _nearest(rz, length_z, True)
+            code = 9 * (sx + 1) + 3 * (sy + 1) + sz + 1
+        reach = (own_radius + sphere[j, 3]) * (1.0 + REACH_MARGIN)
+        if rx * rx + ry * ry + rz * rz < reach * reach:
+            if found < neighbours.shape[1]:
+                neighbours[i, found] = j << IMAGE_BITS | code
+            found += 1
+    hold(neighbours, sphere, cell_key, cell_key)  # as in lone_event
+    return found
 
 
 @helper
@@ -427,7 +453,7 @@ def list_overlaps(i: int, first_level: int, first_reach: float, sphere: np.ndarr
     run) reads them in runs of the sorted rows: outside periodic boxes, the cells of a row of cells along z at once
     (their keys follow each other unless their buckets wrap around), the settled fountain's rebuild 0.77x the time
     of walking the lists of each cell."""
-    levels, buckets, capacity = level_dims.shape[0], head.shape[0], neighbours.shape[1]
+    levels, buckets = level_dims.shape[0], head.shape[0]
     # In locals, i's sphere and the box stay in registers through the scan; read from their arrays, they were read
     # again at every candidate (the list's stores might alias them): 5 724 -> 5 339 instructions a collision
     # (bench.counts, N = 4 000, packing 0.45).
@@ -440,6 +466,11 @@ def list_overlaps(i: int, first_level: int, first_reach: float, sphere: np.ndarr
             continue
         scan_reach = (own_radius + largest) * (1.0 + REACH_MARGIN)
         dims_x, dims_y, dims_z = level_dims[lv, 0], level_dims[lv, 1], level_dims[lv, 2]
+        # A cell's image of its partners follows from the cell (a step past an end of a periodic axis), so a
+        # candidate costs no nearest-image test (but where an axis has under 3 cells, whose cells hold more than one
+        # image that can overlap): with the loops of runs and of cell lists apart, 5 115 -> 4 723 instructions a
+        # collision (bench.counts, N = 4 000, packing 0.45).
+        nearest_each = periodic and min(dims_x, dims_y, dims_z) < 3
         home_x = cell_along_axis(centre_x, grid_low[0], level_width[lv, 0], dims_x)
         home_y = cell_along_axis(centre_y, grid_low[1], level_width[lv, 1], dims_y)
         home_z = cell_along_axis(centre_z, grid_low[2], level_width[lv, 2], dims_z)
@@ -450,11 +481,11 @@ def list_overlaps(i: int, first_level: int, first_reach: float, sphere: np.ndarr
         first_z, last_z = scan_steps(centre_z, scan_reach, grid_low[2], level_width[lv, 2], dims_z, home_z,
                                      periodic)
         for dx in range(first_x, last_x + 1):
-            cx, inside = _cell_along(home_x, dx, dims_x, periodic)
+            cx, image_x, inside = _cell_along(home_x, dx, dims_x, periodic)
             if not inside:
                 continue
             for dy in range(first_y, last_y + 1):
-                cy, inside = _cell_along(home_y, dy, dims_y, periodic)
+                cy, image_y, inside = _cell_along(home_y, dy, dims_y, periodic)
                 if not inside:
                     continue
                 row_of_cells = level_offset[lv] + (cx * dims_y + cy) * dims_z
@@ -463,31 +494,35 @@ def list_overlaps(i: int, first_level: int, first_reach: float, sphere: np.ndarr
                 at_once = (in_runs and not periodic and
                            (mask < 0 or bucket_of(first_cell, mask) <= bucket_of(last_cell, mask)))
                 for dz in range(first_z, first_z + 1 if at_once else last_z + 1):
-                    cz, inside = _cell_along(home_z, dz, dims_z, periodic)
+                    cz, image_z, inside = _cell_along(home_z, dz, dims_z, periodic)
                     if not inside:
                         continue
                     if not at_once:
                         first_cell = last_cell = row_of_cells + cz
+                    if nearest_each:
+                        image_x = image_y = image_z = 0
+                    # i's centre seen from the cells' partners: j's image is its centre plus the shift of the code.
+                    x = centre_x - image_x * length_x
+                    y = centre_y - image_y * length_y
+                    z = centre_z - image_z * length_z
+                    code = 9 * (image_x + 1) + 3 * (image_y + 1) + image_z + 1
                     if in_runs:  # the rows of the keys from the first cell's to the last's, from i down
                         key = (levels - 1 - lv) * buckets
                         j = min(key_end[key + bucket_of(last_cell, mask)], i + 1) - 1
                         key += bucket_of(first_cell, mask)
                         stop = run_start(key, key_end)
+                        while j >= stop:
+                            found = list_if_overlapping(i, j, found, neighbours, sphere, cell_key, mask, first_cell,
+                                                        last_cell, x, y, z, own_radius, code, nearest_each, length_x,
+                                                        length_y, length_z)
+                            j -= 1
                     else:
                         j = head[bucket_of(first_cell, mask)]
-                        stop = 0
-                    while j >= stop:
-                        # A shared bucket holds other cells too: take j in the cells asked for only, once.
-                        if j != i and (mask < 0 or first_cell <= cell_key[j] <= last_cell):
-                            rx, sx = _nearest(sphere[j, 0] - centre_x, length_x, periodic)
-                            ry, sy = _nearest(sphere[j, 1] - centre_y, length_y, periodic)
-                            rz, sz = _nearest(sphere[j, 2] - centre_z, length_z, periodic)
-                            reach = (own_radius + sphere[j, 3]) * (1.0 + REACH_MARGIN)
-                            if rx * rx + ry * ry + rz * rz < reach * reach:
-                                if found < capacity:
-                                    neighbours[i, found] = j << IMAGE_BITS | 9 * (sx + 1) + 3 * (sy + 1) + sz + 1
-                                found += 1
-                        j = j - 1 if in_runs else next_in_cell[j]
+                        while j >= 0:
+                            found = list_if_overlapping(i, j, found, neighbours, sphere, cell_key, mask, first_cell,
+                                                        last_cell, x, y, z, own_radius, code, nearest_each, length_x,
+                                                        length_y, length_z)
+                            j = next_in_cell[j]
     hold(head, key_end, next_in_cell, cell_key)  # as in lone_event
     hold(neighbours, level_reach, sphere, sphere)
     return found
@@ -766,9 +801,16 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
                         j = listed_row(neighbours[i, k])
                         code = neighbours[i, k] & IMAGE_MASK
                         lag = t - motion[j, 3]
-                        rx = motion[j, 0] + motion[j, 4] * lag + image_shift[code, 0] - motion[i, 0]
-                        ry = motion[j, 1] + motion[j, 5] * lag + image_shift[code, 1] - motion[i, 1]
-                        rz = motion[j, 2] + motion[j, 6] * lag + image_shift[code, 2] - motion[i, 2]
+                        rx = motion[j, 0] + motion[j, 4] * lag
+                        ry = motion[j, 1] + motion[j, 5] * lag
+                        rz = motion[j, 2] + motion[j, 6] * lag
+                        if code != SAME_IMAGE:  # across a periodic box's face (4 723 -> 4 678 a collision)
+                            rx += image_shift[code, 0]
+                            ry += image_shift[code, 1]
+                            rz += image_shift[code, 2]
+                        rx -= motion[i, 0]
+                        ry -= motion[i, 1]
+                        rz -= motion[i, 2]
                         vx = motion[j, 4] - motion[i, 4]
                         vy = motion[j, 5] - motion[i, 5]
                         vz = motion[j, 6] - motion[i, 6]
