@@ -322,11 +322,11 @@ def _cell_along(c: int, step: int, cells: int, periodic: bool) -> tuple[int, int
 def list_if_overlapping(i: int, j: int, found: int, neighbours: np.ndarray, sphere: np.ndarray, cell_key: np.ndarray,
                         mask: int, first_cell: int, last_cell: int, x: float, y: float, z: float, own_radius: float,
                         code: int, nearest_each: bool, length_x: float, length_y: float, length_z: float) -> int:
-    """Write row j into row i's list at ``found`` (while it fits) where j is another particle in the cells
+    """Write row j (not i) into row i's list at ``found`` (while it fits) where j is a particle in the cells
     first_cell..last_cell whose sphere overlaps i's of ``own_radius`` at (x, y, z): the image of i's centre that the
     cells' image ``code`` names, or, where ``nearest_each`` (a periodic axis of under 3 cells), i's centre and the
     nearest image of j (a bucket shared by cells holds others too); returns how many are found with j."""
-    if j != i and (mask < 0 or first_cell <= cell_key[j] <= last_cell):
+    if mask < 0 or first_cell <= cell_key[j] <= last_cell:
         rx, ry, rz = sphere[j, 0] - x, sphere[j, 1] - y, sphere[j, 2] - z
         if nearest_each:
             rx, sx = _nearest(rx, length_x, True)
@@ -444,7 +444,8 @@ def list_overlaps(i: int, first_level: int, first_reach: float, sphere: np.ndarr
                   key_end: np.ndarray, head: np.ndarray, next_in_cell: np.ndarray, neighbours: np.ndarray, mask: int,
                   level_reach: np.ndarray, level_width: np.ndarray, level_dims: np.ndarray, level_offset: np.ndarray,
                   grid_low: np.ndarray, length: np.ndarray, periodic: bool, in_runs: bool) -> int:
-    """Write into row i's list (from its start) every registered particle whose sphere overlaps i's, from the cells
+    """Write into row i's list (from its start) every other registered particle (from cell lists that do not hold i
+    yet, or in runs the rows before i) whose sphere overlaps i's, from the cells
     of each level from ``first_level`` on within the reach of i's sphere and the largest on that level
     (``level_reach``; ``first_reach`` on the first level), each cell once where a periodic axis has fewer than 3;
     returns how many, which may pass the capacity (the rest is not written). A level where no one registered yet
@@ -506,9 +507,9 @@ def list_overlaps(i: int, first_level: int, first_reach: float, sphere: np.ndarr
                     y = centre_y - image_y * length_y
                     z = centre_z - image_z * length_z
                     code = 9 * (image_x + 1) + 3 * (image_y + 1) + image_z + 1
-                    if in_runs:  # the rows of the keys from the first cell's to the last's, from i down
+                    if in_runs:  # the rows of the keys from the first cell's to the last's, from below i down
                         key = (levels - 1 - lv) * buckets
-                        j = min(key_end[key + bucket_of(last_cell, mask)], i + 1) - 1
+                        j = min(key_end[key + bucket_of(last_cell, mask)] - 1, i - 1)  # i - 1: an int64 in a prange too
                         key += bucket_of(first_cell, mask)
                         stop = run_start(key, key_end)
                         while j >= stop:
@@ -766,14 +767,14 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
             b = bucket_of(cell_key[i], mask)
             if in_runs and not in_own_run(i, own, b, key_end, levels, buckets):
                 in_runs = False  # not in its key's run, where sphere_keys puts it: the cell lists from here on
-            next_in_cell[i] = head[b]
+            found = list_overlaps(i, 0, level_reach[0], sphere, cell_key, key_end, head, next_in_cell, neighbours, mask,
+                                  level_reach, level_width, level_dims, level_offset, grid_low, length, periodic,
+                                  in_runs)
+            next_in_cell[i] = head[b]  # linked after its scan, which then never meets i
             prev_in_cell[i] = -1
             if head[b] >= 0:
                 prev_in_cell[head[b]] = i
             head[b] = i
-            found = list_overlaps(i, 0, level_reach[0], sphere, cell_key, key_end, head, next_in_cell, neighbours, mask,
-                                  level_reach, level_width, level_dims, level_offset, grid_low, length, periodic,
-                                  in_runs)
             full = full or found > capacity  # the call stops after this scan; its lists are not kept
             if not full:
                 full = not add_to_partners(i, found, neighbours, neighbour_count)
