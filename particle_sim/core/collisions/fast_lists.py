@@ -353,6 +353,22 @@ def scan_steps(x: float, reach: float, low: float, width: float, cells: int, hom
 
 
 @helper
+def face_gaps(x: float, low: float, width: float, home: int) -> tuple[float, float]:
+    """[m] (how far x lies above the low face of its cell ``home`` on one axis, below its high face)."""
+    return x - (low + home * width), low + (home + 1) * width - x
+
+
+@helper
+def step_gap(step: int, gaps: tuple[float, float], width: float) -> float:
+    """[m] how far x lies on one axis from the cells ``step`` from its own (``face_gaps``: 0 for its own)."""
+    if step > 0:
+        return max((step - 1) * width + gaps[1], 0.0)
+    if step < 0:
+        return max((-step - 1) * width + gaps[0], 0.0)
+    return 0.0
+
+
+@helper
 def sphere_lead(speed: float, shell: float, floor: float) -> float:
     """[s] how far ahead along its flight a swept sphere's centre lies: the particle starts ``shell - floor`` from
     it (the middle of its flight to the end, or, for a shell held to the cap, as far ahead as stays inside)."""
@@ -481,20 +497,39 @@ def list_overlaps(i: int, first_level: int, first_reach: float, sphere: np.ndarr
                                      periodic)
         first_z, last_z = scan_steps(centre_z, scan_reach, grid_low[2], level_width[lv, 2], dims_z, home_z,
                                      periodic)
+        # Cells farther from the centre than the reach hold no partner: a column of cells along z is skipped, or
+        # cut to its cells within reach (no cut where a cell holds more than one image): a scan then reads 18 to 21
+        # of the 27 cells around a sphere (cells 1.5 to 1 reach wide), 4 572 -> 4 237 instructions a collision
+        # (bench.counts, N = 4 000, packing 0.45).
+        reach2 = scan_reach * scan_reach
+        no_cut = (-math.inf, -math.inf)
+        gaps_x = no_cut if nearest_each else face_gaps(centre_x, grid_low[0], level_width[lv, 0], home_x)
+        gaps_y = no_cut if nearest_each else face_gaps(centre_y, grid_low[1], level_width[lv, 1], home_y)
+        gaps_z = no_cut if nearest_each else face_gaps(centre_z, grid_low[2], level_width[lv, 2], home_z)
         for dx in range(first_x, last_x + 1):
             cx, image_x, inside = _cell_along(home_x, dx, dims_x, periodic)
             if not inside:
                 continue
+            gap_x = step_gap(dx, gaps_x, level_width[lv, 0])
             for dy in range(first_y, last_y + 1):
                 cy, image_y, inside = _cell_along(home_y, dy, dims_y, periodic)
                 if not inside:
                     continue
+                gap_y = step_gap(dy, gaps_y, level_width[lv, 1])
+                rest = reach2 - gap_x * gap_x - gap_y * gap_y
+                if rest <= 0.0:
+                    continue
+                low_z, high_z = first_z, last_z
+                while low_z < 0 and step_gap(low_z, gaps_z, level_width[lv, 2]) ** 2 >= rest:
+                    low_z += 1
+                while high_z > 0 and step_gap(high_z, gaps_z, level_width[lv, 2]) ** 2 >= rest:
+                    high_z -= 1
                 row_of_cells = level_offset[lv] + (cx * dims_y + cy) * dims_z
-                first_cell = row_of_cells + home_z + first_z
-                last_cell = row_of_cells + home_z + last_z
+                first_cell = row_of_cells + home_z + low_z
+                last_cell = row_of_cells + home_z + high_z
                 at_once = (in_runs and not periodic and
                            (mask < 0 or bucket_of(first_cell, mask) <= bucket_of(last_cell, mask)))
-                for dz in range(first_z, first_z + 1 if at_once else last_z + 1):
+                for dz in range(low_z, low_z + 1 if at_once else high_z + 1):
                     cz, image_z, inside = _cell_along(home_z, dz, dims_z, periodic)
                     if not inside:
                         continue
