@@ -26,6 +26,7 @@ import numpy as np
 
 from ..jit import helper, hold, kernel
 from .buffers import FRESH, Buffers
+from .cells import NON_NEGATIVE
 
 EVENTS_PER_BIN = 2.0  # bins are as wide as this many events take to fall due, near the present
 SAMPLE = 1024  # rows sampled for the typical time to an event
@@ -130,7 +131,7 @@ def place(heap: np.ndarray, rows: np.ndarray, first: np.ndarray, event_time: np.
     else:
         slot = bins
         if b < current + bins:
-            slot = b & (bins - 1)
+            slot = b & (bins - 1) & NON_NEGATIVE
             in_bins += 1
             rows[i, BIN] = b
         else:
@@ -153,7 +154,7 @@ def take_out(heap: np.ndarray, rows: np.ndarray, first: np.ndarray, event_time: 
     bins = first.shape[0] - 1
     b = rows[i, BIN]
     if b == IN_HEAP:
-        k = rows[i, SLOT]
+        k = rows[i, SLOT] & NON_NEGATIVE  # masked: no wrap-around of a negative index at each use
         heap_size -= 1
         if k != heap_size:
             heap[k] = heap[heap_size]
@@ -162,7 +163,7 @@ def take_out(heap: np.ndarray, rows: np.ndarray, first: np.ndarray, event_time: 
     elif b != NOWHERE:
         slot = bins
         if b != OVERFLOW:
-            slot = b & (bins - 1)
+            slot = b & (bins - 1) & NON_NEGATIVE
             in_bins -= 1
         before = rows[i, PREV]
         after = rows[i, NEXT]

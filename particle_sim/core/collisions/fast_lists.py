@@ -65,6 +65,7 @@ from .calendar import (
     store_counters,
 )
 from .cells import (
+    NON_NEGATIVE,
     Grid,
     alive_extent,
     bucket_keys,
@@ -792,7 +793,7 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
         # -- register the queued particles that left their spheres (on a rebuild: all, one by one) ------------
         full = False
         for q in range(registering):
-            i = queue[q]
+            i = queue[q] & NON_NEGATIVE  # masked: no wrap-around of a negative index at each use
             if not alive[i]:
                 in_runs = False  # the runs from here on would hold a row that is not registered
                 continue
@@ -824,7 +825,7 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
         in_runs = False
         # -- predict the queued particles at time t and put them in their place in the calendar ----------------
         for q in range(queued):
-            i = queue[q]
+            i = queue[q] & NON_NEGATIVE
             best = NEVER
             kind = EVENT_NONE
             other = -1
@@ -877,6 +878,7 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
                                                                  current_bin, heap_size, in_bins, offset, bin_width)
         if i < 0:
             break
+        i &= NON_NEGATIVE
         t = event_time[i]
         if t >= duration:
             break
@@ -906,7 +908,7 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
         queue[0] = i
         queued = 1
         if kind == EVENT_PAIR:
-            j = event_partner[i]
+            j = event_partner[i] & NON_NEGATIVE  # a particle's row for a pair event
             if alive[j] and collisions[j] == event_partner_collisions[i]:
                 lag = t - motion[j, 3]
                 for axis in range(3):
