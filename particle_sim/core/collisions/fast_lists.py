@@ -30,8 +30,8 @@ finds it. Its pair predictions then time each listed pair once (``pair_events_by
 fountain's frames 0.94-0.95x, same flight bit for bit). From PARALLEL_FROM rows a rebuild registers on all cores
 (``register_all``) and leaves the lists the sequential order leaves, entry for entry.
 
-A particle's position, its time and its velocity are one row of ``motion``, so a partner costs one cache line
-(measured 1.1x at N = 32 000 against three arrays), and a registration reads a partner's ``sphere`` row and
+A particle's position, its time, its velocity and its radius are one row of ``motion``, so a partner costs one
+cache line (measured 1.1x at N = 32 000 against three arrays), and a registration reads a partner's ``sphere`` row and
 cell key, in rows sorted by level and cell (the rebuild of the settled fountain took 3.2x the cell engine's
 with separate centre, radius, shell, level and cell arrays in level-0 order; 1.9x so). Queue and times work as
 in the cell engine (``fast_cells``), and for the reason measured there (reference counting) the per-event path
@@ -123,7 +123,9 @@ class ListState(NamedTuple):
     a row per particle)."""
 
     motion: np.ndarray  # (n, 8) each particle's x, y, z [m] at time t [s] (within the call), vx, vy, vz [m/s],
-    # and the time of its last collision [s] (the TC model's memory, on the call's clock)
+    # and its radius [m] (as ``radius``: a prediction reads its partner's in the cache line of its motion)
+    last_hit: np.ndarray  # (n,) [s] the time of each particle's last collision (the TC model's memory, on the call's
+    # clock)
     collisions: np.ndarray  # (n,) int64 per-particle collision counter: events naming an old value are stale
     sphere: np.ndarray  # (n, 4) [m] each bounding sphere: its centre (the position at registration; swept: ahead
     # along the flight) and radius (particle radius + shell), a cache line for what a registration reads of a partner
@@ -203,7 +205,8 @@ def plan_lists(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, radius: np.n
     # them took 1.8-2.7 ms a plan at 96 000 rows, against 0.1-0.2.
     b = buffers
     state = ListState(
-        motion=b.empty('motion', (n, 8)), collisions=b.zeros('collisions', n, np.int64),
+        motion=b.empty('motion', (n, 8)), last_hit=b.empty('last hit', n),
+        collisions=b.zeros('collisions', n, np.int64),
         sphere=b.empty('sphere', (n, 4)), cell_key=b.empty('cell key', n, np.int64),
         next_in_cell=b.empty('next in cell', n, np.int32), prev_in_cell=b.empty('prev in cell', n, np.int32),
         head=b.empty('head', buckets, np.int32), bucket_mask=mask, shell=b.empty('shell', n),
@@ -247,6 +250,7 @@ def gather_lists(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.
     # assignment (``a, b = state.a, state.b``).
     motion = state.motion
     order = state.order
+    engine_last_hit = state.last_hit
     engine_radius = state.radius
     engine_mass = state.mass
     engine_alive = state.alive
@@ -255,7 +259,8 @@ def gather_lists(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.
         for axis in range(3):
             motion[r, axis] = pos[i, axis]
             motion[r, 4 + axis] = vel[i, axis]
-        motion[r, 7] = last_hit[i]
+        motion[r, 7] = radius[i]
+        engine_last_hit[r] = last_hit[i]
         engine_radius[r] = radius[i]
         engine_mass[r] = mass[i]
         engine_alive[r] = alive[i]
@@ -283,7 +288,7 @@ def scatter_lists(state: ListState, box: Box, pos: np.ndarray, vel: np.ndarray, 
             pos[i, axis] = x
             vel[i, axis] = motion[r, 4 + axis]
         alive[i] = state.alive[r]
-        last_hit[i] = motion[r, 7]
+        last_hit[i] = state.last_hit[r]
         if state.alive[r]:
             first = first_unfit_row(first, pos, vel, i, limit2)
     return first
@@ -741,7 +746,7 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
     and predict it from scratch. Moves the state's rows (``gather_lists`` fills them); clears ``alive`` on removal.
     """
     motion, radius, mass, alive = state.motion, state.radius, state.mass, state.alive
-    last_hit = motion[:, 7]
+    last_hit = state.last_hit
     n = motion.shape[0]
     bounds_mode, low, high = box.mode, box.low, box.high
     collide_pairs, collide_obstacle = contacts.pairs, contacts.obstacle
@@ -852,7 +857,7 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
                         vy = motion[j, 5] - motion[i, 5]
                         vz = motion[j, 6] - motion[i, 6]
                         b = rx * vx + ry * vy + rz * vz
-                        sigma = radius[i] + radius[j]
+                        sigma = motion[i, 7] + motion[j, 7]
                         # Receding, or its time c / (-b + sqrt(disc)) >= c / (-2 b) is no earlier: no root needed.
                         if b >= 0.0 or rx * rx + ry * ry + rz * rz - sigma * sigma >= (best - t) * (-2.0 * b):
                             continue
