@@ -102,8 +102,9 @@ from .contact import (
     wall_time,
 )
 
-# Shell delta in contact distances: thicker shells mean fewer registrations but longer lists.
-SHELL = 0.2
+# Shell delta in contact distances: thicker shells mean fewer registrations but longer lists (bench.counts, packing
+# 0.45, N = 4 000: 0.15 / 0.2 / 0.25 / 0.3 / 0.35 gave 4 525 / 4 077 / 3 949 / 4 012 / 4 184 instructions a collision).
+SHELL = 0.25
 # Listed when bounding spheres overlap to within this relative margin: rounding cannot lose a touching pair.
 REACH_MARGIN = 1e-9
 FIRST_CAPACITY = 16
