@@ -3,7 +3,7 @@
 Each particle owns a bounding sphere (``sphere``), its position when it last registered (swept spheres: further
 along its flight) grown by a shell delta, and lists the particles whose bounding spheres overlap its own
 (Donev, Torquato & Stillinger, J. Comput. Phys. 202, 2005). Two particles can only touch while each is inside
-its sphere if they are listed, so a prediction reads the list (10 partners at packing 0.45 against about 23 in
+its sphere if they are listed, so a prediction reads the list (12 partners at packing 0.45 against about 23 in
 the 27 cells around a particle in the cell engine's grid), and a particle's one event besides collisions and
 walls is leaving its sphere: it then registers again (new centre, new list from the cells within reach around it
 in a grid of cells 1 + 2 delta / sigma contact distances wide). There are no cell crossings. Lists are
