@@ -7,7 +7,9 @@ does not move, and that say whether an engine waits for memory or executes too m
 Each code runs twice under cachegrind, once longer; the differences (instructions, misses, collisions) leave out
 start-up, compiling and the plan. Ours runs the kernels the cache already holds, compiled for this CPU (cachegrind
 reports a CPU of its own, for which numba would compile again: half an hour), so they are loaded once natively
-first; the C code is built with its Makefile's flags. Takes some minutes (cachegrind runs code about 50x slower).
+first (on a CPU with AVX-512, which valgrind 3.19 cannot run, they are compiled for x86-64-v3 instead: counts
+from such a machine compare with each other, not with an AVX2 machine's); the C code is built with its Makefile's
+flags. Takes some minutes (cachegrind runs code about 50x slower).
 Needs valgrind (Debian: apt install valgrind) and, for the C code, gcc.
 """
 from __future__ import annotations
@@ -34,6 +36,7 @@ world.step(1 + frames)
 print('counted', world.stats['pp_collisions'], world.stats['events'])
 '''
 COUNTED = re.compile(r'counted (\d+) (\d+)')
+VALGRIND_CPU, VALGRIND_CPU_FEATURES = 'x86-64-v3', '+avx2,+fma,+bmi,+bmi2,+lzcnt,+popcnt,+movbe'  # AVX2, no AVX-512
 
 
 class Counts(NamedTuple):
@@ -72,7 +75,10 @@ def host_cpu_env() -> dict[str, str]:
     import llvmlite.binding as llvm
     from numba.core.codegen import get_host_cpu_features
 
-    return {**os.environ, 'NUMBA_CPU_NAME': llvm.get_host_cpu_name(), 'NUMBA_CPU_FEATURES': get_host_cpu_features(),
+    name, features = llvm.get_host_cpu_name(), get_host_cpu_features()
+    if '+avx512f' in features.split(','):  # valgrind (3.19) stops at AVX-512: count kernels compiled without it
+        name, features = VALGRIND_CPU, VALGRIND_CPU_FEATURES
+    return {**os.environ, 'NUMBA_CPU_NAME': name, 'NUMBA_CPU_FEATURES': features,
             'PYTHONHASHSEED': '0', 'OPENBLAS_NUM_THREADS': '1', 'OMP_NUM_THREADS': '1',
             'NUMBA_NUM_THREADS': '1'}
 
