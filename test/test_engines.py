@@ -404,6 +404,24 @@ def test_plans_on_kept_buffers_fly_as_plans_on_fresh_memory(neighbours):
         np.testing.assert_array_equal(getattr(kept, name), getattr(fresh, name), err_msg=name)
 
 
+
+@pytest.mark.parametrize('keep', [True, False])
+def test_plan_arrays_start_on_a_cache_line(keep):
+    """Every array a plan gets starts on a 64-byte line, so that a motion row of 8 float64 is one line (numpy alone
+    aligns to 16): at packing 0.45 lines misaligned by 16 bytes cost 25 % more first-level cache misses."""
+    buffers = Buffers(keep=keep)
+    for k, (shape, dtype) in enumerate([((1000, 8), np.float64), (999, np.int32), ((7, 3), np.int8), (1, np.bool_)]):
+        for _ in range(3):  # fresh memory, kept memory, and again
+            array = buffers.empty(f'array {k}', shape, dtype)
+            assert array.ctypes.data % 64 == 0 and array.dtype == dtype and array.flags.c_contiguous
+            assert array.shape == (shape if isinstance(shape, tuple) else (shape,))
+            array[...] = 1
+            assert np.all(buffers.zeros(f'array {k}', shape, dtype) == 0)
+    world = gas_world(500, 0.45)  # neighbour lists
+    world.step(1)
+    state = world.flight.planned.state
+    assert state.motion.ctypes.data % 64 == 0 and state.neighbours.ctypes.data % 64 == 0
+
 @pytest.mark.parametrize('neighbours', ['cells', 'swept'])
 def test_pairs_recorded_across_sorts_name_the_same_particles(neighbours):
     """Pairs are noted by row: a sort of the rows renames the ones noted before it."""

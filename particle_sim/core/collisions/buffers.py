@@ -10,6 +10,17 @@ from __future__ import annotations
 import numpy as np
 
 GROWTH = 1.1  # rows given to an array that must grow: room for the spawns of the next parts, 10 % more memory
+LINE = 64  # [bytes] every array starts on a cache line, so that a row of 64 bytes (a motion row) is one line
+
+
+def line_aligned(shape: tuple[int, ...], dtype: type) -> np.ndarray:
+    """An empty array of ``shape`` whose first byte starts a cache line (numpy aligns to 16 bytes only, so a
+    64-byte row would straddle two lines in three allocations of four)."""
+    item = np.dtype(dtype)
+    size = int(np.prod(shape)) * item.itemsize
+    raw = np.empty(size + LINE, np.uint8)
+    start = -raw.ctypes.data % LINE
+    return raw[start:start + size].view(item).reshape(shape)
 
 
 class Buffers:
@@ -26,7 +37,7 @@ class Buffers:
         rows, *row_shape = (shape,) if isinstance(shape, int) else shape
         held = self._held.get(name)
         if held is None or held.shape[0] < rows or held.shape[1:] != tuple(row_shape) or held.dtype != dtype:
-            held = np.empty((int(rows * GROWTH) + 1 if self.keep else rows, *row_shape), dtype)
+            held = line_aligned((int(rows * GROWTH) + 1 if self.keep else rows, *row_shape), dtype)
             if self.keep:
                 self._held[name] = held
         return held[:rows]
