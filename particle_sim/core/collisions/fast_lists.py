@@ -572,6 +572,12 @@ def list_overlaps(i: int, first_level: int, first_reach: float, sphere: np.ndarr
 
 
 @helper
+def entry_in_partner_list(i: int, entry: int) -> int:
+    """Row i as it stands in the list of the partner that ``entry`` of i's list names: the opposite image."""
+    return i << IMAGE_BITS | (26 - (entry & IMAGE_MASK))
+
+
+@helper
 def add_to_partners(i: int, found: int, neighbours: np.ndarray, neighbour_count: np.ndarray) -> bool:
     """Add i to the lists of the ``found`` partners its list starts with (the image seen from them, the opposite
     code); False where one of those lists is full."""
@@ -580,7 +586,7 @@ def add_to_partners(i: int, found: int, neighbours: np.ndarray, neighbour_count:
         j = listed_row(neighbours[i, k])
         if neighbour_count[j] == capacity:
             return False
-        neighbours[j, neighbour_count[j]] = i << IMAGE_BITS | (26 - (neighbours[i, k] & IMAGE_MASK))
+        neighbours[j, neighbour_count[j]] = entry_in_partner_list(i, neighbours[i, k])
         neighbour_count[j] += 1
     return True
 
@@ -947,9 +953,10 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
             # Leave the neighbours' lists and the cell's (both kinds); an exit then registers again.
             for k in range(neighbour_count[i]):
                 j = listed_row(neighbours[i, k])
+                entry = entry_in_partner_list(i, neighbours[i, k])  # a whole entry compared: no masks (bench.counts)
                 last = neighbour_count[j] - 1
                 for m in range(last + 1):
-                    if listed_row(neighbours[j, m]) == i:
+                    if neighbours[j, m] == entry:
                         neighbours[j, m] = neighbours[j, last]
                         break
                 neighbour_count[j] = last
