@@ -6,7 +6,7 @@ import subprocess
 import pytest
 
 from particle_sim.bench.c_code import REPORT, REPORT_INTERVAL, configured_source, steady_rate
-from particle_sim.bench.counts import Counts, cachegrind, host_cpu_env, per_collision
+from particle_sim.bench.counts import Counts, cachegrind, host_cpu_env, host_has_avx512, per_collision
 
 SOURCE = """double maxtime = 100;           //Simulation stops at this time
 int makesnapshots = 1;          //Whether to make snapshots during the run
@@ -85,7 +85,9 @@ def test_counted_kernels_leave_out_avx512_which_valgrind_cannot_run(monkeypatch)
     monkeypatch.setattr(numba.core.codegen, 'get_host_cpu_features', lambda: '+avx2,+avx512f,+fma')
     env = host_cpu_env()
     assert env['NUMBA_CPU_NAME'] == 'x86-64-v3' and 'avx512' not in env['NUMBA_CPU_FEATURES']
+    assert host_has_avx512()
     monkeypatch.setattr(numba.core.codegen, 'get_host_cpu_features', lambda: '+avx2,-avx512f,+fma')
     env = host_cpu_env()
     assert env['NUMBA_CPU_NAME'] == 'znver5' and env['NUMBA_CPU_FEATURES'] == '+avx2,-avx512f,+fma'
+    assert not host_has_avx512()
     assert env['NUMBA_NUM_THREADS'] == '1' and env['PYTHONHASHSEED'] == '0'

@@ -56,16 +56,18 @@ def steady_rate(reports: list[tuple[float, int]]) -> float:
     return (last - first) / (ended - started)
 
 
-def build_c_code(source: Path, packing: float, n: int, folder: Path, maxtime: float | None = None) -> Path:
-    """The C code from ``source`` set to the gas (``configured_source``) and built in ``folder``: its program."""
+def build_c_code(source: Path, packing: float, n: int, folder: Path, maxtime: float | None = None,
+                 extra_flags: tuple[str, ...] = ()) -> Path:
+    """The C code from ``source`` set to the gas (``configured_source``) and built in ``folder`` (its flags, then
+    ``extra_flags``): its program."""
     source = Path(source)
     if shutil.which('gcc') is None:
         raise RuntimeError('--c-code: gcc is not installed (Debian: apt install gcc)')
     for part in source.parent.glob('*.[ch]'):  # its header and the random generator it includes
         shutil.copy(part, folder)
     (folder / source.name).write_text(configured_source(source.read_text(), packing, n, maxtime))
-    built = subprocess.run(['gcc', *CFLAGS, source.name, '-o', 'md', '-lm'], cwd=folder, capture_output=True,
-                           text=True)
+    built = subprocess.run(['gcc', *CFLAGS, *extra_flags, source.name, '-o', 'md', '-lm'], cwd=folder,
+                           capture_output=True, text=True)
     if built.returncode != 0:
         raise RuntimeError(f'--c-code {source}: gcc failed:\n{built.stderr.strip()}')
     return folder / 'md'

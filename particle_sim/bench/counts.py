@@ -7,9 +7,9 @@ does not move, and that say whether an engine waits for memory or executes too m
 Each code runs twice under cachegrind, once longer; the differences (instructions, misses, collisions) leave out
 start-up, compiling and the plan. Ours runs the kernels the cache already holds, compiled for this CPU (cachegrind
 reports a CPU of its own, for which numba would compile again: half an hour), so they are loaded once natively
-first (on a CPU with AVX-512, which valgrind 3.19 cannot run, they are compiled for x86-64-v3 instead: counts
-from such a machine compare with each other, not with an AVX2 machine's); the C code is built with its Makefile's
-flags. Takes some minutes (cachegrind runs code about 50x slower).
+first (on a CPU with AVX-512, which valgrind 3.19 cannot run, they are compiled for x86-64-v3 instead, and the C
+code with -mno-avx512f: counts from such a machine compare with each other, not with an AVX2 machine's); the C
+code is built with its Makefile's flags. Takes some minutes (cachegrind runs code about 50x slower).
 Needs valgrind (Debian: apt install valgrind) and, for the C code, gcc.
 """
 from __future__ import annotations
@@ -68,6 +68,13 @@ def cachegrind(command: list[str], cwd: Path, env: dict[str, str]) -> tuple[dict
     return longest, ran.stdout
 
 
+def host_has_avx512() -> bool:
+    """Whether this CPU has AVX-512, which valgrind 3.19 cannot run: counted code is then built without it."""
+    from numba.core.codegen import get_host_cpu_features
+
+    return '+avx512f' in get_host_cpu_features().split(',')
+
+
 def host_cpu_env() -> dict[str, str]:
     """The environment of a counted run of ours: numba's CPU name and features fixed to this machine's (the
     cache's keys), and the run made repeatable: one thread for BLAS, OpenMP and numba (idle BLAS threads spin
@@ -76,7 +83,7 @@ def host_cpu_env() -> dict[str, str]:
     from numba.core.codegen import get_host_cpu_features
 
     name, features = llvm.get_host_cpu_name(), get_host_cpu_features()
-    if '+avx512f' in features.split(','):  # valgrind (3.19) stops at AVX-512: count kernels compiled without it
+    if host_has_avx512():  # valgrind (3.19) stops at AVX-512: count kernels compiled without it
         name, features = VALGRIND_CPU, VALGRIND_CPU_FEATURES
     return {**os.environ, 'NUMBA_CPU_NAME': name, 'NUMBA_CPU_FEATURES': features,
             'PYTHONHASHSEED': '0', 'OPENBLAS_NUM_THREADS': '1', 'OMP_NUM_THREADS': '1',
@@ -143,7 +150,8 @@ def main(argv=None) -> int:
                 built = work / f'edmd_{len(runs)}'
                 built.mkdir()
                 runs.append(c_counts(build_c_code(args.c_code, args.packing, args.n, built,
-                                                  maxtime + REPORT_INTERVAL / 2)))
+                                                  maxtime + REPORT_INTERVAL / 2,
+                                                  ('-mno-avx512f',) if host_has_avx512() else ())))
             rows['C EDMD code'] = per_collision(*runs)
     print(f'## instructions and cache misses per collision: hard-sphere gas, N = {args.n}, packing {args.packing}, '
           'wrap box')
