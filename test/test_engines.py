@@ -404,7 +404,6 @@ def test_plans_on_kept_buffers_fly_as_plans_on_fresh_memory(neighbours):
         np.testing.assert_array_equal(getattr(kept, name), getattr(fresh, name), err_msg=name)
 
 
-
 @pytest.mark.parametrize('keep', [True, False])
 def test_plan_arrays_start_on_a_cache_line(keep):
     """Every array a plan gets starts on a 64-byte line, so that a motion row of 8 float64 is one line (numpy alone
