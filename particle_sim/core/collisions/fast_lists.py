@@ -592,7 +592,7 @@ def add_to_partners(i: int, found: int, neighbours: np.ndarray, neighbour_count:
 
 
 @helper
-def lone_event(i: int, t: float, motion: np.ndarray, sphere: np.ndarray, shell: np.ndarray, radius: np.ndarray,
+def lone_event(i: int, t: float, motion: np.ndarray, sphere: np.ndarray, radius: np.ndarray,
                bounds_mode: int, low: np.ndarray, high: np.ndarray, collide_obstacle: bool, obstacle_c: np.ndarray,
                obstacle_r: float) -> tuple[float, int, int]:
     """Row i's earliest event at time t that involves no other particle: leaving its sphere, a wall or a face of
@@ -605,7 +605,8 @@ def lone_event(i: int, t: float, motion: np.ndarray, sphere: np.ndarray, shell: 
     vv = motion[i, 4] * motion[i, 4] + motion[i, 5] * motion[i, 5] + motion[i, 6] * motion[i, 6]
     if vv > 0.0:
         b = rx * motion[i, 4] + ry * motion[i, 5] + rz * motion[i, 6]
-        c = min(rx * rx + ry * ry + rz * rz - shell[i] * shell[i], 0.0)
+        shell = sphere[i, 3] - motion[i, 7]  # from the lines read anyway (D1 misses 86 -> 84 a collision, 32 000)
+        c = min(rx * rx + ry * ry + rz * rz - shell * shell, 0.0)
         root = math.sqrt(b * b - vv * c)
         dt = -c / (b + root) if b > 0.0 else (root - b) / vv
         best, kind = t + dt, EVENT_EXIT
@@ -623,7 +624,7 @@ def lone_event(i: int, t: float, motion: np.ndarray, sphere: np.ndarray, shell: 
                             motion[i, 4], motion[i, 5], motion[i, 6], obstacle_r + radius[i])
         if t + dt < best:
             best, kind = t + dt, EVENT_OBSTACLE
-    hold(motion, sphere, shell, radius)  # every array used on the one exit: no reference counts per call (13 calls a
+    hold(motion, sphere, radius, radius)  # every array used on the one exit: no reference counts per call (13 calls a
     hold(low, high, obstacle_c, obstacle_c)  # prediction without: 2.2 % of the gas' instructions at packing 0.45)
     return best, kind, other
 
@@ -738,7 +739,7 @@ def register_all(motion: np.ndarray, state: ListState, grid_low: np.ndarray, box
         if not add_to_partners(i, found[i], neighbours, neighbour_count):
             return False
     for i in prange(n):
-        event_time[i], event_kind[i], event_partner[i] = lone_event(i, 0.0, motion, sphere, shell, radius, mode, low,
+        event_time[i], event_kind[i], event_partner[i] = lone_event(i, 0.0, motion, sphere, radius, mode, low,
                                                                     high, collide_obstacle, obstacle_c, obstacle_r)
         event_partner_collisions[i] = 0
     return True
@@ -843,7 +844,7 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
             other = -1
             other_collisions = 0
             if alive[i]:
-                best, kind, other = lone_event(i, t, motion, sphere, shell, radius, bounds_mode, low, high,
+                best, kind, other = lone_event(i, t, motion, sphere, radius, bounds_mode, low, high,
                                                collide_obstacle, obstacle_c, obstacle_r)
                 if collide_pairs and not half_lists:
                     for k in range(neighbour_count[i]):
