@@ -421,6 +421,7 @@ def test_plan_arrays_start_on_a_cache_line(keep):
     state = world.flight.planned.state
     assert state.motion.ctypes.data % 64 == 0 and state.neighbours.ctypes.data % 64 == 0
 
+
 @pytest.mark.parametrize('neighbours', ['cells', 'swept'])
 def test_pairs_recorded_across_sorts_name_the_same_particles(neighbours):
     """Pairs are noted by row: a sort of the rows renames the ones noted before it."""
