@@ -36,7 +36,9 @@ world.step(1 + frames)
 print('counted', world.stats['pp_collisions'], world.stats['events'])
 '''
 COUNTED = re.compile(r'counted (\d+) (\d+)')
-VALGRIND_CPU, VALGRIND_CPU_FEATURES = 'x86-64-v3', '+avx2,+fma,+bmi,+bmi2,+lzcnt,+popcnt,+movbe'  # AVX2, no AVX-512
+# What counted code is built for on a CPU with AVX-512, which valgrind 3.19 cannot run: AVX2, no AVX-512.
+VALGRIND_CPU, VALGRIND_CPU_FEATURES = 'x86-64-v3', '+avx2,+fma,+bmi,+bmi2,+lzcnt,+popcnt,+movbe'
+VALGRIND_C_FLAGS = ('-mno-avx512f',)
 
 
 class Counts(NamedTuple):
@@ -82,9 +84,10 @@ def host_cpu_env() -> dict[str, str]:
     import llvmlite.binding as llvm
     from numba.core.codegen import get_host_cpu_features
 
-    name, features = llvm.get_host_cpu_name(), get_host_cpu_features()
-    if host_has_avx512():  # valgrind (3.19) stops at AVX-512: count kernels compiled without it
+    if host_has_avx512():
         name, features = VALGRIND_CPU, VALGRIND_CPU_FEATURES
+    else:
+        name, features = llvm.get_host_cpu_name(), get_host_cpu_features()
     return {**os.environ, 'NUMBA_CPU_NAME': name, 'NUMBA_CPU_FEATURES': features,
             'PYTHONHASHSEED': '0', 'OPENBLAS_NUM_THREADS': '1', 'OMP_NUM_THREADS': '1',
             'NUMBA_NUM_THREADS': '1'}
@@ -151,7 +154,7 @@ def main(argv=None) -> int:
                 built.mkdir()
                 runs.append(c_counts(build_c_code(args.c_code, args.packing, args.n, built,
                                                   maxtime + REPORT_INTERVAL / 2,
-                                                  ('-mno-avx512f',) if host_has_avx512() else ())))
+                                                  VALGRIND_C_FLAGS if host_has_avx512() else ())))
             rows['C EDMD code'] = per_collision(*runs)
     print(f'## instructions and cache misses per collision: hard-sphere gas, N = {args.n}, packing {args.packing}, '
           'wrap box')
