@@ -1,12 +1,14 @@
 """The cell engine's cell lists: rows in bucket order, buckets shared by several cells, crossings that scan only
 the cells they bring in; each against the reference engine."""
+import itertools
+
 import numpy as np
 import pytest
 from support import random_layout, world_of
 
 from particle_sim.core.collisions.cells import bucket_order
 from particle_sim.core.collisions.contact import BOUNDS_REMOVE, BOUNDS_WRAP, Box
-from particle_sim.core.collisions.fast_cells import plan_cells
+from particle_sim.core.collisions.fast_cells import plan_cells, scan_offsets
 
 
 def test_bucket_order_is_a_permutation_sorted_by_bucket():
@@ -58,3 +60,18 @@ def test_crossings_that_scan_only_the_new_cells_find_the_same_collisions_in_the_
     # Rounding differences (the reference advances everyone at every event) grow through ~1000 collisions of a
     # chaotic gas to about 1e-6 m here, with or without the partial scans.
     np.testing.assert_allclose(positions_fast, positions_reference, atol=1e-4)
+
+
+@pytest.mark.parametrize('dims_y, dims_z', [(3, 3), (5, 7), (29, 29)])
+def test_an_inner_cell_scans_the_cells_of_the_loops_over_offsets_in_their_order(dims_y, dims_z):
+    """An inner cell's scan reads flat offsets from a table instead of looping over offsets per axis: the same
+    cells in the same order (x, then y, then z), so that ties go to the same pair; a crossing's 9 are the layer
+    on its face's side."""
+    offsets = scan_offsets(dims_y, dims_z)
+    steps = list(itertools.product((-1, 0, 1), repeat=3))
+    flat = [(dx * dims_y + dy) * dims_z + dz for dx, dy, dz in steps]
+    assert offsets[:27].tolist() == flat
+    for face in range(6):
+        side = 1 if face & 1 else -1
+        layer = [f for f, step in zip(flat, steps) if step[face >> 1] == side]
+        assert offsets[27 + 9 * face:36 + 9 * face].tolist() == layer

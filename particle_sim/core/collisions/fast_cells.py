@@ -17,8 +17,11 @@ at most one box length per axis, as the reference engine's images), so scanning 
 inlined helpers. With prediction as a helper that cost about 40 % of the time; a cell-list unlink + link
 written as an ``inline='always'`` helper ran 3.4x slower than written out (281 against 84 ms for 5 million
 moves, numba 0.68: 11 reference-count increments stay in each loop). So prediction and cell-list updates are
-written inline, once each, over a small queue of particles to re-predict (the calendar's helpers keep no
-reference counting, as ``jit.hold`` explains). What runs once per call (sorting into cells, the pair scan of a
+written inline, once each, over a small queue of particles to re-predict (the calendar's helpers and a bucket's
+candidates, ``earliest_in_bucket``, keep no reference counting, as ``jit.hold`` explains). A scan around an inner
+cell, whose 27 neighbours all exist in one image, reads their flat indices from a table (``scan_offsets``) instead
+of looping over offsets per axis with a test of each: in the 5 000-sphere gas 1 805 -> 1 520 instructions an
+event, the same flight (``bench.counts``' cachegrind). What runs once per call (sorting into cells, the pair scan of a
 rebuild, filling the calendar, bringing everyone to the end) is in kernels of its own. ``fast_lists`` follows
 the same rule.
 
@@ -42,7 +45,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..jit import kernel
+from ..jit import helper, hold, kernel
 from ..state import first_unfit_row
 from .buffers import FRESH, Buffers
 from .calendar import Calendar, calendar_counters, earliest, fill_calendar, move, new_calendar, store_counters
@@ -215,6 +218,55 @@ def pair_events_by_half_shell(pos: np.ndarray, vel: np.ndarray, radius: np.ndarr
 
 
 @kernel
+def scan_offsets(dims_y: int, dims_z: int) -> np.ndarray:
+    """Flat index offsets of the cells a prediction scans around an inner cell (one whose 27 neighbours all
+    exist): first all 27, then for each crossing face (2 axis + side) the 9 of the layer it brings in, in the
+    order of the scan's loops over offsets (x, then y, then z), so that both scans find the same earliest pair."""
+    offsets = np.empty(27 + 6 * 9, np.int64)
+    k = 0
+    for face in range(-1, 6):
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                for dz in range(-1, 2):
+                    step = (dx, dy, dz)[face >> 1] if face >= 0 else 0
+                    if face < 0 or step == (1 if face & 1 else -1):
+                        offsets[k] = (dx * dims_y + dy) * dims_z + dz
+                        k += 1
+    return offsets
+
+
+@helper
+def earliest_in_bucket(j: int, i: int, t: float, shift_x: float, shift_y: float, shift_z: float, pos: np.ndarray,
+                       vel: np.ndarray, radius: np.ndarray, pos_time: np.ndarray, collisions: np.ndarray,
+                       next_in_cell: np.ndarray, best: float, other: int, other_collisions: int, sx: float,
+                       sy: float, sz: float) -> tuple[float, int, int, float, float, float]:
+    """Particle i's earliest pair at time t so far (time, partner, its collision counter, its image shift), lowered
+    by the particles of bucket list j (image ``shift``)."""
+    while j >= 0:
+        if j != i:
+            lag = t - pos_time[j]
+            rx = pos[j, 0] + vel[j, 0] * lag + shift_x - pos[i, 0]
+            ry = pos[j, 1] + vel[j, 1] * lag + shift_y - pos[i, 1]
+            rz = pos[j, 2] + vel[j, 2] * lag + shift_z - pos[i, 2]
+            vx = vel[j, 0] - vel[i, 0]
+            vy = vel[j, 1] - vel[i, 1]
+            vz = vel[j, 2] - vel[i, 2]
+            b = rx * vx + ry * vy + rz * vz
+            sigma = radius[i] + radius[j]
+            # Receding, or its time c / (-b + sqrt(disc)) >= c / (-2 b) is no earlier than the best: no root
+            # needed (as in fast_lists).
+            if b < 0.0 and rx * rx + ry * ry + rz * rz - sigma * sigma < (best - t) * (-2.0 * b):
+                dt = time_of_impact(rx, ry, rz, vx, vy, vz, sigma)
+                if t + dt < best:
+                    best, other, other_collisions = t + dt, j, collisions[j]
+                    sx, sy, sz = shift_x, shift_y, shift_z
+        j = next_in_cell[j]
+    hold(pos, vel, radius, pos_time)
+    hold(collisions, next_in_cell, collisions, next_in_cell)
+    return best, other, other_collisions, sx, sy, sz
+
+
+@kernel
 def cell_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
                 last_hit: np.ndarray, duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid,
                 state: CellState, budget: int, counters: np.ndarray, pair_log: np.ndarray,
@@ -256,6 +308,7 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
     length_x, length_y, length_z = high[0] - low[0], high[1] - low[1], high[2] - low[2]
     # A crossing scans the layer it brings in only where offsets name distinct cells (3 or more per periodic axis).
     layer_scans = not periodic or min(dims[0], dims[1], dims[2]) >= 3
+    flat_offsets = scan_offsets(dims_y, dims_z)
     walls = bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE
     queue = np.empty(max(n, 2), np.int64)
     queued = 0
@@ -334,40 +387,34 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                     if t + dt < best:
                         best, kind = t + dt, EVENT_OBSTACLE
                 if collide_pairs and not half_shell:
-                    for dx in range(lo_x, hi_x + 1):
-                        cx, shift_x, inside_x = neighbour_along(cell[i, 0], dx, dims_x, length_x, periodic)
-                        if not inside_x:
-                            continue
-                        for dy in range(lo_y, hi_y + 1):
-                            cy, shift_y, inside_y = neighbour_along(cell[i, 1], dy, dims_y, length_y, periodic)
-                            if not inside_y:
+                    own_x, own_y, own_z = cell[i, 0], cell[i, 1], cell[i, 2]
+                    if 0 < own_x < dims_x - 1 and 0 < own_y < dims_y - 1 and 0 < own_z < dims_z - 1:
+                        # Every neighbouring cell exists, in this image: its flat index is an offset from the table.
+                        own_flat = (own_x * dims_y + own_y) * dims_z + own_z
+                        first_offset = 0 if crossed < 0 else 27 + 9 * crossed
+                        for k in range(first_offset, first_offset + (27 if crossed < 0 else 9)):
+                            pair_best, pair_other, pair_other_collisions, sx, sy, sz = earliest_in_bucket(
+                                head[bucket_of(own_flat + flat_offsets[k], mask)], i, t, 0.0, 0.0, 0.0, pos, vel,
+                                radius, pos_time, collisions, next_in_cell, pair_best, pair_other,
+                                pair_other_collisions, sx, sy, sz)
+                    else:
+                        for dx in range(lo_x, hi_x + 1):
+                            cx, shift_x, inside_x = neighbour_along(own_x, dx, dims_x, length_x, periodic)
+                            if not inside_x:
                                 continue
-                            row_of_cells = (cx * dims_y + cy) * dims_z
-                            for dz in range(lo_z, hi_z + 1):
-                                cz, shift_z, inside_z = neighbour_along(cell[i, 2], dz, dims_z, length_z, periodic)
-                                if not inside_z:
+                            for dy in range(lo_y, hi_y + 1):
+                                cy, shift_y, inside_y = neighbour_along(own_y, dy, dims_y, length_y, periodic)
+                                if not inside_y:
                                     continue
-                                j = head[bucket_of(row_of_cells + cz, mask)]
-                                while j >= 0:
-                                    if j != i:
-                                        lag = t - pos_time[j]
-                                        rx = pos[j, 0] + vel[j, 0] * lag + shift_x - pos[i, 0]
-                                        ry = pos[j, 1] + vel[j, 1] * lag + shift_y - pos[i, 1]
-                                        rz = pos[j, 2] + vel[j, 2] * lag + shift_z - pos[i, 2]
-                                        vx = vel[j, 0] - vel[i, 0]
-                                        vy = vel[j, 1] - vel[i, 1]
-                                        vz = vel[j, 2] - vel[i, 2]
-                                        b = rx * vx + ry * vy + rz * vz
-                                        sigma = radius[i] + radius[j]
-                                        # Receding, or its time c / (-b + sqrt(disc)) >= c / (-2 b) is no earlier
-                                        # than the best: no root needed (as in fast_lists).
-                                        if b < 0.0 and (rx * rx + ry * ry + rz * rz - sigma * sigma
-                                                        < (pair_best - t) * (-2.0 * b)):
-                                            dt = time_of_impact(rx, ry, rz, vx, vy, vz, sigma)
-                                            if t + dt < pair_best:
-                                                pair_best, pair_other, pair_other_collisions = t + dt, j, collisions[j]
-                                                sx, sy, sz = shift_x, shift_y, shift_z
-                                    j = next_in_cell[j]
+                                row_of_cells = (cx * dims_y + cy) * dims_z
+                                for dz in range(lo_z, hi_z + 1):
+                                    cz, shift_z, inside_z = neighbour_along(own_z, dz, dims_z, length_z, periodic)
+                                    if not inside_z:
+                                        continue
+                                    pair_best, pair_other, pair_other_collisions, sx, sy, sz = earliest_in_bucket(
+                                        head[bucket_of(row_of_cells + cz, mask)], i, t, shift_x, shift_y, shift_z,
+                                        pos, vel, radius, pos_time, collisions, next_in_cell, pair_best, pair_other,
+                                        pair_other_collisions, sx, sy, sz)
                     pair_partner[i] = pair_other
                     pair_collisions[i] = pair_other_collisions
                     pair_shift[i, 0] = sx
