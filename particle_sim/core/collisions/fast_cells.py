@@ -49,7 +49,16 @@ from ..jit import helper, hold, kernel
 from ..state import first_unfit_row
 from .buffers import FRESH, Buffers
 from .calendar import Calendar, calendar_counters, earliest, fill_calendar, move, new_calendar, store_counters
-from .cells import Grid, bucket_of, bucket_order, cell_along_axis, neighbour_along, plan_buckets, plan_grid
+from .cells import (
+    NON_NEGATIVE,
+    Grid,
+    bucket_of,
+    bucket_order,
+    cell_along_axis,
+    neighbour_along,
+    plan_buckets,
+    plan_grid,
+)
 from .contact import (
     BOUNDS_REFLECT,
     BOUNDS_REMOVE,
@@ -393,10 +402,10 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                         own_flat = (own_x * dims_y + own_y) * dims_z + own_z
                         first_offset = 0 if crossed < 0 else 27 + 9 * crossed
                         for k in range(first_offset, first_offset + (27 if crossed < 0 else 9)):
+                            flat = own_flat + flat_offsets[k & NON_NEGATIVE]  # masked: no wrap-around test
                             pair_best, pair_other, pair_other_collisions, sx, sy, sz = earliest_in_bucket(
-                                head[bucket_of(own_flat + flat_offsets[k], mask)], i, t, 0.0, 0.0, 0.0, pos, vel,
-                                radius, pos_time, collisions, next_in_cell, pair_best, pair_other,
-                                pair_other_collisions, sx, sy, sz)
+                                head[bucket_of(flat, mask)], i, t, 0.0, 0.0, 0.0, pos, vel, radius, pos_time,
+                                collisions, next_in_cell, pair_best, pair_other, pair_other_collisions, sx, sy, sz)
                     else:
                         for dx in range(lo_x, hi_x + 1):
                             cx, shift_x, inside_x = neighbour_along(own_x, dx, dims_x, length_x, periodic)
