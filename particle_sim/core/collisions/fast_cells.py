@@ -336,7 +336,7 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
     while True:
         # -- predict the queued particles at time t and put them in their place in the calendar ----------------
         for q in range(queued):
-            i = queue[q]
+            i = queue[q] & NON_NEGATIVE  # masked, as the lists do: no wrap-around at each of its rows' reads
             best = NEVER
             kind = EVENT_NONE
             other = -1
@@ -472,7 +472,7 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
         queue[0] = i
         queued = 1
         if kind == EVENT_PAIR:
-            j = event_partner[i]
+            j = event_partner[i] & NON_NEGATIVE
             if alive[j] and collisions[j] == event_partner_collisions[i]:
                 lag = t - pos_time[j]
                 for axis in range(3):
