@@ -40,7 +40,7 @@ def test_lists_are_symmetric_complete_and_hold_their_particles(mode, neighbours,
     np.testing.assert_array_equal(listed, listed.T)
     centers = state.sphere[:, :3]
     apart = np.linalg.norm(images(centers[None, :, :] - centers[:, None, :], length), axis=-1)
-    reach = state.radius[:, None] + state.radius[None, :] + state.shell[:, None] + state.shell[None, :]
+    reach = state.sphere[:, 3][:, None] + state.sphere[None, :, 3]  # radius + shell, each
     overlapping = (apart < reach) & ~np.eye(n, dtype=bool)
     assert overlapping.sum(axis=1).mean() > 4
     np.testing.assert_array_equal(listed, overlapping)
@@ -56,7 +56,7 @@ def test_lists_are_symmetric_complete_and_hold_their_particles(mode, neighbours,
         levels = np.searchsorted(state.level_offset, state.cell_key, side='right') - 1
         assert len(set(levels[state.alive])) >= 2
     strayed = np.linalg.norm(images(state.motion[:, :3] - centers, length), axis=1)
-    assert np.all(strayed <= state.shell * (1 + 1e-9))
+    assert np.all(strayed <= (state.sphere[:, 3] - state.radius) * (1 + 1e-9))  # within its shell
     if mode == 'wrap':
         assert np.all((world.positions >= world.flight.low) & (world.positions < world.flight.high))
 
@@ -204,7 +204,7 @@ def test_a_rebuild_registered_on_all_cores_leaves_what_the_sequential_one_leaves
     sequential, parallel = results
     assert parallel.level_dims.shape[0] == (2 if neighbours == 'swept' else 1)
     assert sequential.neighbour_count.sum() > 2 * len(sequential.order)
-    for name in ('sphere', 'cell_key', 'shell', 'level_reach', 'head', 'next_in_cell', 'prev_in_cell',
+    for name in ('sphere', 'cell_key', 'level_reach', 'head', 'next_in_cell', 'prev_in_cell',
                  'neighbour_count', 'neighbours', 'event_time', 'event_kind', 'event_partner', 'motion'):
         if name == 'neighbours':
             for i in range(len(sequential.order)):

@@ -135,7 +135,6 @@ class ListState(NamedTuple):
     prev_in_cell: np.ndarray  # (n,) int32
     head: np.ndarray  # (buckets,) int32 first particle of each bucket
     bucket_mask: int  # a cell's bucket is its flat index & bucket_mask: buckets - 1, or -1 (a bucket per cell)
-    shell: np.ndarray  # (n,) [m] delta: each bounding sphere's radius minus its particle's radius
     level_width: np.ndarray  # (levels, 3) [m] the cell widths of each level: level 0's (the grid's) times 2**level
     level_dims: np.ndarray  # (levels, 3) int64 the cells of each level per axis
     level_offset: np.ndarray  # (levels,) int64 the flat index of each level's first cell
@@ -210,7 +209,7 @@ def plan_lists(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, radius: np.n
         collisions=b.zeros('collisions', n, np.int64),
         sphere=b.empty('sphere', (n, 4)), cell_key=b.empty('cell key', n, np.int64),
         next_in_cell=b.empty('next in cell', n, np.int32), prev_in_cell=b.empty('prev in cell', n, np.int32),
-        head=b.empty('head', buckets, np.int32), bucket_mask=mask, shell=b.empty('shell', n),
+        head=b.empty('head', buckets, np.int32), bucket_mask=mask,
         level_width=level_width, level_dims=level_dims.astype(np.int64), level_offset=level_offset.astype(np.int64),
         level_reach=np.zeros(levels), swept=swept, shell_floor=floor, shell_cap=max(cap, floor),
         neighbours=b.empty('neighbours', (n, capacity), np.int32),
@@ -419,18 +418,18 @@ def shell_and_level(speed: float, remaining: float, radius: float, swept: bool, 
 
 
 @helper
-def place_sphere(i: int, remaining: float, motion: np.ndarray, radius: np.ndarray, shell: np.ndarray,
-                 sphere: np.ndarray, cell_key: np.ndarray, swept: bool, shell_floor: float, shell_cap: float,
-                 level_width: np.ndarray, level_dims: np.ndarray, level_offset: np.ndarray, low: np.ndarray,
-                 high: np.ndarray, grid_low: np.ndarray, base_width: float, periodic: bool) -> int:
-    """Register row i's bounding sphere (``shell_and_level`` with ``remaining`` seconds of the call left): its shell,
-    centre, radius and cell key, the position wrapped into a periodic box first (arrays, not the ListState: numba's
-    parallel loops do not write through a tuple's arrays); returns its level."""
+def place_sphere(i: int, remaining: float, motion: np.ndarray, radius: np.ndarray, sphere: np.ndarray,
+                 cell_key: np.ndarray, swept: bool, shell_floor: float, shell_cap: float, level_width: np.ndarray,
+                 level_dims: np.ndarray, level_offset: np.ndarray, low: np.ndarray, high: np.ndarray,
+                 grid_low: np.ndarray, base_width: float, periodic: bool) -> int:
+    """Register row i's bounding sphere (``shell_and_level`` with ``remaining`` seconds of the call left): its centre,
+    radius (the particle's and its shell) and cell key, the position wrapped into a periodic box first (arrays, not
+    the ListState: numba's parallel loops do not write through a tuple's arrays); returns its level."""
     speed = math.sqrt(motion[i, 4] ** 2 + motion[i, 5] ** 2 + motion[i, 6] ** 2)
-    shell[i], own = shell_and_level(speed, remaining, radius[i], swept, shell_floor, shell_cap, base_width,
-                                    level_dims.shape[0])
-    sphere[i, 3] = radius[i] + shell[i]
-    lead = sphere_lead(speed, shell[i], shell_floor) if swept else 0.0
+    shell, own = shell_and_level(speed, remaining, radius[i], swept, shell_floor, shell_cap, base_width,
+                                 level_dims.shape[0])
+    sphere[i, 3] = radius[i] + shell
+    lead = sphere_lead(speed, shell, shell_floor) if swept else 0.0
     flat = 0
     for axis in range(3):
         x = motion[i, axis]
@@ -445,7 +444,7 @@ def place_sphere(i: int, remaining: float, motion: np.ndarray, radius: np.ndarra
         cells = level_dims[own, axis]
         flat = flat * cells + cell_along_axis(x, grid_low[axis], level_width[own, axis], cells)
     cell_key[i] = level_offset[own] + flat
-    hold(low, high, radius, shell)  # as in lone_event
+    hold(low, high, radius, radius)  # as in lone_event
     return own
 
 
@@ -673,7 +672,6 @@ def register_all(motion: np.ndarray, state: ListState, grid_low: np.ndarray, box
     # One name a line, as in gather_lists.
     radius = state.radius
     alive = state.alive
-    shell = state.shell
     sphere = state.sphere
     cell_key = state.cell_key
     key_end = state.key_end
@@ -711,7 +709,7 @@ def register_all(motion: np.ndarray, state: ListState, grid_low: np.ndarray, box
     for i in prange(n):
         motion[i, 3] = 0.0
         if alive[i]:
-            own = place_sphere(i, duration, motion, radius, shell, sphere, cell_key, swept, shell_floor, shell_cap,
+            own = place_sphere(i, duration, motion, radius, sphere, cell_key, swept, shell_floor, shell_cap,
                                level_width, level_dims, level_offset, low, high, grid_low, base_width, periodic)
             row_level[i] = own
             misplaced += 0 if in_own_run(i, own, bucket_of(cell_key[i], mask), key_end, levels, buckets) else 1
@@ -769,7 +767,6 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
     collisions, sphere, cell_key = state.collisions, state.sphere, state.cell_key
     next_in_cell, prev_in_cell, head, mask = state.next_in_cell, state.prev_in_cell, state.head, state.bucket_mask
     neighbours, neighbour_count = state.neighbours, state.neighbour_count
-    shell = state.shell
     capacity = neighbours.shape[1]
     event_time, event_kind, event_partner = state.event_time, state.event_kind, state.event_partner
     event_partner_collisions = state.event_partner_collisions
@@ -810,7 +807,7 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
             if not alive[i]:
                 in_runs = False  # the runs from here on would hold a row that is not registered
                 continue
-            own = place_sphere(i, duration - t, motion, radius, shell, sphere, cell_key, swept, shell_floor, shell_cap,
+            own = place_sphere(i, duration - t, motion, radius, sphere, cell_key, swept, shell_floor, shell_cap,
                                level_width, level_dims, level_offset, low, high, grid_low, base_width, periodic)
             level_reach[own] = max(level_reach[own], sphere[i, 3])
             b = bucket_of(cell_key[i], mask)
