@@ -591,11 +591,11 @@ def add_to_partners(i: int, found: int, neighbours: np.ndarray, neighbour_count:
 
 
 @helper
-def lone_event(i: int, t: float, motion: np.ndarray, sphere: np.ndarray, radius: np.ndarray,
-               bounds_mode: int, low: np.ndarray, high: np.ndarray, collide_obstacle: bool, obstacle_c: np.ndarray,
+def lone_event(i: int, t: float, motion: np.ndarray, sphere: np.ndarray, bounds_mode: int, low: np.ndarray,
+               high: np.ndarray, collide_obstacle: bool, obstacle_c: np.ndarray,
                obstacle_r: float) -> tuple[float, int, int]:
     """Row i's earliest event at time t that involves no other particle: leaving its sphere, a wall or a face of
-    the box, the obstacle (time, kind, the wall's axis or -1)."""
+    the box, the obstacle (time, kind, the wall's axis or -1); its radius from its motion row, as its shell."""
     best, kind, other = NEVER, EVENT_NONE, -1
     # Leaving the sphere: |d + v s| = shell with |d| <= shell, by the cancellation-free root.
     rx = motion[i, 0] - sphere[i, 0]  # both move by a box length together, at a registration only
@@ -612,7 +612,7 @@ def lone_event(i: int, t: float, motion: np.ndarray, sphere: np.ndarray, radius:
     if bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE:
         for axis in range(3):
             if bounds_mode == BOUNDS_REFLECT:
-                dt = wall_time(motion[i, axis], motion[i, 4 + axis], radius[i], low[axis], high[axis])
+                dt = wall_time(motion[i, axis], motion[i, 4 + axis], motion[i, 7], low[axis], high[axis])
             else:
                 dt = face_time(motion[i, axis], motion[i, 4 + axis], low[axis], high[axis])
             if t + dt < best:
@@ -620,10 +620,10 @@ def lone_event(i: int, t: float, motion: np.ndarray, sphere: np.ndarray, radius:
                 kind = EVENT_WALL if bounds_mode == BOUNDS_REFLECT else EVENT_REMOVE
     if collide_obstacle:
         dt = time_of_impact(motion[i, 0] - obstacle_c[0], motion[i, 1] - obstacle_c[1], motion[i, 2] - obstacle_c[2],
-                            motion[i, 4], motion[i, 5], motion[i, 6], obstacle_r + radius[i])
+                            motion[i, 4], motion[i, 5], motion[i, 6], obstacle_r + motion[i, 7])
         if t + dt < best:
             best, kind = t + dt, EVENT_OBSTACLE
-    hold(motion, sphere, radius, radius)  # every array used on the one exit: no reference counts per call (13 calls a
+    hold(motion, sphere, motion, sphere)  # every array used on the one exit: no reference counts per call (13 calls a
     hold(low, high, obstacle_c, obstacle_c)  # prediction without: 2.2 % of the gas' instructions at packing 0.45)
     return best, kind, other
 
@@ -737,8 +737,8 @@ def register_all(motion: np.ndarray, state: ListState, grid_low: np.ndarray, box
         if not add_to_partners(i, found[i], neighbours, neighbour_count):
             return False
     for i in prange(n):
-        event_time[i], event_kind[i], event_partner[i] = lone_event(i, 0.0, motion, sphere, radius, mode, low,
-                                                                    high, collide_obstacle, obstacle_c, obstacle_r)
+        event_time[i], event_kind[i], event_partner[i] = lone_event(i, 0.0, motion, sphere, mode, low, high,
+                                                                    collide_obstacle, obstacle_c, obstacle_r)
         event_partner_collisions[i] = 0
     return True
 
@@ -841,8 +841,8 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
             other = -1
             other_collisions = 0
             if alive[i]:
-                best, kind, other = lone_event(i, t, motion, sphere, radius, bounds_mode, low, high,
-                                               collide_obstacle, obstacle_c, obstacle_r)
+                best, kind, other = lone_event(i, t, motion, sphere, bounds_mode, low, high, collide_obstacle,
+                                               obstacle_c, obstacle_r)
                 if collide_pairs and not half_lists:
                     for k in range(neighbour_count[i]):
                         j = listed_row(neighbours[i, k])
