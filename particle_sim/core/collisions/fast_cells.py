@@ -20,8 +20,9 @@ moves, numba 0.68: 11 reference-count increments stay in each loop). So predicti
 written inline, once each, over a small queue of particles to re-predict (the calendar's helpers and a bucket's
 candidates, ``earliest_in_bucket``, keep no reference counting, as ``jit.hold`` explains). A scan around an inner
 cell, whose 27 neighbours all exist in one image, reads their flat indices from a table (``scan_offsets``) instead
-of looping over offsets per axis with a test of each: in the 5 000-sphere gas 1 805 -> 1 520 instructions an
-event, the same flight (``bench.counts``' cachegrind). What runs once per call (sorting into cells, the pair scan of a
+of looping over offsets per axis with a test of each: with the rows read masked to non-negative (no numba
+wrap-around at each read), the 5 000-sphere gas ran 1 805 -> 1 387 instructions an event, the same flight
+(cachegrind, as ``bench.counts`` runs it). What runs once per call (sorting into cells, the pair scan of a
 rebuild, filling the calendar, bringing everyone to the end) is in kernels of its own. ``fast_lists`` follows
 the same rule.
 
