@@ -209,6 +209,17 @@ def test_a_stalled_recorder_reports_the_gap(tmp_path):
 
 @pytest.mark.slow
 def test_two_simulators_in_namespaces_record_apart(client_node, tmp_path):
+    """Each recorder keeps its own namespace's particles and the shared /diagnostics of both simulators. The
+    recording goes on until both simulators' diagnostics reach this node, then 3 s more (3 each at 1 Hz): a fixed
+    2 s after the first frames missed the other simulator's where discovery across four processes was slow."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    both = {'particle_sim: /a/simulator', 'particle_sim: /b/simulator'}
+    seen: set = set()
+    client_node.create_subscription(DiagnosticArray, '/diagnostics',
+                                    lambda message: seen.update(status.name for status in message.status), 10)
+    executor = SingleThreadedExecutor(context=client_node.context)
+    executor.add_node(client_node)
     processes = []
     for ns in ('a', 'b'):
         processes.append(start_node('simulator', '-r', f'__ns:=/{ns}', '-p', 'scene:=gas'))
@@ -216,7 +227,8 @@ def test_two_simulators_in_namespaces_record_apart(client_node, tmp_path):
     try:
         for index, ns in enumerate(('a', 'b')):
             wait_for_recorder(processes[2 * index + 1], tmp_path / ns)
-        time.sleep(2.0)
+        spin_until(executor, lambda: both <= seen, timeout=60.0)
+        time.sleep(3.0)
     finally:
         results = [interrupt(p) for p in processes[1::2]] + [interrupt(p) for p in processes[0::2]]
     assert all(code == 0 for code, _ in results), results
@@ -226,7 +238,7 @@ def test_two_simulators_in_namespaces_record_apart(client_node, tmp_path):
         with AnyReader([tmp_path / ns], default_typestore=TYPESTORE) as reader:
             names = {status.name for c, _, raw in reader.messages() if c.topic == '/diagnostics'
                      for status in reader.deserialize(raw, c.msgtype).status}
-        assert {'particle_sim: /a/simulator', 'particle_sim: /b/simulator'} <= names  # told apart
+        assert both <= names  # told apart
 
 
 class WarningsOf:
