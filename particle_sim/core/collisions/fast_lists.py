@@ -418,17 +418,18 @@ def shell_and_level(speed: float, remaining: float, radius: float, swept: bool, 
 
 
 @helper
-def place_sphere(i: int, remaining: float, motion: np.ndarray, radius: np.ndarray, sphere: np.ndarray,
-                 cell_key: np.ndarray, swept: bool, shell_floor: float, shell_cap: float, level_width: np.ndarray,
-                 level_dims: np.ndarray, level_offset: np.ndarray, low: np.ndarray, high: np.ndarray,
-                 grid_low: np.ndarray, base_width: float, periodic: bool) -> int:
+def place_sphere(i: int, remaining: float, motion: np.ndarray, sphere: np.ndarray, cell_key: np.ndarray,
+                 swept: bool, shell_floor: float, shell_cap: float, level_width: np.ndarray, level_dims: np.ndarray,
+                 level_offset: np.ndarray, low: np.ndarray, high: np.ndarray, grid_low: np.ndarray,
+                 base_width: float, periodic: bool) -> int:
     """Register row i's bounding sphere (``shell_and_level`` with ``remaining`` seconds of the call left): its centre,
-    radius (the particle's and its shell) and cell key, the position wrapped into a periodic box first (arrays, not
-    the ListState: numba's parallel loops do not write through a tuple's arrays); returns its level."""
+    radius (the particle's, from its motion row, and its shell) and cell key, the position wrapped into a periodic
+    box first (arrays, not the ListState: numba's parallel loops do not write through a tuple's arrays); returns its
+    level."""
     speed = math.sqrt(motion[i, 4] ** 2 + motion[i, 5] ** 2 + motion[i, 6] ** 2)
-    shell, own = shell_and_level(speed, remaining, radius[i], swept, shell_floor, shell_cap, base_width,
+    shell, own = shell_and_level(speed, remaining, motion[i, 7], swept, shell_floor, shell_cap, base_width,
                                  level_dims.shape[0])
-    sphere[i, 3] = radius[i] + shell
+    sphere[i, 3] = motion[i, 7] + shell
     lead = sphere_lead(speed, shell, shell_floor) if swept else 0.0
     flat = 0
     for axis in range(3):
@@ -444,7 +445,7 @@ def place_sphere(i: int, remaining: float, motion: np.ndarray, radius: np.ndarra
         cells = level_dims[own, axis]
         flat = flat * cells + cell_along_axis(x, grid_low[axis], level_width[own, axis], cells)
     cell_key[i] = level_offset[own] + flat
-    hold(low, high, radius, radius)  # as in lone_event
+    hold(low, high, low, high)  # as in lone_event
     return own
 
 
@@ -670,7 +671,6 @@ def register_all(motion: np.ndarray, state: ListState, grid_low: np.ndarray, box
     outgrow its capacity: nothing is kept, the sequential registration runs."""
     n = motion.shape[0]
     # One name a line, as in gather_lists.
-    radius = state.radius
     alive = state.alive
     sphere = state.sphere
     cell_key = state.cell_key
@@ -709,8 +709,8 @@ def register_all(motion: np.ndarray, state: ListState, grid_low: np.ndarray, box
     for i in prange(n):
         motion[i, 3] = 0.0
         if alive[i]:
-            own = place_sphere(i, duration, motion, radius, sphere, cell_key, swept, shell_floor, shell_cap,
-                               level_width, level_dims, level_offset, low, high, grid_low, base_width, periodic)
+            own = place_sphere(i, duration, motion, sphere, cell_key, swept, shell_floor, shell_cap, level_width,
+                               level_dims, level_offset, low, high, grid_low, base_width, periodic)
             row_level[i] = own
             misplaced += 0 if in_own_run(i, own, bucket_of(cell_key[i], mask), key_end, levels, buckets) else 1
         else:
@@ -751,7 +751,7 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
     With ``rebuild``, first register every particle (centre, cell, lists; ``registered``: ``register_all`` did)
     and predict it from scratch. Moves the state's rows (``gather_lists`` fills them); clears ``alive`` on removal.
     """
-    motion, radius, mass, alive = state.motion, state.radius, state.mass, state.alive
+    motion, mass, alive = state.motion, state.mass, state.alive
     last_hit = state.last_hit
     n = motion.shape[0]
     bounds_mode, low, high = box.mode, box.low, box.high
@@ -807,8 +807,8 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
             if not alive[i]:
                 in_runs = False  # the runs from here on would hold a row that is not registered
                 continue
-            own = place_sphere(i, duration - t, motion, radius, sphere, cell_key, swept, shell_floor, shell_cap,
-                               level_width, level_dims, level_offset, low, high, grid_low, base_width, periodic)
+            own = place_sphere(i, duration - t, motion, sphere, cell_key, swept, shell_floor, shell_cap, level_width,
+                               level_dims, level_offset, low, high, grid_low, base_width, periodic)
             level_reach[own] = max(level_reach[own], sphere[i, 3])
             b = bucket_of(cell_key[i], mask)
             if in_runs and not in_own_run(i, own, b, key_end, levels, buckets):
@@ -990,7 +990,7 @@ def pair_events_by_list_halves(state: ListState, image_shift: np.ndarray) -> Non
     """Lower every particle's event to its earliest listed pair collision, each listed pair timed once, from its
     lower row: a rebuild's pair predictions (all at time 0) in half the work of each particle reading its whole
     list (``list_events`` predicts the other events first)."""
-    motion, radius, collisions = state.motion, state.radius, state.collisions
+    motion, collisions = state.motion, state.collisions
     neighbours, neighbour_count = state.neighbours, state.neighbour_count
     event_time, event_kind, event_partner = state.event_time, state.event_kind, state.event_partner
     event_partner_collisions = state.event_partner_collisions
@@ -1007,7 +1007,7 @@ def pair_events_by_list_halves(state: ListState, image_shift: np.ndarray) -> Non
             vy = motion[j, 5] - motion[i, 5]
             vz = motion[j, 6] - motion[i, 6]
             b = rx * vx + ry * vy + rz * vz
-            sigma = radius[i] + radius[j]
+            sigma = motion[i, 7] + motion[j, 7]
             # Receding, or its time c / (-b + sqrt(disc)) >= c / (-2 b) is no earlier than either event: no root.
             # (Against the sooner one only, exact too, each pair's event would sit with fewer particles, and events
             # of one time, as in a resting pile, would fall due in another order than a scan of whole lists gives.)
