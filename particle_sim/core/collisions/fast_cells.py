@@ -238,8 +238,7 @@ def scan_offsets(dims_y: int, dims_z: int) -> np.ndarray:
         for dx in range(-1, 2):
             for dy in range(-1, 2):
                 for dz in range(-1, 2):
-                    step = (dx, dy, dz)[face >> 1] if face >= 0 else 0
-                    if face < 0 or step == (1 if face & 1 else -1):
+                    if face < 0 or (dx, dy, dz)[face >> 1] == (1 if face & 1 else -1):
                         offsets[k] = (dx * dims_y + dy) * dims_z + dz
                         k += 1
     return offsets
