@@ -361,7 +361,8 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                     j = pair_partner[i]  # the earliest pair among the cells that stay, from the last scan
                     if j >= 0:
                         lag = t - pos_time[j]
-                        sx, sy, sz = pair_shift[i, 0], pair_shift[i, 1], pair_shift[i, 2]
+                        if periodic:  # else no shift: its row is never read nor written (see event_shift)
+                            sx, sy, sz = pair_shift[i, 0], pair_shift[i, 1], pair_shift[i, 2]
                         dt = time_of_impact(
                             pos[j, 0] + vel[j, 0] * lag + sx - pos[i, 0], pos[j, 1] + vel[j, 1] * lag + sy - pos[i, 1],
                             pos[j, 2] + vel[j, 2] * lag + sz - pos[i, 2], vel[j, 0] - vel[i, 0],
@@ -426,9 +427,10 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                                         pair_other_collisions, sx, sy, sz)
                     pair_partner[i] = pair_other
                     pair_collisions[i] = pair_other_collisions
-                    pair_shift[i, 0] = sx
-                    pair_shift[i, 1] = sy
-                    pair_shift[i, 2] = sz
+                    if periodic:
+                        pair_shift[i, 0] = sx
+                        pair_shift[i, 1] = sy
+                        pair_shift[i, 2] = sz
                     if pair_best < best:
                         best, kind, other, other_collisions = pair_best, EVENT_PAIR, pair_other, pair_other_collisions
                     else:
@@ -437,9 +439,10 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
             event_kind[i] = kind
             event_partner[i] = other
             event_partner_collisions[i] = other_collisions
-            event_shift[i, 0] = sx
-            event_shift[i, 1] = sy
-            event_shift[i, 2] = sz
+            if periodic:  # outside periodic boxes every shift stays 0: two rows a prediction neither read nor written
+                event_shift[i, 0] = sx
+                event_shift[i, 1] = sy
+                event_shift[i, 2] = sz
             if not rebuild:
                 heap_size, in_bins = move(heap, queue_rows, first_in_bin, event_time, i, current_bin, heap_size,
                                           in_bins, offset, bin_width)
@@ -478,8 +481,9 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                 for axis in range(3):
                     pos[j, axis] += vel[j, axis] * lag
                 pos_time[j] = t
-                if pair_response(vel, mass, i, j, pos[j, 0] + event_shift[i, 0] - pos[i, 0],
-                                 pos[j, 1] + event_shift[i, 1] - pos[i, 1], pos[j, 2] + event_shift[i, 2] - pos[i, 2],
+                sx, sy, sz = (event_shift[i, 0], event_shift[i, 1], event_shift[i, 2]) if periodic else (0.0, 0.0, 0.0)
+                if pair_response(vel, mass, i, j, pos[j, 0] + sx - pos[i, 0], pos[j, 1] + sy - pos[i, 1],
+                                 pos[j, 2] + sz - pos[i, 2],
                                  restitution, elastic_below, contact_time, last_hit, t):
                     if counters[PP] < pair_log.shape[0]:  # the pairs, in order, when asked for
                         pair_log[counters[PP], 0] = i
