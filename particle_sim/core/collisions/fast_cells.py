@@ -325,6 +325,7 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
     flat_offsets = scan_offsets(dims_y, dims_z)
     walls = bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE
     queue = np.empty(max(n, 2), np.int64)
+    filled = np.empty(27, np.int64)  # the first particles of a table scan's buckets that hold any
     queued = 0
     # A rebuild finds pair events cell pair by cell pair, each pair once (where the box is at least 3 cells
     # wide, so that no two offsets name the same neighbour); later predictions scan all 27 cells.
@@ -407,11 +408,18 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                         # Every neighbouring cell exists, in this image: its flat index is an offset from the table.
                         own_flat = (own_x * dims_y + own_y) * dims_z + own_z
                         first_offset = 0 if crossed < 0 else 27 + 9 * crossed
+                        # The buckets that hold anyone first, without a branch (count grows by the test), then their
+                        # lists: whether a bucket is empty (4 in 5 at packing 0.10) is a coin the branch predictor
+                        # cannot learn, a fifth of an event's mispredictions.
+                        count = 0
                         for k in range(first_offset, first_offset + (27 if crossed < 0 else 9)):
                             flat = own_flat + flat_offsets[k & NON_NEGATIVE]  # masked: no wrap-around test
+                            filled[count] = head[bucket_of(flat, mask)]
+                            count += filled[count] >= 0
+                        for k in range(count):
                             pair_best, pair_other, pair_other_collisions, sx, sy, sz = earliest_in_bucket(
-                                head[bucket_of(flat, mask)], i, t, 0.0, 0.0, 0.0, pos, vel, radius, pos_time,
-                                collisions, next_in_cell, pair_best, pair_other, pair_other_collisions, sx, sy, sz)
+                                filled[k], i, t, 0.0, 0.0, 0.0, pos, vel, radius, pos_time, collisions, next_in_cell,
+                                pair_best, pair_other, pair_other_collisions, sx, sy, sz)
                     else:
                         for dx in range(lo_x, hi_x + 1):
                             cx, shift_x, inside_x = neighbour_along(own_x, dx, dims_x, length_x, periodic)
