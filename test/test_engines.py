@@ -149,8 +149,8 @@ def test_perfectly_inelastic_piles_under_strong_gravity_run_at_bounded_event_rat
 def test_a_flight_time_limit_ends_a_frame_as_the_budget_does():
     world = world_of(bounds='reflect', budget=10**12)
     positions, velocities = random_layout(3, 300)
-    world.add_particles(positions, velocities * 1000.0)  # about 10^6 events a frame
-    world.flight_time_limit = 0.05
+    world.add_particles(positions, velocities * 1000.0)  # about 250 000 events a frame, 0.035 s or more here
+    world.flight_time_limit = 0.005
     started = time.perf_counter()
     world.step(1)
     assert time.perf_counter() - started < 1.0
