@@ -74,26 +74,18 @@ def time_of_impact(rx: float, ry: float, rz: float, vx: float, vy: float, vz: fl
 
 @helper
 def wall_time(x: float, v: float, radius: float, low: float, high: float) -> float:
-    """Time until a particle's surface meets a reflecting wall on one axis (never if v = 0)."""
-    if v > 0.0:
-        t = (high - radius - x) / v
-    elif v < 0.0:
-        t = (low + radius - x) / v
-    else:
-        return NEVER
-    return t if t > 0.0 else 0.0
+    """Time until a particle's surface meets a reflecting wall on one axis (never if v = 0 or NaN), by selects
+    rather than branches on v's sign (a coin to the branch predictor)."""
+    t = ((high - radius if v > 0.0 else low + radius) - x) / v
+    return (t if t > 0.0 else 0.0) if (v > 0.0) | (v < 0.0) else NEVER
 
 
 @helper
 def face_time(x: float, v: float, low: float, high: float) -> float:
-    """Time until a particle's centre crosses a face of the box on one axis (wrap or remove)."""
-    if v > 0.0:
-        t = (high - x) / v
-    elif v < 0.0:
-        t = (low - x) / v
-    else:
-        return NEVER
-    return t if t > 0.0 else 0.0
+    """Time until a particle's centre crosses a face of the box on one axis (wrap or remove; never if v = 0 or
+    NaN), by selects as ``wall_time``."""
+    t = ((high if v > 0.0 else low) - x) / v
+    return (t if t > 0.0 else 0.0) if (v > 0.0) | (v < 0.0) else NEVER
 
 
 @helper

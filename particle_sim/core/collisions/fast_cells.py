@@ -374,28 +374,35 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                             pos[j, 2] + vel[j, 2] * lag + sz - pos[i, 2], vel[j, 0] - vel[i, 0],
                             vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2], radius[i] + radius[j])
                         pair_best, pair_other, pair_other_collisions = t + dt, j, collisions[j]
+                # Crossings and walls chosen by selects, not branches: a velocity's sign and which of an axis'
+                # times comes first are coins the branch predictor cannot learn.
                 for axis in range(3):
                     v = vel[i, axis]
                     c = cell[i, axis]
-                    if v > 0.0 and (periodic or c < dims[axis] - 1):
-                        edge = high[axis] if c == dims[axis] - 1 else grid_low[axis] + (c + 1) * cell_width[axis]
-                    elif v < 0.0 and (periodic or c > 0):
-                        edge = low[axis] if c == 0 else grid_low[axis] + c * cell_width[axis]
-                    else:
-                        continue
+                    up = v > 0.0
+                    end_cell = (dims[axis] - 1) * up  # the cell at the box's end ahead (arithmetic: no branch)
+                    box_face = high[axis] if up else low[axis]  # both read: a select, where a read under a test
+                    cell_face = grid_low[axis] + (c + up) * cell_width[axis]  # would be a branch
+                    edge = box_face if c == end_cell else cell_face  # the face ahead
+                    beyond = periodic | (c != end_cell)  # a cell beyond that face (else a wall)
                     dt = (edge - pos[i, axis]) / v
                     dt = dt if dt > 0.0 else 0.0
-                    if t + dt < best:
-                        best, kind, other = t + dt, EVENT_CROSS, 2 * axis + (1 if v > 0.0 else 0)
+                    dt = dt if ((v > 0.0) | (v < 0.0)) & beyond else NEVER  # never at v = 0 (or NaN)
+                    sooner = t + dt < best
+                    best = t + dt if sooner else best
+                    kind = EVENT_CROSS if sooner else kind
+                    other = 2 * axis + up if sooner else other
                 if walls:
+                    wall_kind = EVENT_WALL if bounds_mode == BOUNDS_REFLECT else EVENT_REMOVE
                     for axis in range(3):
                         if bounds_mode == BOUNDS_REFLECT:
                             dt = wall_time(pos[i, axis], vel[i, axis], radius[i], low[axis], high[axis])
                         else:
                             dt = face_time(pos[i, axis], vel[i, axis], low[axis], high[axis])
-                        if t + dt < best:
-                            best, other = t + dt, axis
-                            kind = EVENT_WALL if bounds_mode == BOUNDS_REFLECT else EVENT_REMOVE
+                        sooner = t + dt < best
+                        best = t + dt if sooner else best
+                        kind = wall_kind if sooner else kind
+                        other = axis if sooner else other
                 if collide_obstacle:
                     dt = time_of_impact(pos[i, 0] - obstacle_c[0], pos[i, 1] - obstacle_c[1],
                                         pos[i, 2] - obstacle_c[2], vel[i, 0], vel[i, 1], vel[i, 2],
