@@ -38,8 +38,9 @@ first sorts them by cell (``CellState.order``), so that the partners a scan read
 A motion row per particle as the lists keep (a partner's position, time, velocity and radius in one cache line,
 gathered on a rebuild and copied back at the end of each call) took that gas from 45 to 33 first-level cache
 misses an event, the same flight, yet ran 4-5 % slower (8 runs alternating; the gas at packing 0.10, N = 32 000,
-alike): an event's time goes to misses farther out and to mispredicted branches (24 an event in cachegrind's
-model), not to the lines a partner costs.
+alike): an event's time goes to misses farther out and to mispredicted branches (24 an event then, in
+cachegrind's model), not to the lines a partner costs. The scan's gathering of filled buckets and the selects of
+the crossing and wall times took 10 of those branches away: 0.34 -> 0.20 us an event at 240 frames/s.
 
 Times are local to one call of ``cell_flight``: the call starts at 0 and, at its end, every particle is
 brought to the time flown and every pending event is shifted back by it, so predictions carry over to
