@@ -6,7 +6,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from particle_sim.core.collisions.contact import AT_REST_SPEED2, NEVER, pair_response, time_of_impact
+from particle_sim.core.collisions.contact import (
+    AT_REST_SPEED2,
+    NEVER,
+    face_time,
+    pair_response,
+    time_of_impact,
+    wall_time,
+)
 
 
 def naive_toi(r, v, sigma):
@@ -74,3 +81,15 @@ def test_equal_masses_exchange_normal_components():
     vel = np.array([[1.0, 0.3, 0.0], [-0.5, 0.0, 0.2]])
     pair_response(vel, np.ones(2), 0, 1, 0.1, 0.0, 0.0, 1.0, 0.0, 0.0, np.full(2, -np.inf), 0.0)
     np.testing.assert_allclose(vel, [[-0.5, 0.3, 0.0], [1.0, 0.0, 0.2]])
+
+
+@pytest.mark.parametrize('v, wall, face', [(2.0, 2.5, 3.0), (-2.0, 1.5, 2.0), (0.0, NEVER, NEVER),
+                                           (-0.0, NEVER, NEVER), (math.nan, NEVER, NEVER)])
+def test_wall_and_face_times_chosen_by_selects_keep_their_cases(v, wall, face):
+    """Walls at 0 and 10, a sphere of radius 1 at x = 4: its surface meets the wall ahead, its centre the face;
+    no speed, or a NaN one, meets neither."""
+    assert wall_time(4.0, v, 1.0, 0.0, 10.0) == wall and face_time(4.0, v, 0.0, 10.0) == face
+
+
+def test_a_sphere_past_its_wall_meets_it_now():
+    assert wall_time(0.5, -2.0, 1.0, 0.0, 10.0) == 0.0
