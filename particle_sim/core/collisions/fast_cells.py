@@ -325,6 +325,7 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
     layer_scans = not periodic or min(dims[0], dims[1], dims[2]) >= 3
     flat_offsets = scan_offsets(dims_y, dims_z)
     walls = bounds_mode == BOUNDS_REFLECT or bounds_mode == BOUNDS_REMOVE
+    wall_kind = EVENT_WALL if bounds_mode == BOUNDS_REFLECT else EVENT_REMOVE
     queue = np.empty(max(n, 2), np.int64)
     filled = np.empty(27, np.int64)  # the first particles of a table scan's buckets that hold any
     queued = 0
@@ -382,8 +383,9 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                     c = cell[i, axis]
                     up = v > 0.0
                     end_cell = (dims[axis] - 1) * up  # the cell at the box's end ahead (arithmetic: no branch)
-                    box_face = high[axis] if up else low[axis]  # both read: a select, where a read under a test
-                    cell_face = grid_low[axis] + (c + up) * cell_width[axis]  # would be a branch
+                    # Both faces read, then one chosen: a face read only under the test would be a branch.
+                    box_face = high[axis] if up else low[axis]
+                    cell_face = grid_low[axis] + (c + up) * cell_width[axis]
                     edge = box_face if c == end_cell else cell_face  # the face ahead
                     beyond = periodic | (c != end_cell)  # a cell beyond that face (else a wall)
                     dt = (edge - pos[i, axis]) / v
@@ -394,7 +396,6 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                     kind = EVENT_CROSS if sooner else kind
                     other = 2 * axis + up if sooner else other
                 if walls:
-                    wall_kind = EVENT_WALL if bounds_mode == BOUNDS_REFLECT else EVENT_REMOVE
                     for axis in range(3):
                         if bounds_mode == BOUNDS_REFLECT:
                             dt = wall_time(pos[i, axis], vel[i, axis], radius[i], low[axis], high[axis])
