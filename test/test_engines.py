@@ -12,6 +12,7 @@ from support import BOX, engine_keys, random_layout, world_of
 from particle_sim import Scene, UnstableStep, World
 from particle_sim.bench.common import gas_world, kinetic_energy
 from particle_sim.core.collisions.buffers import Buffers
+from particle_sim.core.collisions.fast_cells import CELL_ROW, plan_cells
 
 # -- textbook collisions -----------------------------------------------------------------------------------
 
@@ -394,7 +395,7 @@ def test_plans_on_kept_buffers_fly_as_plans_on_fresh_memory(neighbours):
             array.view(np.uint8).fill(0x7F)
         kept.step(1)
         fresh.step(1)
-        reused += held.get('event time') is kept.flight.buffers._held['event time']
+        reused += held.get('calendar rows') is kept.flight.buffers._held['calendar rows']
     assert reused >= 15 and fresh.flight.buffers._held == {}  # new arrays only where the rows outgrew the kept ones
     assert kept.stats['pp_collisions'] > 50 and kept.stats['spawned'] > 10 and kept.stats['expired'] > 10
     for key in ('pp_collisions', 'po_collisions', 'wall_collisions', 'spawned', 'expired'):
@@ -420,6 +421,25 @@ def test_plan_arrays_start_on_a_cache_line(keep):
     world.step(1)
     state = world.flight.planned.state
     assert state.motion.ctypes.data % 64 == 0 and state.neighbours.ctypes.data % 64 == 0
+
+
+def test_cell_rows_hold_their_columns_apart_in_one_line_each():
+    """The cell engine's columns of one row (``CELL_ROW``) share no byte and fit one line; each row starts on a line
+    and a plan on garbage memory starts every column at its value of no event."""
+    fields = sorted((offset, offset + kind.itemsize) for kind, offset in CELL_ROW.fields.values())
+    assert all(end <= start for (_, end), (start, _) in zip(fields, fields[1:])) and fields[-1][1] <= 64
+    assert CELL_ROW.itemsize == 64
+    buffers = Buffers()
+    buffers.empty('cell row', 300, CELL_ROW).view(np.uint8).fill(0x7F)
+    world = gas_world(200, 0.10, neighbours='cells')
+    pos, alive = world.positions, np.ones(200, bool)
+    _, state = plan_cells(pos, alive, world.radii, world.flight.box, buffers)
+    assert state.event_time.base is not None and state.event_time.ctypes.data % 64 == 0
+    assert np.all(state.event_time == np.inf) and np.all(state.collisions == 0) and np.all(state.event_kind == 0)
+    for column in (state.event_partner, state.pair_partner, state.prev_in_cell):
+        assert np.all(column == -1)
+    for column in (state.event_partner_collisions, state.pair_collisions, state.cell):
+        assert np.all(column == 0)
 
 
 @pytest.mark.parametrize('neighbours', ['cells', 'swept'])

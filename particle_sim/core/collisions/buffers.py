@@ -8,12 +8,13 @@ that gives out the same memory again, by name, once the plan that held it is dro
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import DTypeLike
 
 GROWTH = 1.1  # rows given to an array that must grow: room for the spawns of the next parts, 10 % more memory
 LINE = 64  # [bytes] every array starts on a cache line, so that a row of 64 bytes (a motion row) is one line
 
 
-def line_aligned(shape: tuple[int, ...], dtype: type) -> np.ndarray:
+def line_aligned(shape: tuple[int, ...], dtype: DTypeLike) -> np.ndarray:
     """An empty array of ``shape`` whose first byte starts a cache line (numpy aligns to 16 bytes only, so a
     64-byte row would straddle two lines in three allocations of four)."""
     item = np.dtype(dtype)
@@ -32,7 +33,7 @@ class Buffers:
         self.keep = keep
         self._held: dict[str, np.ndarray] = {}
 
-    def empty(self, name: str, shape: int | tuple[int, ...], dtype: type = np.float64) -> np.ndarray:
+    def empty(self, name: str, shape: int | tuple[int, ...], dtype: DTypeLike = np.float64) -> np.ndarray:
         """Rows of ``shape`` under ``name``, their values left as they were."""
         rows, *row_shape = (shape,) if isinstance(shape, int) else shape
         held = self._held.get(name)
@@ -42,13 +43,13 @@ class Buffers:
                 self._held[name] = held
         return held[:rows]
 
-    def full(self, name: str, shape: int | tuple[int, ...], value: float, dtype: type = np.float64) -> np.ndarray:
+    def full(self, name: str, shape: int | tuple[int, ...], value: float, dtype: DTypeLike = np.float64) -> np.ndarray:
         """Rows of ``shape`` under ``name``, every value set to ``value``."""
         array = self.empty(name, shape, dtype)
         array.fill(value)
         return array
 
-    def zeros(self, name: str, shape: int | tuple[int, ...], dtype: type = np.float64) -> np.ndarray:
+    def zeros(self, name: str, shape: int | tuple[int, ...], dtype: DTypeLike = np.float64) -> np.ndarray:
         return self.full(name, shape, 0, dtype)
 
 

@@ -100,12 +100,29 @@ HALF_SHELL = np.array([(0, 0, 0)] + [(dx, dy, dz) for dx in (-1, 0, 1) for dy in
 CELL_WIDTH = 1.0
 
 
+# What an event reads and writes of the particle it moves, in one 64-byte line a particle: at
+# N = 256 000 (packing 0.25, state far over the 32 MB L3) these fields in arrays of their own cost 29.7 misses
+# of the last-level cache an event, in one line 21.9, +18 % collisions/s (cachegrind, timed alternating); at
+# 4 000-5 000 rows no change. What a scan reads of each candidate stays in compact arrays of its own (its
+# position time and the link to the next in its bucket): in the row as well, candidates cost a line each, and
+# the misses came back (29.7).
+CELL_COLUMNS = ('event_time', 'collisions', 'event_partner_collisions', 'pair_collisions', 'event_partner',
+                'pair_partner', 'prev_in_cell', 'cell', 'event_kind')
+CELL_ROW = np.dtype({
+    'names': CELL_COLUMNS,
+    'formats': [np.float64, np.int32, np.int32, np.int32, np.int32, np.int32, np.int32, (np.int32, (3,)), np.int8],
+    'offsets': [0, 8, 12, 16, 20, 24, 28, 32, 44], 'itemsize': 64})
+NO_ONE = ('event_partner', 'pair_partner', 'prev_in_cell')  # the columns that start at -1, the row of no one
+
+
 class CellState(NamedTuple):
-    """What the fast engine keeps between calls for particles 0..n-1 (structure of arrays)."""
+    """What the fast engine keeps between calls for particles 0..n-1: arrays, those of CELL_ROW its columns
+    (strided views, one line a particle)."""
 
     position_time: np.ndarray  # (n,) [s] the time each row of pos refers to, within the call
-    collisions: np.ndarray  # (n,) int64 per-particle collision counter: events naming an old value are stale
-    cell: np.ndarray  # (n, 3) int32 cell coordinates (rows: int32, a third less memory than int64)
+    collisions: np.ndarray  # (n,) int32 per-particle collision counter: events naming an old value are stale (it
+    # wraps around after 2**32 collisions: only equality is asked)
+    cell: np.ndarray  # (n, 3) int32 cell coordinates
     next_in_cell: np.ndarray  # (n,) int32 doubly linked list of each bucket (-1: none)
     prev_in_cell: np.ndarray  # (n,) int32
     head: np.ndarray  # (buckets,) int32 first particle of each bucket
@@ -113,10 +130,10 @@ class CellState(NamedTuple):
     event_time: np.ndarray  # (n,) [s] each particle's predicted event
     event_kind: np.ndarray  # (n,) int8 EVENT_PAIR, EVENT_OBSTACLE, ...
     event_partner: np.ndarray  # (n,) int32 partner particle, wall axis, or crossing face (2 axis + side)
-    event_partner_collisions: np.ndarray  # (n,) int64 the partner's collision counter when predicted
+    event_partner_collisions: np.ndarray  # (n,) int32 the partner's collision counter when predicted
     event_shift: np.ndarray  # (n, 3) [m] periodic image shift of the partner
     pair_partner: np.ndarray  # (n,) int32 the earliest pair of the last scan, even when later than the event; -1
-    pair_collisions: np.ndarray  # (n,) int64 that partner's collision counter then
+    pair_collisions: np.ndarray  # (n,) int32 that partner's collision counter then
     pair_shift: np.ndarray  # (n, 3) [m] and the periodic image shift of it (0 outside periodic boxes)
     calendar: Calendar  # the event queue, by event_time
     order: np.ndarray  # (n,) int64 the rows in bucket order, for a plan that sorts the caller's rows by cell
@@ -129,16 +146,17 @@ def plan_cells(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
     n = pos.shape[0]
     grid, buckets, mask = plan_buckets(plan_grid(pos, alive, radius, box, cell_width=CELL_WIDTH), n)
     b = buffers
+    row = b.empty('cell row', n, CELL_ROW)
+    for column in CELL_COLUMNS:  # (a structured array's fill(0) leaves it as it was)
+        row[column] = NEVER if column == 'event_time' else -1 if column in NO_ONE else 0
     state = CellState(
-        position_time=b.zeros('position time', n), collisions=b.zeros('collisions', n, np.int64),
-        cell=b.zeros('cell', (n, 3), np.int32), next_in_cell=b.full('next in cell', n, -1, np.int32),
-        prev_in_cell=b.full('prev in cell', n, -1, np.int32), head=b.full('head', buckets, -1, np.int32),
-        bucket_mask=mask, event_time=b.full('event time', n, NEVER), event_kind=b.zeros('event kind', n, np.int8),
-        event_partner=b.full('event partner', n, -1, np.int32),
-        event_partner_collisions=b.zeros('event partner collisions', n, np.int64),
-        event_shift=b.zeros('event shift', (n, 3)), pair_partner=b.full('pair partner', n, -1, np.int32),
-        pair_collisions=b.zeros('pair collisions', n, np.int64), pair_shift=b.zeros('pair shift', (n, 3)),
-        calendar=new_calendar(n, b),
+        position_time=b.zeros('position time', n), collisions=row['collisions'], cell=row['cell'],
+        next_in_cell=b.full('next in cell', n, -1, np.int32), prev_in_cell=row['prev_in_cell'],
+        head=b.full('head', buckets, -1, np.int32), bucket_mask=mask, event_time=row['event_time'],
+        event_kind=row['event_kind'], event_partner=row['event_partner'],
+        event_partner_collisions=row['event_partner_collisions'], event_shift=b.zeros('event shift', (n, 3)),
+        pair_partner=row['pair_partner'], pair_collisions=row['pair_collisions'],
+        pair_shift=b.zeros('pair shift', (n, 3)), calendar=new_calendar(n, b),
         order=bucket_order(pos, grid, mask, buckets, b))
     return grid, state
 
