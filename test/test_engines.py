@@ -12,6 +12,7 @@ from support import BOX, engine_keys, random_layout, world_of
 from particle_sim import Scene, UnstableStep, World
 from particle_sim.bench.common import gas_world, kinetic_energy
 from particle_sim.core.collisions.buffers import Buffers
+from particle_sim.core.collisions.cells import SAME_IMAGE, image_code, image_shifts
 from particle_sim.core.collisions.fast_cells import CELL_ROW, plan_cells
 
 # -- textbook collisions -----------------------------------------------------------------------------------
@@ -440,6 +441,19 @@ def test_cell_rows_hold_their_columns_apart_in_one_line_each():
         assert np.all(column == -1)
     for column in (state.event_partner_collisions, state.pair_collisions, state.cell):
         assert np.all(column == 0)
+    assert np.all(state.event_image == SAME_IMAGE) and np.all(state.pair_image == SAME_IMAGE)
+
+
+def test_image_codes_name_their_shifts():
+    """Each of the 27 image codes names the shift it stands for, exactly (the cell engine keeps its partners'
+    images as codes); outside periodic boxes, whose sides may be infinite, every code shifts by 0."""
+    length = np.array([1.5, 2.0, 0.7])
+    shifts = image_shifts(length, True)
+    for code in range(27):
+        assert image_code(*shifts[code]) == code
+        assert set(np.abs(shifts[code]) / length) <= {0.0, 1.0}
+    assert image_code(0.0, 0.0, 0.0) == SAME_IMAGE and not np.any(shifts[SAME_IMAGE])
+    assert not np.any(image_shifts(np.full(3, np.inf), False))
 
 
 @pytest.mark.parametrize('neighbours', ['cells', 'swept'])

@@ -237,6 +237,27 @@ def bucket_of(flat: int, mask: int) -> int:
     return flat & mask & NON_NEGATIVE
 
 
+# A shift of (sx, sy, sz) box lengths, each -1, 0 or 1, has the image code 9 (sx + 1) + 3 (sy + 1) + sz + 1:
+SAME_IMAGE = 13  # the code of no shift
+
+
+@kernel
+def image_shifts(length: np.ndarray, periodic: bool) -> np.ndarray:
+    """(27, 3) [m] the shift of each image code in a periodic box of sides ``length``; all 0 in any other box
+    (whose sides may be infinite)."""
+    shift = np.zeros((27, 3))
+    for code in range(27 if periodic else 0):
+        shift[code, 0] = (code // 9 - 1) * length[0]
+        shift[code, 1] = (code // 3 % 3 - 1) * length[1]
+        shift[code, 2] = (code % 3 - 1) * length[2]
+    return shift
+
+
+@helper
+def image_code(sx: float, sy: float, sz: float) -> int:
+    """The image code of a shift [m] of 0 or one box length per axis, either way."""
+    return 9 * ((sx > 0.0) - (sx < 0.0) + 1) + 3 * ((sy > 0.0) - (sy < 0.0) + 1) + (sz > 0.0) - (sz < 0.0) + 1
+
 @helper
 def neighbour_along(c: int, step: int, cells: int, length: float, periodic: bool) -> tuple[int, float, bool]:
     """Cell c + step on one axis: (index, image shift of what it holds, whether it exists)."""

@@ -27,7 +27,7 @@ rebuild, filling the calendar, bringing everyone to the end) is in kernels of it
 the same rule.
 
 A cell crossing leaves the velocity as it was, so it re-predicts from the layer of cells it brings in and the
-earliest pair of the particle's last scan (``pair_partner``, with its image in a periodic box: ``pair_shift``),
+earliest pair of the particle's last scan (``pair_partner``, with its image in a periodic box: ``pair_image``),
 unless that partner collided since; partners that collided re-predicted themselves, with this particle among
 their neighbours. A crossing through a periodic face changes the images and scans all 27 cells, as does any
 crossing in a periodic box fewer than 3 cells wide.
@@ -58,10 +58,13 @@ from .buffers import FRESH, Buffers
 from .calendar import Calendar, calendar_counters, earliest, fill_calendar, move, new_calendar, store_counters
 from .cells import (
     NON_NEGATIVE,
+    SAME_IMAGE,
     Grid,
     bucket_of,
     bucket_order,
     cell_along_axis,
+    image_code,
+    image_shifts,
     neighbour_along,
     plan_buckets,
     plan_grid,
@@ -105,13 +108,16 @@ CELL_WIDTH = 1.0
 # of the last-level cache an event, in one line 21.9, +18 % collisions/s (cachegrind, timed alternating); at
 # 4 000-5 000 rows no change. What a scan reads of each candidate stays in compact arrays of its own (its
 # position time and the link to the next in its bucket): in the row as well, candidates cost a line each, and
-# the misses came back (29.7).
+# the misses came back (29.7). The partners' images go in the row as codes (``cells.image_code``, a byte each)
+# instead of two shifts [m] of 24 bytes: 48 bytes a particle less in periodic boxes, cachegrind's misses 21.9 ->
+# 12.2 an event there (mostly of stores, which the core does not wait for: collisions/s unchanged).
 CELL_COLUMNS = ('event_time', 'collisions', 'event_partner_collisions', 'pair_collisions', 'event_partner',
-                'pair_partner', 'prev_in_cell', 'cell', 'event_kind')
+                'pair_partner', 'prev_in_cell', 'cell', 'event_kind', 'event_image', 'pair_image')
 CELL_ROW = np.dtype({
     'names': CELL_COLUMNS,
-    'formats': [np.float64, np.int32, np.int32, np.int32, np.int32, np.int32, np.int32, (np.int32, (3,)), np.int8],
-    'offsets': [0, 8, 12, 16, 20, 24, 28, 32, 44], 'itemsize': 64})
+    'formats': [np.float64, np.int32, np.int32, np.int32, np.int32, np.int32, np.int32, (np.int32, (3,)), np.int8,
+                np.int8, np.int8],
+    'offsets': [0, 8, 12, 16, 20, 24, 28, 32, 44, 45, 46], 'itemsize': 64})
 NO_ONE = ('event_partner', 'pair_partner', 'prev_in_cell')  # the columns that start at -1, the row of no one
 
 
@@ -131,10 +137,11 @@ class CellState(NamedTuple):
     event_kind: np.ndarray  # (n,) int8 EVENT_PAIR, EVENT_OBSTACLE, ...
     event_partner: np.ndarray  # (n,) int32 partner particle, wall axis, or crossing face (2 axis + side)
     event_partner_collisions: np.ndarray  # (n,) int32 the partner's collision counter when predicted
-    event_shift: np.ndarray  # (n, 3) [m] periodic image shift of the partner
+    event_image: np.ndarray  # (n,) int8 the image code of the partner (``cells.image_code``; SAME_IMAGE outside
+    # periodic boxes)
     pair_partner: np.ndarray  # (n,) int32 the earliest pair of the last scan, even when later than the event; -1
     pair_collisions: np.ndarray  # (n,) int32 that partner's collision counter then
-    pair_shift: np.ndarray  # (n, 3) [m] and the periodic image shift of it (0 outside periodic boxes)
+    pair_image: np.ndarray  # (n,) int8 and the image code of it
     calendar: Calendar  # the event queue, by event_time
     order: np.ndarray  # (n,) int64 the rows in bucket order, for a plan that sorts the caller's rows by cell
 
@@ -148,15 +155,16 @@ def plan_cells(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
     b = buffers
     row = b.empty('cell row', n, CELL_ROW)
     for column in CELL_COLUMNS:  # (a structured array's fill(0) leaves it as it was)
-        row[column] = NEVER if column == 'event_time' else -1 if column in NO_ONE else 0
+        row[column] = NEVER if column == 'event_time' else -1 if column in NO_ONE else SAME_IMAGE if (
+            column.endswith('image')) else 0
     state = CellState(
         position_time=b.zeros('position time', n), collisions=row['collisions'], cell=row['cell'],
         next_in_cell=b.full('next in cell', n, -1, np.int32), prev_in_cell=row['prev_in_cell'],
         head=b.full('head', buckets, -1, np.int32), bucket_mask=mask, event_time=row['event_time'],
         event_kind=row['event_kind'], event_partner=row['event_partner'],
-        event_partner_collisions=row['event_partner_collisions'], event_shift=b.zeros('event shift', (n, 3)),
+        event_partner_collisions=row['event_partner_collisions'], event_image=row['event_image'],
         pair_partner=row['pair_partner'], pair_collisions=row['pair_collisions'],
-        pair_shift=b.zeros('pair shift', (n, 3)), calendar=new_calendar(n, b),
+        pair_image=row['pair_image'], calendar=new_calendar(n, b),
         order=bucket_order(pos, grid, mask, buckets, b))
     return grid, state
 
@@ -213,12 +221,12 @@ def pair_events_by_half_shell(pos: np.ndarray, vel: np.ndarray, radius: np.ndarr
     length = box.high - box.low
     head, next_in_cell, cell, mask = state.head, state.next_in_cell, state.cell, state.bucket_mask
     event_time, event_kind, event_partner = state.event_time, state.event_kind, state.event_partner
-    event_partner_collisions, event_shift = state.event_partner_collisions, state.event_shift
+    event_partner_collisions, event_image = state.event_partner_collisions, state.event_image
     collisions, pair_partner, pair_collisions = state.collisions, state.pair_partner, state.pair_collisions
-    pair_shift = state.pair_shift
+    pair_image = state.pair_image
     n = pos.shape[0]
     pair_time = np.full(n, NEVER)
-    pair_shift[:] = 0.0
+    pair_image[:] = SAME_IMAGE
     pair_partner[:] = -1
     for b in range(head.shape[0]):  # bucket by bucket: neighbours' rows are then mostly in the cache already
         i = head[b]
@@ -237,18 +245,17 @@ def pair_events_by_half_shell(pos: np.ndarray, vel: np.ndarray, radius: np.ndarr
                                         vel[j, 1] - vel[i, 1], vel[j, 2] - vel[i, 2], radius[i] + radius[j])
                     if dt < pair_time[i]:
                         pair_time[i], pair_partner[i], pair_collisions[i] = dt, j, collisions[j]
-                        pair_shift[i, 0], pair_shift[i, 1], pair_shift[i, 2] = shift_x, shift_y, shift_z
+                        pair_image[i] = image_code(shift_x, shift_y, shift_z)
                     if dt < pair_time[j]:
                         pair_time[j], pair_partner[j], pair_collisions[j] = dt, i, collisions[i]
-                        pair_shift[j, 0], pair_shift[j, 1], pair_shift[j, 2] = -shift_x, -shift_y, -shift_z
+                        pair_image[j] = image_code(-shift_x, -shift_y, -shift_z)
                     j = next_in_cell[j]
             i = next_in_cell[i]
     for i in range(n):
         if pair_time[i] < event_time[i]:
             event_time[i], event_kind[i], event_partner[i] = pair_time[i], EVENT_PAIR, pair_partner[i]
             event_partner_collisions[i] = pair_collisions[i]
-            for axis in range(3):
-                event_shift[i, axis] = pair_shift[i, axis]
+            event_image[i] = pair_image[i]
 
 
 @kernel
@@ -331,11 +338,12 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
     pos_time, collisions, cell = state.position_time, state.collisions, state.cell
     next_in_cell, prev_in_cell, head, mask = state.next_in_cell, state.prev_in_cell, state.head, state.bucket_mask
     event_time, event_kind, event_partner = state.event_time, state.event_kind, state.event_partner
-    event_partner_collisions, event_shift = state.event_partner_collisions, state.event_shift
+    event_partner_collisions, event_image = state.event_partner_collisions, state.event_image
     heap, queue_rows, first_in_bin = state.calendar.heap, state.calendar.rows, state.calendar.first
     current_bin, heap_size, in_bins, offset, bin_width = calendar_counters(state.calendar)
-    pair_partner, pair_collisions, pair_shift = state.pair_partner, state.pair_collisions, state.pair_shift
+    pair_partner, pair_collisions, pair_image = state.pair_partner, state.pair_collisions, state.pair_image
     periodic = bounds_mode == BOUNDS_WRAP
+    image_shift = image_shifts(high - low, periodic)  # [m] the shift of each image code
     # The grid and the box in locals, which a scan reads from registers or the stack instead of its arrays.
     dims_x, dims_y, dims_z = dims[0], dims[1], dims[2]
     length_x, length_y, length_z = high[0] - low[0], high[1] - low[1], high[2] - low[2]
@@ -387,8 +395,9 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                     j = pair_partner[i]  # the earliest pair among the cells that stay, from the last scan
                     if j >= 0:
                         lag = t - pos_time[j]
-                        if periodic:  # else no shift: its row is never read nor written (see event_shift)
-                            sx, sy, sz = pair_shift[i, 0], pair_shift[i, 1], pair_shift[i, 2]
+                        if periodic:  # else no shift: images are never read nor written (see event_image)
+                            code = pair_image[i] & NON_NEGATIVE
+                            sx, sy, sz = image_shift[code, 0], image_shift[code, 1], image_shift[code, 2]
                         dt = time_of_impact(
                             pos[j, 0] + vel[j, 0] * lag + sx - pos[i, 0], pos[j, 1] + vel[j, 1] * lag + sy - pos[i, 1],
                             pos[j, 2] + vel[j, 2] * lag + sz - pos[i, 2], vel[j, 0] - vel[i, 0],
@@ -468,9 +477,7 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                     pair_partner[i] = pair_other
                     pair_collisions[i] = pair_other_collisions
                     if periodic:
-                        pair_shift[i, 0] = sx
-                        pair_shift[i, 1] = sy
-                        pair_shift[i, 2] = sz
+                        pair_image[i] = image_code(sx, sy, sz)
                     if pair_best < best:
                         best, kind, other, other_collisions = pair_best, EVENT_PAIR, pair_other, pair_other_collisions
                     else:
@@ -479,10 +486,8 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
             event_kind[i] = kind
             event_partner[i] = other
             event_partner_collisions[i] = other_collisions
-            if periodic:  # outside periodic boxes every shift stays 0: two rows a prediction neither read nor written
-                event_shift[i, 0] = sx
-                event_shift[i, 1] = sy
-                event_shift[i, 2] = sz
+            if periodic:  # outside periodic boxes every image stays SAME_IMAGE: no work a prediction
+                event_image[i] = image_code(sx, sy, sz)
             if not rebuild:
                 heap_size, in_bins = move(heap, queue_rows, first_in_bin, event_time, i, current_bin, heap_size,
                                           in_bins, offset, bin_width)
@@ -521,7 +526,10 @@ def cell_events(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
                 for axis in range(3):
                     pos[j, axis] += vel[j, axis] * lag
                 pos_time[j] = t
-                sx, sy, sz = (event_shift[i, 0], event_shift[i, 1], event_shift[i, 2]) if periodic else (0.0, 0.0, 0.0)
+                sx, sy, sz = 0.0, 0.0, 0.0
+                if periodic:
+                    code = event_image[i] & NON_NEGATIVE
+                    sx, sy, sz = image_shift[code, 0], image_shift[code, 1], image_shift[code, 2]
                 if pair_response(vel, mass, i, j, pos[j, 0] + sx - pos[i, 0], pos[j, 1] + sy - pos[i, 1],
                                  pos[j, 2] + sz - pos[i, 2],
                                  restitution, elastic_below, contact_time, last_hit, t):

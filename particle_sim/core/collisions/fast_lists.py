@@ -66,11 +66,13 @@ from .calendar import (
 )
 from .cells import (
     NON_NEGATIVE,
+    SAME_IMAGE,
     Grid,
     alive_extent,
     bucket_keys,
     bucket_of,
     cell_along_axis,
+    image_shifts,
     neighbour_along,
     order_by_key,
     plan_buckets,
@@ -116,7 +118,6 @@ MAX_LEVELS = 3
 LEVEL_MARGIN = 1e-8  # a sphere's diameter stays this much under its level's cell width
 IMAGE_BITS, IMAGE_MASK = 5, 31  # a list entry's low bits name the partner's image (27 codes); rows < 2**26
 ROW_MASK = (1 << (31 - IMAGE_BITS)) - 1  # an entry's row bits
-SAME_IMAGE = 13  # the image code of no shift
 
 
 class ListState(NamedTuple):
@@ -774,12 +775,7 @@ def list_events(duration: float, rebuild: bool, registered: bool, contacts: Cont
     current_bin, heap_size, in_bins, offset, bin_width = calendar_counters(state.calendar)
     periodic = bounds_mode == BOUNDS_WRAP
     length = high - low
-    image_shift = np.zeros((27, 3))  # [m] the shift of each image code
-    if periodic:
-        for code in range(27):
-            image_shift[code, 0] = (code // 9 - 1) * length[0]
-            image_shift[code, 1] = (code // 3 % 3 - 1) * length[1]
-            image_shift[code, 2] = (code % 3 - 1) * length[2]
+    image_shift = image_shifts(length, periodic)  # [m] the shift of each image code
     queue = np.empty(max(n, 2), np.int64)
     queued = 0
     registering = 0  # queue[:registering] register before they are predicted
