@@ -258,6 +258,7 @@ def image_code(sx: float, sy: float, sz: float) -> int:
     """The image code of a shift [m] of 0 or one box length per axis, either way."""
     return 9 * ((sx > 0.0) - (sx < 0.0) + 1) + 3 * ((sy > 0.0) - (sy < 0.0) + 1) + (sz > 0.0) - (sz < 0.0) + 1
 
+
 @helper
 def neighbour_along(c: int, step: int, cells: int, length: float, periodic: bool) -> tuple[int, float, bool]:
     """Cell c + step on one axis: (index, image shift of what it holds, whether it exists)."""
