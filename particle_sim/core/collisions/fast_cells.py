@@ -118,7 +118,9 @@ CELL_ROW = np.dtype({
     'formats': [np.float64, np.int32, np.int32, np.int32, np.int32, np.int32, np.int32, (np.int32, (3,)), np.int8,
                 np.int8, np.int8],
     'offsets': [0, 8, 12, 16, 20, 24, 28, 32, 44, 45, 46], 'itemsize': 64})
-NO_ONE = ('event_partner', 'pair_partner', 'prev_in_cell')  # the columns that start at -1, the row of no one
+# What a plan starts each column of a row at, 0 where not named: no event, no one (-1), no image shift.
+CELL_ROW_START = {'event_time': NEVER, 'event_partner': -1, 'pair_partner': -1, 'prev_in_cell': -1,
+                  'event_image': SAME_IMAGE, 'pair_image': SAME_IMAGE}
 
 
 class CellState(NamedTuple):
@@ -154,9 +156,8 @@ def plan_cells(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
     grid, buckets, mask = plan_buckets(plan_grid(pos, alive, radius, box, cell_width=CELL_WIDTH), n)
     b = buffers
     row = b.empty('cell row', n, CELL_ROW)
-    for column in CELL_COLUMNS:  # (a structured array's fill(0) leaves it as it was)
-        row[column] = NEVER if column == 'event_time' else -1 if column in NO_ONE else SAME_IMAGE if (
-            column.endswith('image')) else 0
+    for column in CELL_COLUMNS:  # column by column: a structured array's fill(0) leaves it as it was
+        row[column] = CELL_ROW_START.get(column, 0)
     state = CellState(
         position_time=b.zeros('position time', n), collisions=row['collisions'], cell=row['cell'],
         next_in_cell=b.full('next in cell', n, -1, np.int32), prev_in_cell=row['prev_in_cell'],
