@@ -115,3 +115,33 @@ def test_prefetch_row_leaves_every_array_as_it_was_and_takes_any_row_type():
     assert all(np.array_equal(a, b) for a, b in zip((rows, table, flags), kept))
     if platform.machine() in ('x86_64', 'AMD64'):  # the hint reaches the machine code, once per array
         assert next(iter(summed.inspect_asm().values())).count('prefetcht0') >= 3
+
+
+def test_a_direct_call_skips_numbas_typing_only_for_the_types_it_was_taken_at():
+    """Same NamedTuples and argument types: the compiled code straight away, with the kernel's results; new
+    NamedTuples go through the dispatcher again; an array of another type is not read as the first one's type
+    (numba compiles a version for it), and with two versions every call goes through the dispatcher."""
+    from typing import NamedTuple
+
+    import numpy as np
+
+    from particle_sim.core.jit import DirectCall, njit
+
+    class Held(NamedTuple):
+        values: np.ndarray
+
+    @njit
+    def weighted(first, second, more, scale):
+        return (first.values.sum() + second.values.sum() + more.sum()) * scale
+
+    call = DirectCall(weighted)
+    first, second = Held(np.arange(3.0)), Held(np.ones(2))
+    assert call(first, second, np.ones(4), 2.0) == 18.0
+    assert call.entry is not None
+    assert call(first, second, np.full(4, 2.0), 3.0) == 39.0  # taken directly: the same types
+    assert call(Held(np.ones(3)), second, np.ones(4), 1.0) == 9.0  # a new NamedTuple: the dispatcher, taken again
+    assert call.entry is not None and len(weighted.overloads) == 1
+    assert call(first, second, np.arange(4), 1.0) == 11.0  # int64: a second version, not float64 bits
+    assert call(first, Held(np.arange(2)), np.ones(4), 1.0) == 8.0
+    assert len(weighted.overloads) == 3 and call.entry is None
+    assert call(first, second, np.ones(4), 0.5) == 4.5

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import hashlib
+import operator
 import os
 import sys
 import tempfile
@@ -56,6 +57,7 @@ CACHE_DIR = _choose_cache_dir()
 from llvmlite import ir  # noqa: E402
 from numba import config, njit, prange, set_num_threads  # noqa: E402, F401
 from numba import types as numba_types  # noqa: E402
+from numba._dispatcher import compute_fingerprint  # noqa: E402
 from numba.core import cgutils  # noqa: E402
 from numba.extending import intrinsic  # noqa: E402
 
@@ -67,6 +69,37 @@ def kernel(function: Callable) -> Any:
     dispatcher = njit(cache=True, fastmath=False, nogil=True, error_model='numpy')(function)
     KERNELS.append(dispatcher)
     return dispatcher
+
+
+class DirectCall:
+    """A kernel called once per frame with the same NamedTuples of arrays, straight into the compiled code numba
+    chose for them. At each call numba's dispatcher types every array inside each NamedTuple afresh: 6 of the 8-14
+    us a call of the cell engine with 40 arrays in its state. A NamedTuple cannot change, nor can the types of its
+    arrays, so the NamedTuples are compared by identity (held, so that no other object takes their id) and the
+    other arguments by numba's own fingerprint of their types; numba compiles a new version for new types (exact
+    matches only), so with a single version that version is the one the first call ran."""
+
+    def __init__(self, dispatcher: Any) -> None:
+        self.dispatcher = dispatcher
+        self.entry: Any = None  # the compiled code's entry point, or None: through the dispatcher
+        self.plain: Callable = tuple  # takes the arguments that are not NamedTuples out of the arguments
+        self.nested: Callable = tuple  # and the NamedTuples
+        self.plain_print = b''  # numba's fingerprint of the former
+        self.tuples: tuple = ()  # and the latter, when the entry point was taken
+
+    def __call__(self, *args: Any) -> Any:
+        if (self.entry is not None and compute_fingerprint(self.plain(args)) == self.plain_print
+                and all(map(operator.is_, self.nested(args), self.tuples))):
+            return self.entry(*args)
+        result = self.dispatcher(*args)
+        versions = list(self.dispatcher.overloads.values())
+        nested = [k for k, arg in enumerate(args) if isinstance(arg, tuple)]
+        plain = [k for k in range(len(args)) if k not in nested]
+        self.entry = versions[0].entry_point if len(versions) == 1 and len(nested) > 1 and len(plain) > 1 else None
+        if self.entry is not None:
+            self.plain, self.nested = operator.itemgetter(*plain), operator.itemgetter(*nested)
+            self.plain_print, self.tuples = compute_fingerprint(self.plain(args)), self.nested(args)
+        return result
 
 
 # Below this many rows the parallel kernels run serially: waking the thread pool costs more than the work.

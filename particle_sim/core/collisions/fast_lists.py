@@ -51,7 +51,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..jit import PARALLEL_FROM, helper, hold, kernel, parallel_kernel, prange, prefetch_row
+from ..jit import PARALLEL_FROM, DirectCall, helper, hold, kernel, parallel_kernel, prange, prefetch_row
 from ..state import first_unfit_row
 from .buffers import FRESH, Buffers
 from .calendar import (
@@ -1056,6 +1056,9 @@ def list_flight(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.n
     return flown, unfit
 
 
+LIST_FLIGHT = DirectCall(list_flight)  # called at every part: without numba's typing of its 40 arrays
+
+
 def fly_lists(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.ndarray, alive: np.ndarray,
               last_hit: np.ndarray, duration: float, rebuild: bool, contacts: Contacts, box: Box, grid: Grid,
               state: ListState, budget: int, counters: np.ndarray, pair_log: np.ndarray, sort_rows: bool,
@@ -1069,5 +1072,5 @@ def fly_lists(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.nda
         gather_lists(pos, vel, radius, mass, alive, last_hit, state)
         if state.motion.shape[0] >= PARALLEL_FROM:
             registered = register_all.parallel(state.motion, state, grid.low, box, contacts, duration)
-    return list_flight(pos, vel, radius, mass, alive, last_hit, duration, rebuild, registered, contacts, box, grid,
+    return LIST_FLIGHT(pos, vel, radius, mass, alive, last_hit, duration, rebuild, registered, contacts, box, grid,
                        state, budget, counters, pair_log, sort_rows, speed_limit)

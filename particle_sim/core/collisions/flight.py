@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from ..jit import DirectCall
 from ..params import LISTS_FROM_PACKING, LONGEST_LISTS
 from ..state import Particles, first_unfit, fly_straight
 from .buffers import Buffers
@@ -50,7 +51,7 @@ class Neighbours(NamedTuple):
 
 
 CELLS = Neighbours('cells', lambda pos, vel, alive, radius, box, slots, duration, buffers:
-                   plan_cells(pos, alive, radius, box, buffers), cell_flight, lambda state: False, True)
+                   plan_cells(pos, alive, radius, box, buffers), DirectCall(cell_flight), lambda state: False, True)
 LISTS = Neighbours('lists', plan_lists, fly_lists, lambda state: bool(state.overflowed[0]), False)
 SWEPT = Neighbours('swept', partial(plan_lists, swept=True), fly_lists, LISTS.overflowed, False)
 BY_NAME = {neighbours.name: neighbours for neighbours in (CELLS, LISTS, SWEPT)}
