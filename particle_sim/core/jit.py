@@ -77,7 +77,8 @@ class DirectCall:
     us a call of the cell engine with 40 arrays in its state. A NamedTuple cannot change, nor can the types of its
     arrays, so the NamedTuples are compared by identity (held, so that no other object takes their id) and the
     other arguments by numba's own fingerprint of their types; numba compiles a new version for new types (exact
-    matches only), so with a single version that version is the one the first call ran."""
+    matches only), so with a single version that version is the one the first call ran. Holding them keeps the
+    last caller's state alive until a call with others (one world's state per kernel, freed by the next world)."""
 
     def __init__(self, dispatcher: Any) -> None:
         self.dispatcher = dispatcher
