@@ -56,7 +56,7 @@ report: $(STAMP)
 	$(PY) -m particle_sim.bench.report
 
 # C_CODE=path of EDMD's Single/mdSingle.c times the C code in the same run (github.com/FSmallenburg/EDMD; gcc)
-bench: $(STAMP)  # all benchmark scripts; writes docs/benchmarks.md from what they print (~15 min)
+bench: $(STAMP) browser  # all benchmark scripts (the viewer's with headless Chromium); writes docs/benchmarks.md from what they print (~15 min)
 	$(PY) -m particle_sim.bench $(if $(C_CODE),--c-code $(C_CODE))
 
 # Instructions and cache misses per collision under valgrind's cachegrind, ours against C_CODE where given (~5 min)
