@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from support import random_layout, world_of
 
-from particle_sim.core.collisions.cells import bucket_order
+from particle_sim.core.collisions.cells import alive_extent, bucket_order, plan_grid
 from particle_sim.core.collisions.contact import BOUNDS_REMOVE, BOUNDS_WRAP, Box
 from particle_sim.core.collisions.fast_cells import plan_cells, scan_offsets
 
@@ -20,6 +20,24 @@ def test_bucket_order_is_a_permutation_sorted_by_bucket():
     cells = np.clip(np.floor((positions - grid.low) / grid.width).astype(np.int64), 0, grid.dims - 1)
     flat = (cells[:, 0] * grid.dims[1] + cells[:, 1]) * grid.dims[2] + cells[:, 2]
     assert np.all(np.diff(flat[order] & state.bucket_mask) >= 0)
+
+
+@pytest.mark.parametrize('mode', [BOUNDS_REMOVE, BOUNDS_WRAP])
+def test_a_grid_planned_from_the_callers_extent_is_the_grid_planned_without_it(mode):
+    """The list engine hands plan_grid the alive rows' span it already has: the same grid as plan_grid's own pass (a
+    dead particle far out, and radii of two sizes, would show a wrong extent)."""
+    positions, _ = random_layout(5, 200)
+    positions[7] = (50.0, -40.0, 9.0)
+    alive = np.ones(200, np.bool_)
+    alive[7] = False
+    radius = np.where(np.arange(200) % 3 == 0, 0.08, 0.05)
+    box = Box(mode=mode, low=np.zeros(3), high=np.full(3, 2.0))
+    for width in (None, 1.5):
+        own = plan_grid(positions, alive, radius, box, cell_width=width)
+        span = alive_extent(positions, alive, radius)
+        given = plan_grid(positions, alive, radius, box, cell_width=width, alive_span=span)
+        for field in own._fields:
+            np.testing.assert_array_equal(getattr(given, field), getattr(own, field))
 
 
 @pytest.mark.parametrize('bounds', ['wrap', 'reflect'])

@@ -24,15 +24,17 @@ class Grid(NamedTuple):
 
 
 def plan_grid(pos: np.ndarray, alive: np.ndarray, radius: np.ndarray, box: Box,
-              cell_width: float | None = None) -> Grid:
+              cell_width: float | None = None,
+              alive_span: tuple[int, np.ndarray, np.ndarray, float] | None = None) -> Grid:
     """A grid with cells at least one contact distance wide, for particles ``pos`` (n, 3) [m] in ``box``.
 
     A periodic grid spans the box; any other spans the particles and its outer cells reach to infinity
     (indices are clamped), which stays exact: particles two cells apart are one cell width apart.
     ``cell_width`` (in contact distances): cells that wide however many there are, for cell lists in shared
     buckets; None: also at most CELLS_PER_PARTICLE cells per particle, for arrays of every cell.
+    ``alive_span``: ``alive_extent``'s result where the caller has it (a pass over every row: 0.6 ms at 96 000).
     """
-    count, live_low, live_high, largest = alive_extent(pos, alive, radius)
+    count, live_low, live_high, largest = alive_span or alive_extent(pos, alive, radius)
     n = max(count, 1)
     sigma = 2.0 * largest if count else 1.0
     low, high = box.low, box.high

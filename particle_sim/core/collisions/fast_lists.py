@@ -181,11 +181,12 @@ def plan_lists(pos: np.ndarray, vel: np.ndarray, alive: np.ndarray, radius: np.n
     ``duration`` in up to MAX_LEVELS levels of cells (the lowest SWEPT_CELL contact distances wide, as many as the
     fastest particle needs); the arrays from ``buffers``."""
     n = pos.shape[0]
-    _, _, _, largest = alive_extent(pos, alive, radius)
+    alive_span = alive_extent(pos, alive, radius)
+    largest = alive_span[3]
     swept = swept and box.mode != BOUNDS_WRAP
     fraction = SWEPT_FLOOR if swept else shell_fraction(largest, box)
     width = SWEPT_CELL if swept else 1.0 + 2.0 * fraction
-    grid, buckets, mask = plan_buckets(plan_grid(pos, alive, radius, box, cell_width=width), n)
+    grid, buckets, mask = plan_buckets(plan_grid(pos, alive, radius, box, cell_width=width, alive_span=alive_span), n)
     floor = fraction * 2.0 * largest
     levels = 1
     if swept and largest > 0.0:
