@@ -96,6 +96,7 @@ class DirectCall:
         versions = list(self.dispatcher.overloads.values())
         nested = [k for k, arg in enumerate(args) if isinstance(arg, tuple)]
         plain = [k for k in range(len(args)) if k not in nested]
+        # Two of each at least: an itemgetter of one index returns that argument, not a tuple of it.
         self.entry = versions[0].entry_point if len(versions) == 1 and len(nested) > 1 and len(plain) > 1 else None
         if self.entry is not None:
             self.plain, self.nested = operator.itemgetter(*plain), operator.itemgetter(*nested)
