@@ -9,7 +9,14 @@ from support import world_of
 from particle_sim.bench.common import gas_box_side, gas_world
 from particle_sim.core import Scene, World
 from particle_sim.core.collisions.buffers import FRESH
-from particle_sim.core.collisions.fast_lists import IMAGE_BITS, IMAGE_MASK, gather_lists, list_events, register_all
+from particle_sim.core.collisions.fast_lists import (
+    IMAGE_BITS,
+    IMAGE_MASK,
+    gather_lists,
+    interleaved_row,
+    list_events,
+    register_all,
+)
 from particle_sim.core.collisions.flight import BY_NAME
 
 SCENES = Path(__file__).resolve().parents[1] / 'config' / 'scenes'
@@ -217,6 +224,19 @@ def test_a_rebuild_registered_on_all_cores_leaves_what_the_sequential_one_leaves
     assert not register_all.parallel(state.motion, state, grid.low, flight.box, flight.contacts, dt)
     grid, state = planned_rebuild(world, neighbours, capacity=2)  # lists of 10 and more partners
     assert not register_all.parallel(state.motion, state, grid.low, flight.box, flight.contacts, dt)
+
+
+@pytest.mark.parametrize('n', [1, 2, 7, 96, 97])
+@pytest.mark.parametrize('threads', [1, 2, 3, 4])
+def test_interleaved_rows_give_each_thread_every_threads_th_row_and_every_row_once(n, threads):
+    """The registration's scan on all cores: the iterations of thread t (its block of ``share``) take the rows
+    t, t + threads, t + 2 threads, ..., and together every row once (past the last row: none)."""
+    share = -(-n // threads)
+    taken = np.array([interleaved_row(r, share, threads) for r in range(share * threads)])
+    np.testing.assert_array_equal(np.sort(taken[taken < n]), np.arange(n))
+    for thread in range(threads):
+        block = taken[thread * share:(thread + 1) * share]
+        np.testing.assert_array_equal(block, np.arange(thread, thread + threads * share, threads))
 
 
 def test_the_gather_on_all_cores_fills_every_engine_row_the_serial_one_fills():

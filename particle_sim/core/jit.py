@@ -53,9 +53,10 @@ def _choose_cache_dir() -> str | None:
 
 CACHE_DIR = _choose_cache_dir()
 
-# NUMBA_CACHE_DIR must be set before numba is imported; prange is re-exported for the parallel kernels.
+# NUMBA_CACHE_DIR must be set before numba is imported; prange and get_num_threads are re-exported for the parallel
+# kernels.
 from llvmlite import ir  # noqa: E402
-from numba import config, njit, prange, set_num_threads  # noqa: E402, F401
+from numba import config, get_num_threads, njit, prange, set_num_threads  # noqa: E402, F401
 from numba import types as numba_types  # noqa: E402
 from numba._dispatcher import compute_fingerprint  # noqa: E402
 from numba.core import cgutils  # noqa: E402

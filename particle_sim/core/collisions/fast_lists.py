@@ -51,7 +51,17 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..jit import PARALLEL_FROM, DirectCall, helper, hold, kernel, parallel_kernel, prange, prefetch_row
+from ..jit import (
+    PARALLEL_FROM,
+    DirectCall,
+    get_num_threads,
+    helper,
+    hold,
+    kernel,
+    parallel_kernel,
+    prange,
+    prefetch_row,
+)
 from ..state import first_unfit_row
 from .buffers import FRESH, Buffers
 from .calendar import (
@@ -662,6 +672,13 @@ def link_in_runs(i: int, own: int, bucket: int, key_end: np.ndarray, levels: int
         head[bucket] = i
 
 
+@helper
+def interleaved_row(r: int, share: int, threads: int) -> int:
+    """The row that iteration r of a parallel loop over ``share * threads`` iterations takes, so that the block of
+    ``share`` iterations each thread runs holds every threads-th row (rows past the last are skipped)."""
+    return (r % share) * threads + r // share
+
+
 @parallel_kernel
 def register_all(motion: np.ndarray, state: ListState, grid_low: np.ndarray, box: Box, contacts: Contacts,
                  duration: float) -> bool:
@@ -727,10 +744,18 @@ def register_all(motion: np.ndarray, state: ListState, grid_low: np.ndarray, box
     for i in prange(n):
         link_in_runs(i, row_level[i], bucket_of(cell_key[i], mask), key_end, levels, next_in_cell, prev_in_cell, head)
     length = high - low
-    for i in prange(n):
-        found[i] = list_overlaps(i, row_level[i], reach_before[i], sphere, cell_key, key_end, head, next_in_cell,
-                                 neighbours, mask, level_reach, level_width, level_dims, level_offset, grid_low,
-                                 length, periodic, True)
+    # The rows' scans cost unlike amounts (a row of the finest level, last in the order, scans every level above
+    # it), so each thread takes every threads-th row (``interleaved_row``) rather than a block of rows: the
+    # settled fountain's scan 12.0 against 14.2 ms on two threads, whose halves took 8.5 and 13.9 ms apart; its
+    # registrations 0.78x and frames 0.81x (medians of five pairs of processes, alternating; the same events).
+    threads = get_num_threads()
+    share = -(-n // threads)
+    for r in prange(share * threads):
+        i = interleaved_row(r, share, threads)
+        if i < n:
+            found[i] = list_overlaps(i, row_level[i], reach_before[i], sphere, cell_key, key_end, head, next_in_cell,
+                                     neighbours, mask, level_reach, level_width, level_dims, level_offset, grid_low,
+                                     length, periodic, True)
     capacity = neighbours.shape[1]
     for i in range(n):
         if found[i] > capacity:
