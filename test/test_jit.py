@@ -65,6 +65,23 @@ def test_a_first_run_says_it_compiles_and_a_second_is_silent(tmp_path):
 
 
 @pytest.mark.slow
+def test_a_second_run_of_the_parallel_list_engine_loads_every_kernel_from_the_cache(tmp_path):
+    """Every kernel a large scene's engine compiles is cached: one that reads a pointer at run time (numba's
+    get_num_threads inside a kernel) is compiled again by every process, and a simulator of 100 000 particles then
+    spends its first 30-110 s compiling at each start."""
+    import subprocess
+    import sys
+
+    script = ("from particle_sim.bench.common import gas_world\n"
+              "gas_world(400, 0.4, mode='reflect', neighbours='swept', rate=60.0).step(2)\n")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path), PARTICLE_SIM_PARALLEL_FROM='0')  # the parallel builds
+    runs = [subprocess.run([sys.executable, '-c', script], env=env, capture_output=True, text=True, timeout=900)
+            for _ in range(2)]
+    assert 'particle_sim: compiled' in runs[0].stderr, runs[0].stderr
+    assert runs[1].stderr == '', runs[1].stderr
+
+
+@pytest.mark.slow
 def test_the_serial_and_parallel_versions_of_a_kernel_keep_their_own_cache_entries(tmp_path):
     """numba names cache entries after the function: without their own names, the version compiled second
     would load the first one's code (the serial kicks then ran on the thread pool, or the parallel ones on one

@@ -203,7 +203,7 @@ def test_a_rebuild_registered_on_all_cores_leaves_what_the_sequential_one_leaves
     for registered in (False, True):
         grid, state = planned_rebuild(world, neighbours)
         if registered:
-            assert register_all.parallel(state.motion, state, grid.low, flight.box, flight.contacts, dt)
+            assert register_all.parallel(state.motion, state, grid.low, flight.box, flight.contacts, dt, 2)
         counters = np.zeros_like(flight.counters)
         list_events(dt, True, registered, flight.contacts, flight.box, grid, state, 0, counters, flight.pair_log)
         assert not state.overflowed[0]
@@ -221,9 +221,9 @@ def test_a_rebuild_registered_on_all_cores_leaves_what_the_sequential_one_leaves
             np.testing.assert_array_equal(getattr(sequential, name), getattr(parallel, name), err_msg=name)
     grid, state = planned_rebuild(world, neighbours)
     state.key_end[:] = 0  # no row in its run
-    assert not register_all.parallel(state.motion, state, grid.low, flight.box, flight.contacts, dt)
+    assert not register_all.parallel(state.motion, state, grid.low, flight.box, flight.contacts, dt, 2)
     grid, state = planned_rebuild(world, neighbours, capacity=2)  # lists of 10 and more partners
-    assert not register_all.parallel(state.motion, state, grid.low, flight.box, flight.contacts, dt)
+    assert not register_all.parallel(state.motion, state, grid.low, flight.box, flight.contacts, dt, 2)
 
 
 @pytest.mark.parametrize('n', [1, 2, 7, 96, 97])

@@ -681,13 +681,14 @@ def interleaved_row(r: int, share: int, threads: int) -> int:
 
 @parallel_kernel
 def register_all(motion: np.ndarray, state: ListState, grid_low: np.ndarray, box: Box, contacts: Contacts,
-                 duration: float) -> bool:
+                 duration: float, threads: int) -> bool:
     """A rebuild's registration on all cores, the lists as the sequential one (``list_events``) leaves them, entry
     for entry: every row's sphere and links; then each row lists its partners in the rows before it, as it would
     when registering (on its own level with the largest sphere there so far), writing only its own list; then the
     rows join their partners' lists in row order; last, every row's ``lone_event``, the first prediction
     ``list_events`` then leaves to it. False where a row is not alive or out of its key's run, or a list would
-    outgrow its capacity: nothing is kept, the sequential registration runs."""
+    outgrow its capacity: nothing is kept, the sequential registration runs. ``threads``: how many threads the
+    scan's rows are dealt out to (any count gives the same lists; the pool's own count balances them)."""
     n = motion.shape[0]
     # One name a line, as in gather_lists.
     alive = state.alive
@@ -748,7 +749,7 @@ def register_all(motion: np.ndarray, state: ListState, grid_low: np.ndarray, box
     # it), so each thread takes every threads-th row (``interleaved_row``) rather than a block of rows: the
     # settled fountain's scan 12.0 against 14.2 ms on two threads, whose halves took 8.5 and 13.9 ms apart; its
     # registrations 0.78x and frames 0.81x (medians of five pairs of processes, alternating; the same events).
-    threads = get_num_threads()
+    # ``threads`` comes from the caller: numba's get_num_threads inside a kernel is a pointer that bars caching.
     share = -(-n // threads)
     for r in prange(share * threads):
         i = interleaved_row(r, share, threads)
@@ -1097,6 +1098,7 @@ def fly_lists(pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, mass: np.nda
     if rebuild:
         gather_lists(pos, vel, radius, mass, alive, last_hit, state)
         if state.motion.shape[0] >= PARALLEL_FROM:
-            registered = register_all.parallel(state.motion, state, grid.low, box, contacts, duration)
+            registered = register_all.parallel(state.motion, state, grid.low, box, contacts, duration,
+                                               get_num_threads())
     return LIST_FLIGHT(pos, vel, radius, mass, alive, last_hit, duration, rebuild, registered, contacts, box, grid,
                        state, budget, counters, pair_log, sort_rows, speed_limit)
