@@ -53,8 +53,8 @@ def _choose_cache_dir() -> str | None:
 
 CACHE_DIR = _choose_cache_dir()
 
-# NUMBA_CACHE_DIR must be set before numba is imported; prange and get_num_threads are re-exported for the parallel
-# kernels.
+# NUMBA_CACHE_DIR must be set before numba is imported; prange is re-exported for the parallel kernels, and
+# get_num_threads for their callers (read inside a kernel, it would keep the kernel out of the cache).
 from llvmlite import ir  # noqa: E402
 from numba import config, get_num_threads, njit, prange, set_num_threads  # noqa: E402, F401
 from numba import types as numba_types  # noqa: E402
